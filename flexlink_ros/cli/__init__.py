@@ -1,0 +1,1 @@
+"""Command line of flexlink_ros (one module per subcommand)."""

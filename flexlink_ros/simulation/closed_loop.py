@@ -1,0 +1,152 @@
+"""The closed loop offline: sampled PD servo (ZOH) + plant, or the second-order model.
+
+This is the same loop the ROS graph runs in lockstep (the plant node calls :class:`Plant`, the
+servo node calls :func:`pd_torque`, the sensor model is :class:`Sensor`), so offline results and
+recordings agree sample for sample.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..errors import ParameterError
+from ..model.second_order import SecondOrderModel
+from ..params import Params
+from .plant import Plant
+
+
+def pd_torque(kp: float, kd: float, theta_c: float, theta: float, theta_dot: float) -> float:
+    """The servo law tau = Kp (theta_c - theta) - Kd theta_dot (N m)."""
+    return kp * (theta_c - theta) - kd * theta_dot
+
+
+class Sensor:
+    """What the hub encoder (and a tip sensor) report: quantisation and seeded Gaussian noise."""
+
+    def __init__(self, params: Params):
+        s = params.sensor
+        self.resolution = 2.0 * math.pi / s.encoder_counts if s.encoder_counts > 0 else 0.0
+        self.noise = (s.noise_theta, s.noise_theta_dot, s.noise_tip)
+        self.rng = np.random.default_rng(s.seed)
+        self.active = any(n > 0 for n in self.noise)
+
+    def measure(self, theta: float, theta_dot: float, tip: float, tip_rate: float):
+        """(theta, theta_dot, tip, tip_rate) as measured."""
+        if self.active:
+            e = self.rng.standard_normal(3)
+            theta = theta + self.noise[0] * e[0]
+            theta_dot = theta_dot + self.noise[1] * e[1]
+            tip = tip + self.noise[2] * e[2]
+        if self.resolution:
+            theta = math.floor(theta / self.resolution + 0.5) * self.resolution
+        return theta, theta_dot, tip, tip_rate
+
+
+@dataclass
+class SimResult:
+    """A simulated run sampled at the servo ticks t_k = k / rate (k = 0..n).
+
+    ``tau[k]`` is the torque applied on [t_k, t_k+1) (the last entry repeats). Measured signals
+    are what the servo saw; the true state is in theta, theta_dot, q, q_dot, tip.
+    """
+
+    t: np.ndarray
+    theta_c: np.ndarray
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    q: np.ndarray
+    q_dot: np.ndarray
+    tip: np.ndarray
+    tip_rate: np.ndarray
+    tau: np.ndarray
+    theta_meas: np.ndarray
+    theta_dot_meas: np.ndarray
+    tip_meas: np.ndarray
+    stuck: np.ndarray
+    stick_events: int = 0
+    slip_events: int = 0
+    reversals: int = 0
+    wall_time_s: float = 0.0
+    model: str = "flexible"
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def events(self) -> int:
+        return self.stick_events + self.slip_events + self.reversals
+
+
+def command_samples(theta_c, n_ticks: int) -> np.ndarray:
+    """The theta_c the servo sees at ticks 0..n_ticks (the last sample is held)."""
+    theta_c = np.atleast_1d(np.asarray(theta_c, dtype=float))
+    if theta_c.size == 0:
+        raise ParameterError("the command has no samples", field="theta_c")
+    if not np.all(np.isfinite(theta_c)):
+        raise ParameterError("the command has non-finite samples", field="theta_c")
+    out = np.full(n_ticks + 1, theta_c[-1])
+    m = min(theta_c.size, n_ticks + 1)
+    out[:m] = theta_c[:m]
+    return out
+
+
+def simulate(params: Params, theta_c, duration: float | None = None, *,
+             theta0: float = 0.0) -> SimResult:
+    """Play the sampled command ``theta_c`` (rad, one sample per servo tick) through the loop.
+
+    ``duration`` defaults to the command's length. The model is chosen by ``model.type``:
+    the flexible plant under the 50 Hz ZOH PD servo, or the second-order closed loop.
+    """
+    dt = params.servo.period
+    theta_c = np.atleast_1d(np.asarray(theta_c, dtype=float))
+    if duration is None:
+        duration = (theta_c.size - 1) * dt
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ParameterError("duration must be > 0", field="duration", value=duration)
+    n = int(round(duration / dt))
+    cmd = command_samples(theta_c, n)
+    if params.model.type == "second_order":
+        return _simulate_second_order(params, cmd, n, theta0)
+    start = time.perf_counter()
+    plant = Plant(params, theta=theta0)
+    sensor = Sensor(params)
+    kp, kd = params.servo.kp, params.servo.kd
+    rows = []
+    append = rows.append
+    phi_L = plant.model.integrals.phi_L
+    limit = plant.torque_limit
+    measure = sensor.measure if (sensor.active or sensor.resolution) else None
+    for k in range(n + 1):
+        th, q, w, v = plant.theta, plant.q, plant.theta_dot, plant.q_dot
+        tip = phi_L * q
+        tm, wm, tipm = measure(th, w, tip, phi_L * v)[:3] if measure else (th, w, tip)
+        tau = kp * (cmd[k] - tm) - kd * wm  # pd_torque, inlined: this loop is the hot path
+        tau = max(-limit, min(limit, tau))
+        append((th, w, q, v, tip, phi_L * v, tau, tm, wm, tipm, plant.mode == 0))
+        if k < n:
+            plant.advance(tau, dt)
+    cols = np.array(rows).T
+    wall = time.perf_counter() - start
+    t = np.arange(n + 1) * dt
+    return SimResult(t=t, theta_c=cmd, theta=cols[0], theta_dot=cols[1], q=cols[2], q_dot=cols[3],
+                     tip=cols[4], tip_rate=cols[5], tau=cols[6], theta_meas=cols[7],
+                     theta_dot_meas=cols[8], tip_meas=cols[9], stuck=cols[10].astype(bool),
+                     stick_events=plant.stick_events, slip_events=plant.slip_events,
+                     reversals=plant.reversals, wall_time_s=wall, model="flexible")
+
+
+def _simulate_second_order(params: Params, cmd: np.ndarray, n: int, theta0: float) -> SimResult:
+    start = time.perf_counter()
+    model = SecondOrderModel.from_params(params)
+    Phi, Gam = model.discretize(params.servo.period)
+    x = np.zeros((n + 1, 2))
+    x[0, 0] = theta0
+    for k in range(n):
+        x[k + 1] = Phi @ x[k] + Gam * cmd[k]
+    z = np.zeros(n + 1)
+    t = np.arange(n + 1) * params.servo.period
+    return SimResult(t=t, theta_c=cmd, theta=x[:, 0], theta_dot=x[:, 1], q=z, q_dot=z.copy(),
+                     tip=z.copy(), tip_rate=z.copy(), tau=z.copy(), theta_meas=x[:, 0].copy(),
+                     theta_dot_meas=x[:, 1].copy(), tip_meas=z.copy(), stuck=np.zeros(n + 1, bool),
+                     wall_time_s=time.perf_counter() - start, model="second_order")
