@@ -111,7 +111,10 @@ EFFECT_SCHEMA: dict[str, dict[str, Spec]] = {
                 "cycles_per_rev": Spec("int", check="positive"),
                 "phase": Spec("float", 0.0, unit="rad")},
     "backlash": {"width": Spec("float", check="nonneg", unit="rad",
-                               doc="total dead band between motor and hub")},
+                               doc="total dead band between motor and hub"),
+                 "motor_fraction": Spec("float", 0.5, check="positive", unit="1",
+                                        doc="share of actuator.inertia on the motor side of the "
+                                        "gap, 0 < f < 1")},
     "second_mode": {"frequency": Spec("float", check="positive", unit="rad/s",
                                       doc="clamped frequency of the extra mode"),
                     "damping": Spec("float", 0.01, check="nonneg", unit="1"),
@@ -421,6 +424,9 @@ def default_params_path() -> Path:
 def testbed_params() -> Params:
     """The calibrated testbed parameter set shipped as config/testbed.yaml."""
     return load_params(default_params_path())
+
+
+testbed_params.__test__ = False  # its name starts with "test": keep pytest from collecting it
 
 
 def field_names(with_effects: bool = True) -> list[str]:

@@ -119,11 +119,11 @@ def simulate(params: Params, theta_c, duration: float | None = None, *,
     measure = sensor.measure if (sensor.active or sensor.resolution) else None
     for k in range(n + 1):
         th, q, w, v = plant.theta, plant.q, plant.theta_dot, plant.q_dot
-        tip = phi_L * q
-        tm, wm, tipm = measure(th, w, tip, phi_L * v)[:3] if measure else (th, w, tip)
+        tip, tip_rate = phi_L * (q + plant.q2), phi_L * (v + plant.q2_dot)  # q2: second_mode
+        tm, wm, tipm = measure(th, w, tip, tip_rate)[:3] if measure else (th, w, tip)
         tau = kp * (cmd[k] - tm) - kd * wm  # pd_torque, inlined: this loop is the hot path
         tau = max(-limit, min(limit, tau))
-        append((th, w, q, v, tip, phi_L * v, tau, tm, wm, tipm, plant.mode == 0))
+        append((th, w, q, v, tip, tip_rate, tau, tm, wm, tipm, plant.mode == 0))
         if k < n:
             plant.advance(tau, dt)
     cols = np.array(rows).T

@@ -12,8 +12,9 @@ friction is integrated as a hybrid system, not with sign() or tanh:
   Mtq), is within the breakaway level; the instant it leaves that band is located the same way.
 
 Hardware effects from ``effects:`` are part of the plant: stiction (breakaway > cd), amplifier
-torque saturation, input (transport) delay, a tilted axis (gravity), cogging. Backlash and a
-second mode are not modelled here and raise ParameterError if requested.
+torque saturation, input (transport) delay, a tilted axis (gravity), cogging, and (on their own
+hybrid integrator, at the end of this file, because they add states) backlash between motor and
+hub and a second flexible mode.
 """
 from __future__ import annotations
 
@@ -26,7 +27,7 @@ from ..params import Params
 
 STUCK = 0
 
-_UNSUPPORTED = ("backlash", "second_mode")
+_EXTENDED = ("backlash", "second_mode")  # effects that need _ExtendedPlant
 
 
 @dataclass(frozen=True)
@@ -50,10 +51,6 @@ class Plant:
         if params.model.type != "flexible":
             raise ParameterError("the plant needs model.type: flexible", file=params.source,
                                  field="model.type", value=params.model.type)
-        for name in _UNSUPPORTED:
-            if name in params.effects:
-                raise ParameterError("effect is not modelled by this plant", file=params.source,
-                                     field=f"effects.{name}")
         self.params = params
         self.model = m = FlexibleLinkModel.from_params(params)
         eff = params.effects
@@ -62,12 +59,9 @@ class Plant:
         self.delay = eff["input_delay"]["delay"] if "input_delay" in eff else 0.0
         self.breakaway = max(m.cd, eff["stiction"]["breakaway"] if "stiction" in eff else 0.0)
         self.tip_limit = params.model.max_tip_fraction * params.link.length
-        gp = 0.0
-        if "gravity" in eff:
-            gp = eff["gravity"]["g"] * math.sin(eff["gravity"]["tilt"])
-        cog = eff.get("cogging", {"amplitude": 0.0, "cycles_per_rev": 1, "phase": 0.0})
-        (self._acc_slide, self._acc_stuck, self._rk4_slide, self._rk4_stuck) = _make_dynamics(
-            m, gp, cog["amplitude"], float(cog["cycles_per_rev"]), cog["phase"])
+        self.coefficients = Coefficients.from_model(m, eff)
+        (self._acc_slide, self._acc_stuck, self._rk4_slide, self._rk4_stuck) = make_dynamics(
+            self.coefficients, math.sin, math.cos)
         self.t = 0.0
         self.theta, self.q, self.theta_dot, self.q_dot = float(theta), float(q), float(theta_dot), float(q_dot)
         self.mode = STUCK if theta_dot == 0.0 else (1 if theta_dot > 0 else -1)
@@ -76,13 +70,20 @@ class Plant:
         self.stick_events = 0
         self.slip_events = 0
         self.reversals = 0
+        # second mode and backlash states (stay 0 / equal to the hub without those effects)
+        self.q2 = self.q2_dot = 0.0
+        self.theta_motor, self.theta_motor_dot = self.theta, self.theta_dot
+        self.contact = 0
+        self.contact_events = 0
+        self._ext = _ExtendedPlant(self, params) if any(e in eff for e in _EXTENDED) else None
 
     # -- public ---------------------------------------------------------------------------
     @property
     def state(self) -> PlantState:
         phi_L = self.model.integrals.phi_L
         return PlantState(self.t, self.theta, self.q, self.theta_dot, self.q_dot,
-                          self.mode == STUCK, phi_L * self.q, phi_L * self.q_dot, self.tau_applied)
+                          self.mode == STUCK, phi_L * (self.q + self.q2),
+                          phi_L * (self.q_dot + self.q2_dot), self.tau_applied)
 
     @property
     def events(self) -> int:
@@ -108,6 +109,7 @@ class Plant:
                 seg_end = min(nxt, t_end)
                 if seg_end - self.t > 1e-12:
                     self._integrate(self.tau_applied, seg_end - self.t)
+                    self.t = seg_end  # so that the torque queued for seg_end is applied next
                 if seg_end >= t_end - 1e-12:
                     break
         self.t = t_end
@@ -116,6 +118,9 @@ class Plant:
 
     # -- integration ----------------------------------------------------------------------
     def _integrate(self, tau: float, T: float) -> None:
+        if self._ext is not None:
+            self._ext.integrate(tau, T)
+            return
         n = max(1, math.ceil(T / self.h_max - 1e-9))
         h = T / n
         rk4 = self._rk4_slide
@@ -130,6 +135,7 @@ class Plant:
             self._step(tau, h)
             th, q, w, v, d = self.theta, self.q, self.theta_dot, self.q_dot, self.mode
         self.theta, self.q, self.theta_dot, self.q_dot, self.mode = th, q, w, v, d
+        self.t += T
 
     def _step(self, tau: float, h: float) -> None:
         """One RK4 step of length h, cut at every stick-slip event inside it."""
@@ -208,14 +214,14 @@ class Plant:
 
     def _state_dict(self) -> dict:
         return {"theta": self.theta, "q": self.q, "theta_dot": self.theta_dot, "q_dot": self.q_dot,
-                "tip": self.model.integrals.phi_L * self.q}
+                "tip": self.model.integrals.phi_L * (self.q + self.q2)}
 
     def _check_valid(self) -> None:
         isf = math.isfinite
         if not (isf(self.theta) and isf(self.q) and isf(self.theta_dot) and isf(self.q_dot)):
             raise SimulationError("state is not finite (diverged)", time=self.t,
                                   state=self._state_dict())
-        tip = self.model.integrals.phi_L * self.q
+        tip = self.model.integrals.phi_L * (self.q + self.q2)
         if abs(tip) > self.tip_limit:
             raise SimulationError(
                 f"tip deflection {tip * 1000:.1f} mm exceeds the one-mode model's validity bound "
@@ -248,26 +254,70 @@ def _illinois(g, lo, glo, hi, ghi, xhi, tol=1e-13):
     return hi, xhi
 
 
-def _make_dynamics(m: FlexibleLinkModel, gp: float, cog_a: float, cog_n: float, cog_ph: float):
-    """Accelerations and RK4 steps of the sliding and the stuck hub, as closures over floats (speed)."""
-    J, Mtq, Mqq, Kqq, Kc, cq, bv, cd = m.J, m.Mtq, m.Mqq, m.Kqq, m.Kc, m.cq, m.bv, m.cd
-    S0, Sphi = m.integrals.S0, m.integrals.Sphi
-    lag = m.form == "lagrangian"
-    ext = gp != 0.0 or cog_a != 0.0
-    sin, cos = math.sin, math.cos
+@dataclass(frozen=True)
+class Coefficients:
+    """Everything the equations of motion need, as floats (one plant) or arrays (a batch)."""
+
+    J: object
+    Mtq: object
+    Mqq: object
+    Kqq: object
+    Kc: object
+    cq: object
+    bv: object
+    cd: object
+    S0: object      # first moment int rho_bar (r + x), for gravity
+    Sphi: object    # int rho_bar phi, for gravity on the mode
+    gp: object      # in-plane gravity g sin(tilt), m/s^2
+    cog_a: object   # cogging amplitude, N m
+    cog_n: object   # cogging cycles per revolution
+    cog_ph: object  # cogging phase, rad
+    lagrangian: bool
+
+    @classmethod
+    def from_model(cls, m: FlexibleLinkModel, effects) -> "Coefficients":
+        gp = 0.0
+        if "gravity" in effects:
+            gp = effects["gravity"]["g"] * math.sin(effects["gravity"]["tilt"])
+        cog = effects.get("cogging", {"amplitude": 0.0, "cycles_per_rev": 1, "phase": 0.0})
+        return cls(m.J, m.Mtq, m.Mqq, m.Kqq, m.Kc, m.cq, m.bv, m.cd, m.integrals.S0,
+                   m.integrals.Sphi, gp, cog["amplitude"], float(cog["cycles_per_rev"]),
+                   cog["phase"], m.form == "lagrangian")
+
+    def subset(self, idx) -> "Coefficients":
+        """The coefficients of the batch members idx (arrays only)."""
+        return Coefficients(*(getattr(self, f)[idx] for f in _ARRAY_FIELDS), self.lagrangian)
+
+
+_ARRAY_FIELDS = ("J", "Mtq", "Mqq", "Kqq", "Kc", "cq", "bv", "cd", "S0", "Sphi", "gp", "cog_a",
+                 "cog_n", "cog_ph")
+
+
+def make_dynamics(c: Coefficients, sin, cos):
+    """Accelerations and RK4 steps of the sliding and the stuck hub.
+
+    Closures over the coefficients: plain floats with math.sin for one plant (speed), numpy
+    arrays with np.sin for a batch; the arithmetic is the same.
+    """
+    J, Mtq, Mqq, Kqq, Kc, cq, bv, cd = c.J, c.Mtq, c.Mqq, c.Kqq, c.Kc, c.cq, c.bv, c.cd
+    S0, Sphi, gp, cog_a, cog_n, cog_ph = c.S0, c.Sphi, c.gp, c.cog_a, c.cog_n, c.cog_ph
+    lag = c.lagrangian
+    ext = bool((gp != 0.0).any() or (cog_a != 0.0).any()) if hasattr(gp, "any") else (
+        gp != 0.0 or cog_a != 0.0)
 
     def acc_slide(th, q, w, v, tau, d):
         r1 = tau - bv * w - cd * d
         if lag:
             m11 = J - Kc * q * q
-            r1 += 2.0 * Kc * q * v * w
+            r1 = r1 + 2.0 * Kc * q * v * w
         else:
             m11 = J
         r2 = -(cq * v + (Kqq + Kc * w * w) * q)
         if ext:
             s = sin(th)
-            r1 -= gp * (S0 * s + Sphi * q * cos(th)) + cog_a * sin(cog_n * th + cog_ph)
-            r2 -= gp * Sphi * s
+            # no augmented assignment: with arrays it would write into the caller's tau
+            r1 = r1 - (gp * (S0 * s + Sphi * q * cos(th)) + cog_a * sin(cog_n * th + cog_ph))
+            r2 = r2 - gp * Sphi * s
         det = m11 * Mqq - Mtq * Mtq
         return (Mqq * r1 - Mtq * r2) / det, (m11 * r2 - Mtq * r1) / det
 
@@ -277,8 +327,9 @@ def _make_dynamics(m: FlexibleLinkModel, gp: float, cog_a: float, cog_n: float, 
         r2 = -(cq * v + Kqq * q)
         if ext:
             s = sin(th)
-            r1 -= gp * (S0 * s + Sphi * q * cos(th)) + cog_a * sin(cog_n * th + cog_ph)
-            r2 -= gp * Sphi * s
+            # no augmented assignment: with arrays it would write into the caller's tau
+            r1 = r1 - (gp * (S0 * s + Sphi * q * cos(th)) + cog_a * sin(cog_n * th + cog_ph))
+            r2 = r2 - gp * Sphi * s
         qdd = r2 / Mqq
         return qdd, r1 - Mtq * qdd
 
@@ -305,3 +356,287 @@ def _make_dynamics(m: FlexibleLinkModel, gp: float, cog_a: float, cog_n: float, 
 
     return acc_slide, acc_stuck, rk4_slide, rk4_stuck
 
+
+# -- backlash and a second flexible mode ---------------------------------------------------------
+#
+# Both effects add states, so they run on their own hybrid integrator; a plant without them never
+# reaches this code (the fast path above is unchanged).
+#
+# second_mode: a second modal coordinate q2 (same units as q) with modal mass Mqq, stiffness
+#   Mqq w2^2 (w2 = effects.second_mode.frequency, the clamped frequency), damping ratio
+#   effects.second_mode.damping, hub coupling Mtq2 = coupling * Mtq and the same tip gain phi(L):
+#       theta: (J - Kc q^2) theta'' + Mtq q'' + Mtq2 q2'' - 2 Kc q q' theta' = tau - ...
+#       q2:    Mtq2 theta'' + Mqq q2'' + c2 q2' + K2 q2 = 0,     tip = phi(L) (q + q2)
+#   It is linear (no centrifugal or gravity terms: its amplitude is small).
+# backlash: a dead band of total width w between the motor and the hub. The actuator inertia Jm
+#   is split: Jr = motor_fraction Jm turns with the motor, the rest stays with the hub and link.
+#   Motor torque, viscous and Coulomb friction (stiction) and cogging act on the motor; gravity
+#   and the link act on the hub; the encoder reads the hub. In contact the two move as one body
+#   (the equations above, exactly); the contact is left when the contact torque would have to
+#   pull; in the gap motor and hub move independently (the hub without friction); the gap closes
+#   with an inelastic impact that conserves angular momentum (the link coordinates take no
+#   impulse). The motor starts in the middle of the gap.
+
+_LOCKED = 2  # contact mode without backlash: motor and hub are one body
+
+
+class _ExtendedPlant:
+    """Hybrid integrator of the plant with backlash and/or a second mode (states as tuples).
+
+    State x = (theta, q, theta_dot, q_dot, q2, q2_dot, delta, theta_motor_dot) with
+    delta = theta_motor - theta in [-width/2, width/2] (kept relative: the gap is small against
+    the angles, and contact tests on the difference would lose digits). Modes: contact c (+1/-1:
+    the motor presses the hub in that direction, 0: in the gap, _LOCKED: no backlash) and
+    friction d (0 stuck, +-1 sliding) of the body carrying friction: the motor, which is the
+    whole rotor while in contact.
+    """
+
+    def __init__(self, plant: "Plant", params: Params):
+        m = plant.model
+        eff = params.effects
+        src = params.source
+        self.plant = plant
+        self.lag = m.form == "lagrangian"
+        self.Mtq, self.Mqq, self.Kqq, self.Kc, self.cq = m.Mtq, m.Mqq, m.Kqq, m.Kc, m.cq
+        self.bv, self.cd, self.brk = m.bv, m.cd, plant.breakaway
+        c = plant.coefficients
+        self.gp, self.S0, self.Sphi = float(c.gp), float(c.S0), float(c.Sphi)
+        self.cog_a, self.cog_n, self.cog_ph = float(c.cog_a), float(c.cog_n), float(c.cog_ph)
+        sm = eff.get("second_mode")
+        if sm is not None:
+            self.M2 = m.Mqq
+            self.K2 = m.Mqq * sm["frequency"] ** 2
+            self.c2 = 2.0 * sm["damping"] * math.sqrt(self.K2 * self.M2)
+            self.Mtq2 = sm["coupling"] * m.Mtq
+        else:
+            self.M2, self.K2, self.c2, self.Mtq2 = 1.0, 0.0, 0.0, 0.0
+        bl = eff.get("backlash")
+        Jm = params.actuator.inertia
+        self.gap, self.Jr = 0.0, 0.0
+        if bl is not None:
+            frac = bl["motor_fraction"]
+            if not 0.0 < frac < 1.0:
+                raise ParameterError("must be between 0 and 1 (exclusive)", file=src,
+                                     field="effects.backlash.motor_fraction", value=frac)
+            self.gap = 0.5 * bl["width"]
+            self.Jr = frac * Jm
+        self.J = m.J                    # motor + hub + link (in contact)
+        self.Jh = m.J - self.Jr         # hub + link (in the gap)
+        self.Je = self.Jh - m.Mtq ** 2 / m.Mqq - self.Mtq2 ** 2 / self.M2  # seen by impulses
+        if self.Je <= 0.0:  # the mass matrix must stay positive definite
+            field = "effects.second_mode.coupling" if sm is not None else "actuator.inertia"
+            raise ParameterError(
+                f"makes the mass matrix singular: the modes take more than the hub inertia "
+                f"{self.Jh:.4g} kg m^2", file=src, field=field,
+                value=sm["coupling"] if sm is not None else Jm)
+        self.backlash = self.gap > 0.0
+        self.contact = 0 if self.backlash else _LOCKED
+        self.mode = plant.mode
+        self.x = (plant.theta, plant.q, plant.theta_dot, plant.q_dot, 0.0, 0.0, 0.0,
+                  plant.theta_dot)
+        if self.backlash and plant.theta_dot != 0.0:  # a moving start: the motor pushes
+            self.contact = 1 if plant.theta_dot > 0 else -1
+            self.x = self.x[:6] + (self.contact * self.gap, plant.theta_dot)
+
+    # -- forces ---------------------------------------------------------------------------
+    def _external(self, th, q, dl):
+        """(gravity torque on the hub, cogging torque on the motor, gravity on the q row)."""
+        gh = gq = cg = 0.0
+        if self.gp != 0.0:
+            s = math.sin(th)
+            gh = self.gp * (self.S0 * s + self.Sphi * q * math.cos(th))
+            gq = self.gp * self.Sphi * s
+        if self.cog_a != 0.0:
+            cg = self.cog_a * math.sin(self.cog_n * (th + dl) + self.cog_ph)
+        return gh, cg, gq
+
+    def _solve(self, m11, r1, r2, r3):
+        """Accelerations of [[m11, Mtq, Mtq2], [Mtq, Mqq, 0], [Mtq2, 0, M2]] a = r (Schur)."""
+        a = (r1 - self.Mtq * r2 / self.Mqq - self.Mtq2 * r3 / self.M2) / (
+            m11 - self.Mtq ** 2 / self.Mqq - self.Mtq2 ** 2 / self.M2)
+        return a, (r2 - self.Mtq * a) / self.Mqq, (r3 - self.Mtq2 * a) / self.M2
+
+    def deriv(self, x, tau, c, d):
+        """dx/dt in contact mode c and friction mode d."""
+        th, q, w, v, q2, v2, dl, wm = x
+        gh, cg, gq = self._external(th, q, dl)
+        r2 = -(self.cq * v + self.Kqq * q) - gq
+        r3 = -(self.c2 * v2 + self.K2 * q2)
+        if c != 0:  # one body: in contact, or no backlash
+            if d == STUCK:
+                return (0.0, v, 0.0, r2 / self.Mqq, v2, r3 / self.M2, 0.0, 0.0)
+            r1 = tau - self.bv * w - self.cd * d - gh - cg
+            m11 = self.J
+        else:  # in the gap: hub and link free, the motor on its own
+            r1 = -gh
+            m11 = self.Jh
+        if self.lag:
+            m11 -= self.Kc * q * q
+            r1 += 2.0 * self.Kc * q * v * w
+        a, b, b2 = self._solve(m11, r1, r2 - self.Kc * w * w * q, r3)
+        if c != 0:
+            return (w, v, a, b, v2, b2, 0.0, a)
+        am = 0.0 if d == STUCK else (tau - self.bv * wm - self.cd * d - cg) / self.Jr
+        return (w, v, a, b, v2, b2, wm - w, am)
+
+    def rk4(self, x, tau, c, d, h):
+        f = self.deriv
+        k1 = f(x, tau, c, d)
+        k2 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1)), tau, c, d)
+        k3 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k2)), tau, c, d)
+        k4 = f(tuple(xi + h * ki for xi, ki in zip(x, k3)), tau, c, d)
+        h6 = h / 6.0
+        return tuple(xi + h6 * (a + 2.0 * (b + e) + g) for xi, a, b, e, g in zip(x, k1, k2, k3, k4))
+
+    def holding(self, x, tau, c):
+        """(friction torque that holds the stuck body, contact torque on the hub, N m)."""
+        th, q, w, v, q2, v2, dl, wm = x
+        gh, cg, gq = self._external(th, q, dl)
+        if c == 0:
+            return tau - cg, 0.0
+        link = (self.Mtq * (-(self.cq * v + self.Kqq * q) - gq) / self.Mqq
+                - self.Mtq2 * (self.c2 * v2 + self.K2 * q2) / self.M2)
+        return tau - gh - cg - link, link + gh
+
+    def contact_torque(self, x, tau, c, d):
+        """Torque the motor applies on the hub in contact (c times it >= 0 while pushing)."""
+        if d == STUCK:
+            return self.holding(x, tau, c)[1]
+        th, q, w, v, q2, v2, dl, wm = x
+        cg = self._external(th, q, dl)[1] if self.cog_a else 0.0
+        return tau - self.bv * w - self.cd * d - cg - self.Jr * self.deriv(x, tau, c, d)[2]
+
+    def guards(self, x, tau, c, d):
+        """[(value, event)]: each value stays > 0 until its event happens."""
+        out = []
+        if d == STUCK:
+            out.append((self.brk - abs(self.holding(x, tau, c)[0]), "breakaway"))
+        else:
+            out.append((d * (x[2] if c != 0 else x[7]), "stop"))
+        if c == 0:
+            out.append((self.gap - abs(x[6]), "close"))
+        elif c != _LOCKED:
+            out.append((c * self.contact_torque(x, tau, c, d), "separate"))
+        return out
+
+    # -- integration ----------------------------------------------------------------------
+    def integrate(self, tau: float, T: float) -> None:
+        p = self.plant
+        n = max(1, math.ceil(T / p.h_max - 1e-9))
+        h = T / n
+        for _ in range(n):
+            self._step(tau, h)
+        th, q, w, v, q2, v2, dl, wm = self.x
+        p.theta, p.q, p.theta_dot, p.q_dot, p.q2, p.q2_dot = th, q, w, v, q2, v2
+        p.theta_motor, p.theta_motor_dot = th + dl, wm
+        p.contact = self.contact
+        if self.contact != 0:
+            p.mode = self.mode
+        else:
+            p.mode = STUCK if w == 0.0 else (1 if w > 0 else -1)
+
+    def _step(self, tau: float, h: float) -> None:
+        remaining = h
+        for _ in range(64):  # a runaway guard, as in Plant._step
+            if remaining <= 1e-15:
+                return
+            c, d, x = self.contact, self.mode, self.x
+            g0 = self.guards(x, tau, c, d)
+            # force conditions act at once; kinematic ones sit at 0 right after their event
+            now = [ev for g, ev in g0 if g < 0.0 and ev in ("breakaway", "separate")]
+            if now and self._transition(now[0], tau, start=True):
+                continue
+            x1 = self.rk4(x, tau, c, d, remaining)
+            g1 = self.guards(x1, tau, c, d)
+            bad = [i for i, (g, ev) in enumerate(g1)
+                   if g < 0.0 or (g == 0.0 and ev != "breakaway")]
+            if not bad:
+                self.x = x1
+                return
+            best_s, best_ev = math.inf, None
+            for i in bad:
+                s = self._locate(i, tau, c, d, remaining, g0[i][0])
+                if s < best_s:
+                    best_s, best_ev = s, g0[i][1]
+            if best_s > 0.0:
+                self.x = self.rk4(x, tau, c, d, best_s)
+            remaining -= best_s
+            self._transition(best_ev, tau, start=False)
+        raise SimulationError("more than 64 stick-slip, contact or impact events in one "
+                              "integration step (chattering)", time=self.plant.t,
+                              state=self.plant._state_dict())
+
+    def _locate(self, i, tau, c, d, h, g_start):
+        """First s in [0, h] at which guard i reaches zero."""
+        x0 = self.x
+
+        def g(s):
+            return self.guards(self.rk4(x0, tau, c, d, s), tau, c, d)[i][0], None
+        lo, glo = 0.0, g_start
+        if glo <= 0.0:  # on the boundary right after an event: find where it is inside
+            s = h
+            for _ in range(60):
+                s *= 0.5
+                gs, _ = g(s)
+                if gs > 0.0:
+                    lo, glo = s, gs
+                    break
+            else:
+                # a stop that never started to move ends the step; a gap that never opened
+                # closes again at once
+                return h if self.guards(x0, tau, c, d)[i][1] == "stop" else 0.0
+        ghi, _ = g(h)
+        return _illinois(g, lo, glo, h, ghi, None)[0]
+
+    def _transition(self, ev: str, tau: float, start: bool) -> bool:
+        """Apply event ev to the current state; False when nothing changes."""
+        p = self.plant
+        c, d = self.contact, self.mode
+        th, q, w, v, q2, v2, dl, wm = self.x
+        if ev == "breakaway":
+            f = self.holding(self.x, tau, c)[0]
+            if start and abs(f) <= self.brk:
+                return False  # (a located breakaway sits on the band's edge: it goes)
+            self.mode = 1 if f > 0 else -1
+            p.slip_events += 1
+            return True
+        if ev == "stop":
+            if c != 0:
+                self.x = (th, q, 0.0, v, q2, v2, dl, 0.0)
+            else:
+                self.x = (th, q, w, v, q2, v2, dl, 0.0)
+            f = self.holding(self.x, tau, c)[0]
+            if abs(f) <= self.brk:
+                self.mode = STUCK
+                p.stick_events += 1
+            else:
+                self.mode = 1 if f > 0 else -1
+                p.reversals += 1
+            return True
+        if ev == "separate":
+            wm_new = w if d != STUCK else 0.0
+            xs = (th, q, w, v, q2, v2, c * self.gap, wm_new)
+            if start:  # part only if the gap then opens (relative acceleration inwards)
+                k = self.deriv(xs, tau, 0, d)
+                if c * (k[7] - k[2]) >= 0.0:
+                    return False
+            self.contact = 0
+            self.x = xs
+            p.contact_events += 1
+            return True
+        if ev == "close":
+            side = 1 if dl > 0 else -1
+            Je = self.Je - (self.Kc * q * q if self.lag else 0.0)
+            w_new = (self.Jr * wm + Je * w) / (self.Jr + Je)  # inelastic, momentum conserved
+            dw = w_new - w
+            self.x = (th, q, w_new, v - self.Mtq / self.Mqq * dw, q2,
+                      v2 - self.Mtq2 / self.M2 * dw, side * self.gap, w_new)
+            self.contact = side
+            p.contact_events += 1
+            if w_new != 0.0:
+                self.mode = 1 if w_new > 0 else -1
+            else:
+                f = self.holding(self.x, tau, side)[0]
+                self.mode = STUCK if abs(f) <= self.brk else (1 if f > 0 else -1)
+            return True
+        raise AssertionError(ev)

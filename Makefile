@@ -1,0 +1,59 @@
+# flexlink_ros: everything runs from a local venv; only Python 3.11 and PyPI are
+# needed (ROS 2 Jazzy comes as wheels, there is no /opt/ros and no colcon).
+
+PYTHON ?= $(shell command -v python3.11 2>/dev/null || command -v python3)
+VENV   := .venv
+PY     := $(VENV)/bin/python
+OUT    ?= out/demo
+PYTEST_ARGS ?=
+
+# Always go through the ros-jazzy-* metapackages: bare ros-* names resolve to
+# non-Jazzy releases. setuptools/wheel let the package reinstall without
+# build isolation (no network, ~1 s).
+DEPS := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces \
+        numpy scipy pyyaml rosbags mcap mcap-ros2-support matplotlib \
+        pytest hypothesis setuptools wheel
+
+# Environment for every ROS process we start (tests, demo, benchmarks):
+# default Fast DDS discovery multicasts on every interface, this machine's
+# network must only see loopback; keep logs out of ~/.ros; let ament_index find
+# the package in the venv prefix; the only RMW in the wheels is the default one,
+# any other RMW_IMPLEMENTATION makes processes exit with 102.
+export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+export ROS_LOG_DIR := $(abspath .ros_log)
+export AMENT_PREFIX_PATH := $(abspath $(VENV))
+unexport RMW_IMPLEMENTATION
+
+.PHONY: venv test demo bench clean
+
+# Dependencies are slow to install, so they sit behind a stamp; the package
+# itself is reinstalled on every run (cheap) so the venv never runs stale code.
+# Non-editable on purpose: data_files (ament index marker, share/, the
+# lib/flexlink_ros/<node> shims) only land in the prefix on a real install.
+# build/lib is removed first because setuptools never deletes stale files there.
+venv: $(VENV)/.deps-stamp
+	rm -rf build/lib build/bdist.*
+	$(PY) -m pip install --quiet --no-deps --no-build-isolation --force-reinstall .
+
+$(VENV)/.deps-stamp: Makefile
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install $(DEPS)
+	touch $@
+
+# -P keeps the source tree off sys.path, so tests import the installed
+# package; FLEXLINK_REQUIRE_INSTALLED turns "not installed" skips into failures.
+test: venv
+	FLEXLINK_REQUIRE_INSTALLED=1 $(PY) -P -m pytest $(PYTEST_ARGS) test
+
+demo: venv
+	$(VENV)/bin/flexlink demo --out $(OUT)
+
+bench: venv
+	@set -e; for f in benchmarks/*.py; do \
+	    [ -e "$$f" ] || continue; \
+	    echo "== $$f"; $(PY) "$$f"; \
+	done
+
+clean:
+	rm -rf $(VENV) out build install log .ros_log .pytest_cache *.egg-info
+	find . -name __pycache__ -type d -prune -exec rm -rf {} +

@@ -1,0 +1,310 @@
+"""Fixtures shared by the flexlink_ros tests.
+
+Every ROS process a test starts must stay on loopback, in its own ROS domain,
+with its logs out of ~/.ros, and must be stopped and reaped however the test
+ends. rclpy is imported lazily (inside fixtures only) so that tests that need
+no ROS still collect and run without the ROS wheels.
+
+At configure time the session gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST,
+no RMW_IMPLEMENTATION / ROS_STATIC_PEERS / ROS_DISCOVERY_SERVER, a ROS_LOG_DIR
+(kept if already set, as `make test` does, else a fresh temp dir),
+AMENT_PREFIX_PATH=sys.prefix if unset, and a non-zero default ROS_DOMAIN_ID.
+
+Fixtures
+--------
+ros_domain_id -> int
+    A ROS_DOMAIN_ID in 1..101, different for each test of the session (and
+    also exported into os.environ for the duration of the test).
+ros_env -> dict[str, str]
+    A copy of os.environ for child processes: the test's ROS_DOMAIN_ID,
+    ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, no RMW_IMPLEMENTATION,
+    PYTHONUNBUFFERED=1 and the interpreter's script folder first on PATH (so
+    console scripts such as ``flexlink-plant`` can be named directly).
+spawn -> Spawner
+    ``spawn(argv, env=None, **popen_kw) -> subprocess.Popen`` starts a child in
+    its own session, stdin from /dev/null, stdout/stderr into files in
+    tmp_path (``proc.stdout_path``, ``proc.stderr_path``). ``env=None`` means
+    ``ros_env``; an explicit env replaces it whole (``{**ros_env, ...}``).
+    ``spawn.output(proc)`` returns both files' text for assertion messages,
+    ``spawn.stop(proc) -> int`` stops one child now and returns its exit code.
+    At teardown every child's process group gets SIGINT, then SIGTERM, then
+    SIGKILL; after a SIGKILL ``fastdds shm clean`` removes stale shared memory.
+ros_context -> rclpy.context.Context
+    The default rclpy context, initialised with the test's domain id (rclpy's
+    own signal handlers off, so Ctrl-C still reaches pytest) and shut down at
+    teardown.
+
+Tests using ``spawn`` or ``ros_context`` are marked ``ros`` automatically.
+"""
+from __future__ import annotations
+
+import itertools
+import os
+import signal
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
+import zlib
+from pathlib import Path
+from typing import Any, Sequence
+
+import pytest
+
+DOMAIN_ID_MIN = 1
+DOMAIN_ID_MAX = 101  # highest domain id whose ports are safe on Linux
+_DOMAIN_SPAN = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1  # 101: prime, so any stride cycles
+
+# Variables that would let DDS discovery leave loopback.
+_NETWORK_VARS = ('ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER')
+
+SCRIPTS_DIR = Path(sysconfig.get_path('scripts'))
+
+
+# --------------------------------------------------------------------------- #
+# Session environment
+# --------------------------------------------------------------------------- #
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Fix the ROS environment before any test module can import rclpy."""
+    os.environ['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    os.environ.pop('RMW_IMPLEMENTATION', None)
+    for name in _NETWORK_VARS:
+        os.environ.pop(name, None)
+    if not os.environ.get('ROS_LOG_DIR'):
+        os.environ['ROS_LOG_DIR'] = tempfile.mkdtemp(prefix='flexlink-ros-log-')
+    if not os.environ.get('AMENT_PREFIX_PATH'):
+        os.environ['AMENT_PREFIX_PATH'] = sys.prefix
+    # Tests that take no domain fixture still stay off the default domain 0.
+    os.environ['ROS_DOMAIN_ID'] = str(_DOMAINS.first)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        if {'spawn', 'ros_context'} & set(getattr(item, 'fixturenames', ())):
+            item.add_marker(pytest.mark.ros)
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_makereport(item: pytest.Item, call: pytest.CallInfo):
+    # Remembered so that `spawn` can print its children's output on failure.
+    outcome = yield
+    report = outcome.get_result()
+    if report.when == 'call':
+        item.stash[_CALL_FAILED] = report.failed
+
+
+_CALL_FAILED = pytest.StashKey[bool]()
+
+
+# --------------------------------------------------------------------------- #
+# ROS domain ids
+# --------------------------------------------------------------------------- #
+
+class _DomainIds:
+    """Hands out ROS domain ids 1..101, each at most once per 101 tests.
+
+    Without xdist the start is derived from the pid, so two pytest sessions
+    running at once are unlikely to overlap. Under xdist all workers share a
+    start and worker w of n takes w, w+n, w+2n, ... so concurrent workers never
+    collide (until one of them has used 101/n ids).
+    """
+
+    def __init__(self) -> None:
+        worker = os.environ.get('PYTEST_XDIST_WORKER', '')  # 'gw3'
+        run_uid = os.environ.get('PYTEST_XDIST_TESTRUNUID')
+        if worker[2:].isdigit() and run_uid:
+            self._offset = int(worker[2:])
+            self._stride = max(1, int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1')))
+            base = zlib.crc32(run_uid.encode())
+        else:
+            self._offset, self._stride = 0, 1
+            base = os.getpid()
+        self._base = base % _DOMAIN_SPAN
+        self._counter = itertools.count()
+        self.first = self._id(0)
+        next(self._counter)  # the session default; tests get the next ones
+
+    def _id(self, k: int) -> int:
+        return DOMAIN_ID_MIN + (self._base + self._offset + self._stride * k) % _DOMAIN_SPAN
+
+    def next(self) -> int:
+        return self._id(next(self._counter))
+
+
+_DOMAINS = _DomainIds()
+
+
+@pytest.fixture
+def ros_domain_id(monkeypatch: pytest.MonkeyPatch) -> int:
+    """A ROS_DOMAIN_ID (1..101) for this test only; also set in os.environ."""
+    domain_id = _DOMAINS.next()
+    monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
+    return domain_id
+
+
+@pytest.fixture
+def ros_env(ros_domain_id: int) -> dict[str, str]:
+    """Environment for ROS child processes of this test."""
+    env = dict(os.environ)
+    for name in ('RMW_IMPLEMENTATION', *_NETWORK_VARS):
+        env.pop(name, None)
+    env['ROS_DOMAIN_ID'] = str(ros_domain_id)
+    env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
+    env['PYTHONUNBUFFERED'] = '1'
+    env['PATH'] = os.pathsep.join([str(SCRIPTS_DIR), env.get('PATH', os.defpath)])
+    return env
+
+
+# --------------------------------------------------------------------------- #
+# Child processes
+# --------------------------------------------------------------------------- #
+
+def _live_group_members(pgid: int) -> bool:
+    """True if any non-zombie process is still in process group ``pgid``."""
+    proc_root = Path('/proc')
+    if not proc_root.is_dir():
+        try:
+            os.killpg(pgid, 0)
+        except (ProcessLookupError, PermissionError):
+            return False
+        return True
+    for stat in proc_root.glob('[0-9]*/stat'):
+        try:
+            text = stat.read_text()
+        except OSError:
+            continue
+        # "pid (comm) state ppid pgrp ..."; comm may contain spaces/parens.
+        fields = text[text.rfind(')') + 2:].split()
+        if len(fields) > 2 and int(fields[2]) == pgid and fields[0] != 'Z':
+            return True
+    return False
+
+
+def _signal_group(pgid: int, sig: int) -> None:
+    try:
+        os.killpg(pgid, sig)
+    except (ProcessLookupError, PermissionError):
+        pass
+
+
+class Spawner:
+    """Starts child processes for one test and always stops them."""
+
+    sigint_timeout = 5.0
+    sigterm_timeout = 3.0
+    output_tail = 6000  # characters of each stream in output()
+
+    def __init__(self, directory: Path, env: dict[str, str]) -> None:
+        self._dir = directory
+        self._env = env
+        self.procs: list[subprocess.Popen] = []
+        self.killed: list[subprocess.Popen] = []
+
+    def __call__(self, argv: Sequence[Any], env: dict[str, str] | None = None,
+                 **popen_kw: Any) -> subprocess.Popen:
+        argv = [os.fspath(a) for a in argv]
+        stem = f'{len(self.procs):02d}-{Path(argv[0]).name}'
+        out_path = self._dir / f'{stem}.stdout'
+        err_path = self._dir / f'{stem}.stderr'
+        popen_kw.setdefault('stdin', subprocess.DEVNULL)
+        popen_kw['start_new_session'] = True
+        with open(out_path, 'wb') as out, open(err_path, 'wb') as err:
+            popen_kw.setdefault('stdout', out)
+            popen_kw.setdefault('stderr', err)
+            proc = subprocess.Popen(argv, env=self._env if env is None else env, **popen_kw)
+        proc.stdout_path = out_path
+        proc.stderr_path = err_path
+        self.procs.append(proc)
+        return proc
+
+    def output(self, proc: subprocess.Popen) -> str:
+        """Both output files of ``proc`` (their tails), for assertion messages."""
+        parts = [f'$ {" ".join(map(str, proc.args))}  (pid {proc.pid}, exit {proc.returncode})']
+        for label, path in (('stdout', proc.stdout_path), ('stderr', proc.stderr_path)):
+            try:
+                text = path.read_text(errors='replace')
+            except OSError as exc:
+                text = f'<unreadable: {exc}>'
+            if len(text) > self.output_tail:
+                text = '...' + text[-self.output_tail:]
+            parts.append(f'--- {label} ({path}) ---\n{text.rstrip()}')
+        return '\n'.join(parts)
+
+    def stop(self, proc: subprocess.Popen) -> int:
+        """Stop ``proc`` and its process group now; returns its exit code."""
+        self._stop([proc])
+        return proc.returncode
+
+    def stop_all(self) -> None:
+        self._stop(self.procs)
+
+    def _stop(self, procs: list[subprocess.Popen]) -> None:
+        # A reaped leader with an empty group may have had its pid reused.
+        pending = [p for p in procs if p.poll() is None or _live_group_members(p.pid)]
+        for sig, timeout in ((signal.SIGINT, self.sigint_timeout),
+                             (signal.SIGTERM, self.sigterm_timeout),
+                             (signal.SIGKILL, None)):
+            for proc in pending:
+                _signal_group(proc.pid, sig)
+            if sig == signal.SIGKILL:
+                self.killed.extend(pending)
+                for proc in pending:
+                    proc.wait()
+                break
+            deadline = time.monotonic() + timeout
+            while pending and time.monotonic() < deadline:
+                pending = [p for p in pending
+                           if p.poll() is None or _live_group_members(p.pid)]
+                if pending:
+                    time.sleep(0.02)
+            if not pending:
+                break
+
+    def clean_shared_memory(self) -> None:
+        """Remove Fast DDS shared-memory files that SIGKILLed processes left."""
+        fastdds = SCRIPTS_DIR / 'fastdds'
+        if not os.access(fastdds, os.X_OK):
+            return
+        env = dict(self._env)
+        # The fastdds wrapper runs "python3" from PATH: make that this venv's.
+        env['PATH'] = os.pathsep.join([str(SCRIPTS_DIR), env.get('PATH', os.defpath)])
+        try:
+            subprocess.run([str(fastdds), 'shm', 'clean'], env=env, timeout=30,
+                           stdin=subprocess.DEVNULL, capture_output=True, check=False)
+        except (OSError, subprocess.SubprocessError):
+            pass
+
+
+@pytest.fixture
+def spawn(request: pytest.FixtureRequest, tmp_path: Path, ros_env: dict[str, str]):
+    """``spawn(argv, env=None, **popen_kw) -> Popen``; see the module docstring."""
+    spawner = Spawner(tmp_path, ros_env)
+    try:
+        yield spawner
+    finally:
+        spawner.stop_all()
+        if spawner.killed:
+            spawner.clean_shared_memory()
+        if request.node.stash.get(_CALL_FAILED, False) or spawner.killed:
+            for proc in spawner.procs:
+                killed = ' (SIGKILLed)' if proc in spawner.killed else ''
+                sys.stderr.write(f'\n{spawner.output(proc)}{killed}\n')
+
+
+# --------------------------------------------------------------------------- #
+# In-process rclpy
+# --------------------------------------------------------------------------- #
+
+@pytest.fixture
+def ros_context(ros_domain_id: int):
+    """rclpy's default context, initialised on this test's domain."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+
+    rclpy.init(domain_id=ros_domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        yield rclpy.get_default_context()
+    finally:
+        rclpy.try_shutdown()
