@@ -20,6 +20,8 @@ DEPS := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces \
 # the package in the venv prefix; the only RMW in the wheels is the default one,
 # any other RMW_IMPLEMENTATION makes processes exit with 102.
 export ROS_AUTOMATIC_DISCOVERY_RANGE := LOCALHOST
+# Small matrices everywhere: one BLAS thread is faster than two fighting over 2 cores.
+export OPENBLAS_NUM_THREADS := 1
 export ROS_LOG_DIR := $(abspath .ros_log)
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 unexport RMW_IMPLEMENTATION

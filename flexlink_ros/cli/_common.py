@@ -19,6 +19,11 @@ def params_from_args(args) -> Params:
     return load_params(args.params if getattr(args, "params", None) else default_params_path())
 
 
+def plain(obj):
+    """obj with numpy types as Python types and NaN/inf as None (JSON-safe)."""
+    return _plain(obj)
+
+
 def _plain(obj):
     if isinstance(obj, dict):
         return {str(k): _plain(v) for k, v in obj.items()}

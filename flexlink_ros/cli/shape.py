@@ -1,0 +1,163 @@
+"""flexlink shape: baseline commands (step, minimum-jerk, ZV / ZVD / EI) and the comparison."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ..errors import FlexlinkError, OptimizationError
+from ..optimization.baselines import BASELINES, BASES, MODE_CHOICES, baseline, shaper_modes
+from ..optimization.compare import DEFAULT_ROWS, compare
+from ..optimization.insensitivity import insensitivity_curve
+from ._common import add_params_argument, params_from_args, write_json
+from .optimize import add_problem_arguments, problem_from_args
+
+
+def _errors(text: str) -> np.ndarray:
+    """'-0.3:0.3:0.05' (start:stop:step, inclusive) or '0.1,0.2' -> array."""
+    try:
+        if ":" in text:
+            a, b, s = (float(v) for v in text.split(":"))
+            if not s > 0 or b < a:
+                raise ValueError
+            return np.round(np.arange(a, b + 0.5 * s, s), 12)
+        return np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise OptimizationError(f"--errors {text!r}: expected START:STOP:STEP or a comma list of "
+                                "relative frequency errors") from None
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "shape", help="baseline commands: step, min_jerk, ZV / ZVD / EI shapers; --compare",
+        description="Design a baseline command and play it on the stick-slip plant: a step, a "
+        "minimum-jerk move of duration --tf, or a ZV, ZVD or EI shaped step (or shaped "
+        "minimum-jerk move, --base min_jerk) with impulses on the servo's 50 Hz grid, "
+        "designed on the modes of the linearised sampled loop or on --frequency/--damping. "
+        "--compare plays every baseline and both optimized designs, with insensitivity "
+        "curves (flexible frequency off by --errors), and writes the table (--json) and a "
+        "figure (--png).")
+    add_params_argument(p)
+    p.add_argument("--shaper", choices=BASELINES, default="zvd",
+                   help="baseline to design (default %(default)s)")
+    p.add_argument("--modes", choices=MODE_CHOICES, default="both",
+                   help="loop modes a shaper cancels (default %(default)s)")
+    p.add_argument("--frequency", type=float, metavar="RAD_S",
+                   help="shape for this natural frequency instead, rad/s")
+    p.add_argument("--damping", type=float, default=0.0, help="its damping ratio (default 0)")
+    p.add_argument("--base", choices=BASES, default="step",
+                   help="command the shaper is applied to (default %(default)s)")
+    p.add_argument("--tolerance", type=float, default=0.05,
+                   help="EI vibration tolerance at the design frequency (default %(default)g)")
+    add_problem_arguments(p)
+    p.add_argument("--insensitivity", action="store_true",
+                   help="also play the command with the flexible frequency off by --errors")
+    p.add_argument("--errors", default="-0.3:0.3:0.05",
+                   help="relative flexible-frequency errors (default %(default)s)")
+    p.add_argument("--compare", action="store_true",
+                   help="all baselines and both optimized designs on the same plant")
+    p.add_argument("--png", metavar="FILE", help="with --compare: write the figure")
+    p.add_argument("--json", metavar="FILE", help="write the result (or the table) as JSON")
+    p.add_argument("--series", action="store_true",
+                   help="include the played time series in --json")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    params = params_from_args(args)
+    problem = problem_from_args(args)
+    errors = _errors(args.errors)
+    modes = (shaper_modes(params, frequency=args.frequency, damping=args.damping)
+             if args.frequency is not None else args.modes)
+    if args.compare:
+        return _run_compare(args, params, problem, errors, modes)
+    if args.png:
+        raise OptimizationError("--png needs --compare")
+    result = baseline(params, args.shaper, problem.target, problem.tf, modes=modes,
+                      base=args.base, tolerance=args.tolerance, window=args.window)
+    print(result.summary())
+    shaper = result.info.get("shaper")
+    if shaper:
+        for m in shaper["modes"]:
+            print(f"  cancels {m['name']} mode: wn {m['wn_rad_s']:.4f} rad/s, zeta {m['zeta']:.4f}")
+        times = ", ".join(f"{t:.2f}" for t in shaper["times_s"])
+        amps = ", ".join(f"{a:.4f}" for a in shaper["amplitudes"])
+        print(f"  impulses at [{times}] s, amplitudes [{amps}]")
+    d = result.to_dict(series=args.series)
+    d["params"] = params.source
+    if args.insensitivity:
+        curve = insensitivity_curve(params, result.theta_c, result.target, result.tf, errors,
+                                    args.window)
+        d["insensitivity"] = curve.to_dict()
+        for e, r in zip(curve.errors, curve.residual_tip_max_m):
+            print(f"  frequency {e:+.0%}: residual tip {r * 1000:.2f} mm")
+    if args.json:
+        write_json(args.json, d)
+    return 0
+
+
+def _run_compare(args, params, problem, errors, modes) -> int:
+    comp = compare(params, problem, DEFAULT_ROWS, modes=modes, base=args.base, errors=errors,
+                   window=args.window)
+    print(f"{params.source}: {math.degrees(problem.target):g} deg, tf {problem.tf:g} s, "
+          f"{problem.intervals} intervals; played on the stick-slip plant; residuals over "
+          f"[tf, tf + {args.window:g} s]; worst residual tip over flexible-frequency errors "
+          f"{errors[0]:+.0%}..{errors[-1]:+.0%}")
+    print(comp.markdown())
+    if args.json:
+        d = comp.to_dict()
+        if not args.series:
+            for design in d["designs"]:
+                design.pop("playback_series", None)
+        write_json(args.json, d)
+    if args.png:
+        plot_comparison(comp, args.png)
+        print(f"figure: {args.png}")
+    return 0
+
+
+def plot_comparison(comp, path: str) -> None:
+    """Four panels: hub angle, hub error near the target (stiction band), tip, insensitivity."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError as exc:  # pragma: no cover - matplotlib is a dependency
+        raise FlexlinkError(f"--png needs matplotlib: {exc}") from None
+    fig, axes = plt.subplots(4, 1, figsize=(8.0, 13.0))
+    ax_th, ax_err, ax_tip, ax_ins = axes
+    target = math.degrees(comp.problem.target)
+    for d in comp.designs:
+        r = d.playback_series
+        if r is None or d.model == "step":  # the step's 190 mm tip swamps the other traces
+            continue
+        ax_th.plot(r.t, np.degrees(r.theta), label=d.model)
+        ax_err.plot(r.t, target - np.degrees(r.theta), label=d.model)
+        ax_tip.plot(r.t, 1000 * r.tip, label=d.model)
+    ax_th.axhline(target, color="k", lw=0.5)
+    ax_th.set_ylabel("hub angle theta, deg")
+    ax_th.set_title(f"{target:g} deg slews on the stick-slip plant ({comp.params_source})",
+                    fontsize=9)
+    ax_th.legend(fontsize=8)
+    if comp.stiction_band_rad:
+        b = math.degrees(comp.stiction_band_rad)
+        ax_err.axhspan(-b, b, color="0.9", label=f"stiction band +-{b:.2f} deg")
+    ax_err.set_xlim(comp.problem.tf - 0.5, None)
+    ax_err.set_ylim(-1.5, 1.5)
+    ax_err.axhline(0.0, color="k", lw=0.5)
+    ax_err.set_ylabel("target - theta, deg")
+    ax_err.legend(fontsize=7, ncol=2)
+    ax_tip.set_ylabel("tip deflection, mm")
+    ax_tip.set_xlabel("t, s")
+    for name, c in comp.curves.items():
+        if name == "step":
+            continue
+        ax_ins.semilogy(100 * c.errors, 1000 * np.maximum(c.residual_tip_max_m, 1e-4), "o-",
+                        ms=3, label=name)
+    ax_ins.set_xlabel("flexible-frequency error of the plant, %")
+    ax_ins.set_ylabel("residual tip after tf, mm")
+    ax_ins.grid(True, which="both", lw=0.3)
+    ax_ins.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

@@ -1,0 +1,108 @@
+"""Every design and baseline played on the same plant: the table and curves of the README."""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from ..params import Params
+from .baselines import baseline
+from .insensitivity import InsensitivityCurve, insensitivity_curve
+from .problem import SlewProblem
+from .results import DesignResult
+from .solver import optimize
+
+DEFAULT_ROWS = ("step", "min_jerk", "zv", "zvd", "ei", "second_order", "high_fidelity")
+
+
+@dataclass
+class Comparison:
+    """Designs (in row order) with their insensitivity curves."""
+
+    params_source: str
+    problem: SlewProblem
+    designs: list[DesignResult]
+    curves: dict[str, InsensitivityCurve] = field(default_factory=dict)
+    wall_time_s: float = 0.0
+    stiction_band_rad: float = 0.0   # breakaway / Kp: where a stuck hub may rest
+
+    def table(self) -> list[dict]:
+        """One flat row per design (SI units and degrees where a human reads them)."""
+        rows = []
+        for d in self.designs:
+            m = d.playback
+            row = {"design": d.model, "tf_s": d.tf, "solve_time_s": d.solve_time_s,
+                   "iterations": d.iterations,
+                   "final_error_deg": math.degrees(m.final_error_rad),
+                   "overshoot_deg": math.degrees(m.overshoot_rad),
+                   "peak_torque_nm": m.peak_torque_nm, "peak_tip_mm": 1000 * m.peak_tip_m,
+                   "residual_tip_mm": 1000 * m.residual_tip_max_m,
+                   "residual_hub_deg": math.degrees(m.residual_hub_max_rad),
+                   "settle_time_s": m.settle_time_s, "stick_slip_events": m.stick_slip_events}
+            c = self.curves.get(d.model)
+            if c is not None:
+                row["worst_residual_tip_mm_pm30"] = 1000 * float(np.max(c.residual_tip_max_m))
+                lo, hi = c.band(1e-3)
+                row["tip_below_1mm_band"] = [lo, hi]
+            rows.append(row)
+        return rows
+
+    def markdown(self) -> str:
+        """The table as GitHub markdown."""
+        head = ("| design | move time s | final error deg | overshoot deg | peak torque N m | "
+                "peak tip mm | residual tip mm | residual hub deg | worst residual tip mm, "
+                "freq. +-30 % | design time ms |")
+        lines = [head, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+        for r in self.table():
+            worst = r.get("worst_residual_tip_mm_pm30", float("nan"))
+            lines.append(f"| {r['design']} | {r['tf_s']:.2f} | {r['final_error_deg']:+.3f} | "
+                         f"{r['overshoot_deg']:.3f} | {r['peak_torque_nm']:.3f} | "
+                         f"{r['peak_tip_mm']:.2f} | {r['residual_tip_mm']:.3f} | "
+                         f"{r['residual_hub_deg']:.3f} | {worst:.2f} | "
+                         f"{1000 * r['solve_time_s']:.1f} |")
+        return "\n".join(lines)
+
+    def to_dict(self) -> dict:
+        pr = self.problem
+        return {"params": self.params_source, "target_rad": pr.target, "tf_s": pr.tf,
+                "intervals": pr.intervals, "wall_time_s": self.wall_time_s,
+                "stiction_band_rad": self.stiction_band_rad,
+                "table": self.table(),
+                "designs": [d.to_dict() for d in self.designs],
+                "insensitivity": {k: c.to_dict() for k, c in self.curves.items()}}
+
+
+def compare(params: Params, problem: SlewProblem | None = None, rows=DEFAULT_ROWS, *,
+            modes="both", base: str = "step", errors=None, window: float = 4.0,
+            insensitivity: bool = True) -> Comparison:
+    """Design every row (baselines and both optimized designs) and play each on the plant.
+
+    Parameters
+    ----------
+    rows : iterable of str
+        Baseline kinds ('step', 'min_jerk', 'zv', 'zvd', 'ei') and optimized models
+        ('second_order', 'high_fidelity').
+    errors : array-like, optional
+        Flexible-frequency errors of the insensitivity curves (default -30 %..+30 %).
+    """
+    problem = problem or SlewProblem()
+    start = time.perf_counter()
+    designs = []
+    for kind in rows:
+        if kind in ("second_order", "high_fidelity"):
+            designs.append(optimize(params, problem, kind, window=window))
+        else:
+            designs.append(baseline(params, kind, problem.target, problem.tf, modes=modes,
+                                    base=base, play=True, window=window))
+    curves = {}
+    if insensitivity:
+        for d in designs:
+            curves[d.model] = insensitivity_curve(params, d.theta_c, d.target, d.tf, errors,
+                                                  window)
+    breakaway = max(params.actuator.coulomb,
+                    params.effects.get("stiction", {}).get("breakaway", 0.0))
+    return Comparison(params_source=params.source, problem=problem, designs=designs,
+                      curves=curves, wall_time_s=time.perf_counter() - start,
+                      stiction_band_rad=breakaway / params.servo.kp)

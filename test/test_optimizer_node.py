@@ -1,0 +1,182 @@
+"""The optimizer node over real DDS: Trigger service, published trajectory, parameters, busy."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import threading
+import time
+
+import pytest
+
+pytest.importorskip("rclpy", reason="the ROS wheels are not installed")
+
+import rclpy  # noqa: E402
+from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
+from rclpy.node import Node  # noqa: E402
+from rclpy.parameter import Parameter  # noqa: E402
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
+from std_srvs.srv import Trigger  # noqa: E402
+from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+
+pytestmark = pytest.mark.ros
+
+SERVICE = "/flexlink/optimizer/optimize"
+TOPIC = "/flexlink/trajectory"
+NODE = "/flexlink/optimizer"
+
+
+def node_argv(*params: str) -> list[str]:
+    argv = [sys.executable, "-m", "flexlink_ros.nodes.optimizer", "--ros-args"]
+    for p in params:
+        argv += ["-p", p]
+    return argv
+
+
+class Client:
+    """In-process test client: Trigger, parameter services and a late-joining subscriber."""
+
+    def __init__(self):
+        self.node = Node("optimizer_test_client")
+        self.trigger = self.node.create_client(Trigger, SERVICE)
+        self.set_params = self.node.create_client(SetParameters, f"{NODE}/set_parameters")
+        self.get_params = self.node.create_client(GetParameters, f"{NODE}/get_parameters")
+        self.trajectories: list[JointTrajectory] = []
+
+    def wait(self, timeout=30.0):
+        for c in (self.trigger, self.set_params, self.get_params):
+            assert c.wait_for_service(timeout_sec=timeout), f"{c.srv_name} did not appear"
+
+    def call(self, client, request, timeout=60.0):
+        future = client.call_async(request)
+        rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout)
+        assert future.done(), f"{client.srv_name}: no answer in {timeout} s"
+        return future.result()
+
+    def optimize(self, timeout=60.0):
+        return self.call(self.trigger, Trigger.Request(), timeout)
+
+    def set(self, **values):
+        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
+                                                for k, v in values.items()])
+        return self.call(self.set_params, req).results
+
+    def subscribe(self):
+        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+        self.node.create_subscription(JointTrajectory, TOPIC, self.trajectories.append, qos)
+
+    def spin_until(self, predicate, timeout=10.0):
+        end = time.monotonic() + timeout
+        while not predicate() and time.monotonic() < end:
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+        return predicate()
+
+
+@pytest.fixture
+def client(ros_context):
+    c = Client()
+    yield c
+    c.node.destroy_node()
+
+
+def test_trigger_designs_publishes_and_writes_the_result(spawn, client, tmp_path):
+    result_file = tmp_path / "result.json"
+    proc = spawn(node_argv(f"result_file:={result_file}", "model:=high_fidelity"))
+    client.wait()
+    resp = client.optimize()
+    assert resp.success, resp.message
+    info = json.loads(resp.message)
+    assert info["model"] == "high_fidelity" and info["published"] == TOPIC
+    assert max(abs(v) for v in info["constraint_residuals"].values()) < 1e-8
+    assert info["iterations"] > 0 and info["solve_time_s"] > 0
+    assert abs(info["playback"]["final_error_rad"]) < 0.020 / 1.2579
+    # a subscriber that joins after the publication still gets it (transient local)
+    client.subscribe()
+    assert client.spin_until(lambda: client.trajectories), spawn.output(proc)
+    msg = client.trajectories[-1]
+    assert list(msg.joint_names) == ["hub"] and len(msg.points) == 101 == info["points"]
+    saved = json.loads(result_file.read_text())
+    assert [p.positions[0] for p in msg.points] == pytest.approx(saved["theta_c"], abs=1e-12)
+    assert [p.velocities[0] for p in msg.points] == pytest.approx(saved["theta_c_dot"])
+    t = [p.time_from_start.sec + 1e-9 * p.time_from_start.nanosec for p in msg.points]
+    assert t[1] == pytest.approx(0.02) and t[-1] == pytest.approx(2.0)
+    assert msg.points[-1].positions[0] == pytest.approx(math.pi / 2, abs=1e-12)
+    assert proc.poll() is None
+
+
+def test_bad_parameters_are_rejected_and_infeasible_problems_answer_the_reason(spawn, client):
+    proc = spawn(node_argv())
+    client.wait()
+    (r,) = client.set(target=10.0)
+    assert not r.successful and "target" in r.reason
+    (r,) = client.set(tf=2.01)
+    assert not r.successful and "servo periods" in r.reason
+    (r,) = client.set(model="third_order")
+    assert not r.successful and "model" in r.reason
+    (r,) = client.set(params_file="/nonexistent/testbed.yaml")
+    assert not r.successful and "not found" in r.reason
+    (r,) = client.set(intervals=0)
+    assert not r.successful
+    # valid values, infeasible problem: the service says why and publishes nothing
+    client.subscribe()
+    results = client.set(tf=0.5, torque_limit=0.3)
+    assert all(r.successful for r in results)
+    resp = client.optimize()
+    assert not resp.success and "torque" in resp.message and "too fast" in resp.message
+    assert not client.spin_until(lambda: client.trajectories, timeout=0.5)
+    # the node keeps serving: back to a feasible problem
+    assert all(r.successful for r in client.set(tf=2.0, torque_limit=0.0, model="second_order"))
+    resp = client.optimize()
+    assert resp.success, resp.message
+    assert json.loads(resp.message)["model"] == "second_order"
+    assert proc.poll() is None
+
+
+def test_a_second_request_while_solving_is_busy_and_parameters_still_answer(spawn, client):
+    # a deliberately long problem: 10 s, 250 intervals, fine RK4 (about 2 s on this machine)
+    spawn(node_argv("tf:=10.0", "intervals:=250", "substeps:=8", "publish:=false"))
+    client.wait()
+    first = client.trigger.call_async(Trigger.Request())
+    time.sleep(0.3)  # let the first request start solving
+    second = client.trigger.call_async(Trigger.Request())
+    rclpy.spin_until_future_complete(client.node, second, timeout_sec=30)
+    assert not first.done(), "the solve finished too quickly to test 'busy'"
+    assert second.done() and not second.result().success
+    assert "busy" in second.result().message
+    start = time.monotonic()
+    got = client.call(client.get_params, GetParameters.Request(names=["tf", "model"]), 10.0)
+    assert time.monotonic() - start < 1.0 and not first.done()
+    assert got.values[0].double_value == 10.0 and got.values[1].string_value == "high_fidelity"
+    rclpy.spin_until_future_complete(client.node, first, timeout_sec=60)
+    assert first.done() and first.result().success, first.result().message
+    assert json.loads(first.result().message)["published"] is None
+
+
+def test_in_process_node_on_its_own_executor_thread(ros_context):
+    """The node class works in-process too (what a Python user embedding it would do)."""
+    from rclpy.executors import MultiThreadedExecutor
+
+    from flexlink_ros.nodes.optimizer import OptimizerNode
+
+    node = OptimizerNode(namespace="flexlink_inproc")
+    executor = MultiThreadedExecutor(num_threads=3)
+    executor.add_node(node)
+    thread = threading.Thread(target=executor.spin, daemon=True)
+    thread.start()
+    user = Node("inproc_user")
+    try:
+        cli = user.create_client(Trigger, "/flexlink_inproc/optimizer/optimize")
+        assert cli.wait_for_service(timeout_sec=10)
+        node.set_parameters([Parameter("model", value="second_order")])
+        future = cli.call_async(Trigger.Request())
+        rclpy.spin_until_future_complete(user, future, timeout_sec=30)
+        assert future.result().success, future.result().message
+        assert node.last_result is not None and node.last_result.model == "second_order"
+        bad = node.set_parameters([Parameter("stage1_weights", value=[1.0, -1.0, 1.0])])
+        assert not bad[0].successful and "weights" in bad[0].reason
+    finally:
+        user.destroy_node()
+        executor.shutdown()
+        node.destroy_node()
+        thread.join(timeout=5)
