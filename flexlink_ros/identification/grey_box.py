@@ -48,13 +48,7 @@ from . import statistics as st
 from .data import check_recordings, measured, reader_warnings, window_mask
 from .residuals import ResidualAnalysis, residual_analysis
 
-try:  # small dense linear algebra is faster on one BLAS thread on a shared machine
-    from ..optimization._blas import single_blas_thread
-except ImportError:  # pragma: no cover - the optimization package is optional here
-    import contextlib
-
-    def single_blas_thread():
-        return contextlib.nullcontext()
+from ..blas import single_blas_thread  # small dense algebra: one BLAS thread is faster
 
 try:  # the vectorised simulator; identification works (slower) without it
     from ..simulation.batch import BATCH_EFFECTS, VECTOR_FIELDS, simulate_batch

@@ -16,7 +16,7 @@ import numpy as np
 from ..errors import OptimizationError
 from ..params import Params
 from ..simulation import min_jerk
-from ._blas import single_blas_thread
+from ..blas import single_blas_thread
 from .design_models import Mode, closed_loop_modes
 from .problem import SlewProblem
 from .results import DesignResult, playback

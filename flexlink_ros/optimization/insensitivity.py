@@ -14,7 +14,7 @@ import numpy as np
 from ..errors import OptimizationError, SimulationError
 from ..model.flexible import FlexibleLinkModel
 from ..params import Params
-from ._blas import single_blas_thread
+from ..blas import single_blas_thread
 from .design_models import closed_loop_modes
 from .results import playback
 

@@ -17,7 +17,7 @@ from scipy.optimize import minimize
 
 from ..errors import OptimizationError, SimulationError
 from ..params import Params
-from ._blas import single_blas_thread
+from ..blas import single_blas_thread
 from .design_models import HighFidelityDesignModel, SecondOrderDesignModel
 from .formulations import (Formulation, SecondOrderFormulation, Stage1Formulation,
                            Stage2Formulation)

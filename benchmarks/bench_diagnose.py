@@ -1,0 +1,87 @@
+#!/usr/bin/env python3
+"""Speed of the missing-physics finder: a full diagnosis of three 6 s bags, whole library.
+
+Target: at most 30 s on the 2-core development machine. Three cases are timed (a clean run, the
+paper's case of a model without Coulomb friction, and a backlash case, which runs on the slower
+extended integrator), each end to end through rosbag2 bags: read the bags, diagnose with every
+candidate, write report.json, the HTML page and the improved model. Prints JSON.
+
+    PYTHONPATH=. python benchmarks/bench_diagnose.py [--repeat 1]
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from flexlink_ros.bags import read_recording, write_bag_from_sim  # noqa: E402
+from flexlink_ros.diagnosis import CANDIDATE_NAMES, diagnose  # noqa: E402
+from flexlink_ros.params import testbed_params  # noqa: E402
+from flexlink_ros.simulation import min_jerk, simulate, step  # noqa: E402
+
+NOISE = {"sensor.noise_theta": 2e-4, "sensor.noise_theta_dot": 2e-3, "sensor.noise_tip": 3e-4}
+TARGET_S = 30.0
+
+
+def make_bags(truth, folder: Path, seed: int) -> list[Path]:
+    cmds = [("step90", step(math.pi / 2, 6.0)), ("minjerk90", min_jerk(math.pi / 2, 2.0, 6.0)),
+            ("minjerk-60", min_jerk(-math.pi / 3, 2.0, 6.0))]
+    out = []
+    for i, (name, cmd) in enumerate(cmds):
+        p = truth.replace({**NOISE, "sensor.seed": seed + i})
+        path = folder / name
+        write_bag_from_sim(simulate(p, cmd), path, p)
+        out.append(path)
+    return out
+
+
+def time_case(label, truth, nominal, folder: Path, seed: int) -> dict:
+    bags = make_bags(truth, folder, seed)
+    t0 = time.perf_counter()
+    recs = [read_recording(b) for b in bags]
+    t_read = time.perf_counter() - t0
+    rep = diagnose(nominal, recs, output_params=str(folder / "improved.yaml"))
+    t_diag = time.perf_counter() - t0 - t_read
+    rep.write_json(folder / "report.json")
+    rep.write_html(folder / "report.html")
+    total = time.perf_counter() - t0
+    return {"case": label, "verdict": rep.verdict,
+            "findings": [f["effect"] for f in rep.findings], "read_s": t_read,
+            "diagnose_s": t_diag, "total_s": total, "simulations": rep.simulations,
+            "html_bytes": os.path.getsize(folder / "report.html"),
+            "within_target": total <= TARGET_S}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--repeat", type=int, default=1)
+    args = ap.parse_args(argv)
+    P = testbed_params()
+    cases = [("clean", P, P),
+             ("paper: nominal without Coulomb friction", P, P.replace({"actuator.coulomb": 0.0})),
+             ("backlash 0.1 deg", P.replace({"effects.backlash": {"width": 0.1 * math.pi / 180}}), P)]
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="flexlink-bench-diag-") as tmp:
+        for r in range(args.repeat):
+            for k, (label, truth, nominal) in enumerate(cases):
+                folder = Path(tmp) / f"{r}-{k}"
+                folder.mkdir()
+                rows.append(time_case(label, truth, nominal, folder, seed=100 * r + 10 * k))
+                print(f"{label}: {rows[-1]['total_s']:.1f} s", file=sys.stderr)
+    worst = max(r["total_s"] for r in rows)
+    print(json.dumps({"benchmark": "bench_diagnose", "bags": 3, "bag_duration_s": 6.0,
+                      "candidates": list(CANDIDATE_NAMES), "cpu_count": os.cpu_count(),
+                      "target_s": TARGET_S, "worst_total_s": worst,
+                      "within_target": worst <= TARGET_S, "runs": rows}, indent=2))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,217 @@
+"""Repairing a bag whose writer was killed: rebuild the MCAP summary and metadata.yaml.
+
+A recorder killed with SIGKILL leaves complete chunks (one at least every second of wall time)
+followed by at most one partial chunk, and no summary, footer or metadata.yaml. Repair keeps
+every complete, CRC-checked record up to the first damaged byte, rewrites the file with a fresh
+summary (so every reader can seek in it again), keeps the damaged original next to it as
+``<file>.damaged`` (unless told not to) and writes metadata.yaml.
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass, field
+from datetime import datetime, timezone
+from pathlib import Path
+
+
+from ..errors import BagError
+from .mcapio import ScanResult, scan_mcap
+from .types import parse_qos_yaml, yaml_load, yaml_text
+from .writer import RUN_METADATA, bag_metadata, custom_data_from_run, write_metadata_yaml
+
+
+@dataclass
+class RepairReport:
+    """What :func:`repair_bag` found and did."""
+
+    bag: Path
+    mcap: Path
+    action: str                     # 'none', 'metadata' (only metadata.yaml rewritten), 'rebuilt'
+    problem: str | None             # the damage found, None if the file was sound
+    messages: int                   # messages in the repaired bag
+    topics: dict[str, int] = field(default_factory=dict)
+    start_s: float | None = None    # first / last log time kept, s
+    end_s: float | None = None
+    bytes_discarded: int = 0
+    backup: Path | None = None
+
+    def summary(self) -> str:
+        if self.action == "none":
+            return f"{self.bag}: sound ({self.messages} messages); nothing to repair"
+        span = (f", {self.start_s:.3f} s .. {self.end_s:.3f} s"
+                if self.start_s is not None else "")
+        what = "rebuilt" if self.action == "rebuilt" else "metadata.yaml rewritten"
+        lines = [f"{self.bag}: {what}: {self.messages} messages kept{span}"]
+        if self.problem:
+            lines.append(f"  damage: {self.problem}")
+        if self.bytes_discarded:
+            lines.append(f"  discarded {self.bytes_discarded} bytes after the last complete "
+                         "record")
+        for topic, count in self.topics.items():
+            lines.append(f"  {topic}: {count}")
+        if self.backup:
+            lines.append(f"  original kept as {self.backup}")
+        return "\n".join(lines)
+
+
+def _find_mcap(bag_dir: Path) -> tuple[Path, bool]:
+    """(the .mcap file, whether metadata.yaml is usable) without trusting metadata.yaml."""
+    meta_path = bag_dir / "metadata.yaml"
+    if meta_path.is_file():
+        try:
+            info = yaml_load(meta_path.read_text())["rosbag2_bagfile_information"]
+            files = info["relative_file_paths"]
+            if len(files) == 1 and (bag_dir / Path(files[0]).name).is_file():
+                return bag_dir / Path(files[0]).name, True
+        except Exception:
+            pass  # unreadable metadata.yaml: rebuilt below
+    mcaps = sorted(p for p in bag_dir.glob("*.mcap") if p.is_file())
+    if not mcaps:
+        raise BagError(f"{bag_dir}: nothing to repair: no .mcap file in it")
+    if len(mcaps) > 1:
+        raise BagError(f"{bag_dir}: {len(mcaps)} .mcap files and no usable metadata.yaml; "
+                       "move the extra files out first")
+    return mcaps[0], False
+
+
+def _topics_and_counts(scan: ScanResult):
+    counts: dict[int, int] = {}
+    for m in scan.messages:
+        counts[m.channel_id] = counts.get(m.channel_id, 0) + 1
+    topics, by_name = [], {}
+    for cid, ch in sorted(scan.channels.items()):
+        schema = scan.schemas.get(ch.schema_id)
+        qos = parse_qos_yaml(ch.metadata.get("offered_qos_profiles", ""))
+        topics.append({"name": ch.topic, "type": schema.name if schema else "",
+                       "offered_qos_profiles": qos or [],
+                       "type_description_hash": ch.metadata.get("topic_type_hash", "")})
+        by_name[ch.topic] = counts.get(cid, 0)
+    return topics, by_name
+
+
+def _metadata_for(scan: ScanResult, file_name: str, repaired: str | None) -> dict:
+    topics, counts = _topics_and_counts(scan)
+    times = [m.log_time for m in scan.messages]
+    run = scan.metadata_dict(RUN_METADATA) or {}
+    custom = custom_data_from_run(run) if run else {}
+    if repaired:
+        custom["flexlink.repaired"] = repaired
+    return bag_metadata(file_name, topics, counts, min(times) if times else 0,
+                        max(times) if times else 0, custom)
+
+
+def _rewrite(scan: ScanResult, target: Path, info: dict, note: dict) -> None:
+    """Write the recovered records into a fresh, fully indexed MCAP file."""
+    from mcap.writer import CompressionType, Writer
+    with open(target, "xb") as f:
+        w = Writer(f, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
+        w.start(profile=scan.profile or "ros2", library=scan.library or "flexlink_ros repair")
+        for name, values in scan.metadata:
+            if name != "rosbag2":
+                w.add_metadata(name, dict(values))
+        w.add_metadata("flexlink_repair", note)
+        for att in scan.attachments:
+            w.add_attachment(create_time=att.create_time, log_time=att.log_time, name=att.name,
+                             media_type=att.media_type, data=att.data)
+        schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data)
+                      for sid, s in sorted(scan.schemas.items())}
+        channel_ids = {cid: w.register_channel(ch.topic, ch.message_encoding,
+                                               schema_ids.get(ch.schema_id, 0), dict(ch.metadata))
+                       for cid, ch in sorted(scan.channels.items())}
+        for m in scan.messages:
+            w.add_message(channel_id=channel_ids[m.channel_id], log_time=m.log_time,
+                          data=m.data, publish_time=m.publish_time, sequence=m.sequence)
+        inner = yaml_text(info)
+        w.add_metadata("rosbag2", {"serialized_metadata": inner, "ROS_DISTRO": "jazzy"})
+        w.finish()
+        f.flush()
+        os.fsync(f.fileno())
+
+
+def repair_bag(path: str | Path, *, backup: bool = True, force: bool = False) -> RepairReport:
+    """Make a damaged or unfinished bag readable again.
+
+    Parameters
+    ----------
+    path : str or Path
+        The bag directory.
+    backup : bool
+        Keep the damaged original as ``<file>.damaged`` (default); else delete it.
+    force : bool
+        Rewrite the file even if it is sound.
+
+    Returns
+    -------
+    RepairReport
+
+    Raises
+    ------
+    BagError
+        No bag, no .mcap file, or nothing readable in it (not even the MCAP header).
+    """
+    bag_dir = Path(path)
+    if bag_dir.is_file():
+        bag_dir = bag_dir.parent
+    if not bag_dir.is_dir():
+        raise BagError(f"{bag_dir}: no such bag directory")
+    mcap, meta_ok = _find_mcap(bag_dir)
+    scan = scan_mcap(mcap, strict=False)
+    if scan.valid_end == 0 or scan.profile == "" and not scan.messages:
+        raise BagError(f"{mcap}: nothing recoverable: {scan.problem or 'no MCAP header'}")
+    _, counts = _topics_and_counts(scan)
+    times = [m.log_time for m in scan.messages]
+    report = RepairReport(bag=bag_dir, mcap=mcap, action="none", problem=scan.problem,
+                          messages=len(scan.messages), topics=counts,
+                          start_s=min(times) * 1e-9 if times else None,
+                          end_s=max(times) * 1e-9 if times else None)
+    if scan.complete and not force:
+        info = _metadata_for(scan, mcap.name, None)
+        consistent = False
+        if meta_ok:
+            try:
+                old = yaml_load((bag_dir / "metadata.yaml").read_text())
+                old = old["rosbag2_bagfile_information"]
+                consistent = (old.get("message_count") == info["message_count"] and
+                              [t["topic_metadata"]["name"] for t in
+                               old["topics_with_message_count"]] ==
+                              [t["topic_metadata"]["name"] for t in
+                               info["topics_with_message_count"]])
+            except Exception:
+                consistent = False
+        if not consistent:
+            old_custom = scan.metadata_dict("rosbag2")
+            if old_custom:
+                try:
+                    prev = yaml_load(old_custom.get("serialized_metadata", ""))
+                    info["custom_data"] = {**(prev.get("custom_data") or {}),
+                                           **info["custom_data"]}
+                except Exception:
+                    pass
+            write_metadata_yaml(bag_dir, info)
+            report.action = "metadata"
+        return report
+    problem = f"{scan.problem_kind}: {scan.problem}" if scan.problem else "rewritten on request"
+    info = _metadata_for(scan, mcap.name, problem)
+    note = {"repaired_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
+            "problem": problem, "original_size": str(scan.size),
+            "bytes_discarded": str(scan.size - scan.valid_end)}
+    tmp = mcap.with_name(f".{mcap.name}.repairing.{os.getpid()}.{int(time.time())}")
+    try:
+        _rewrite(scan, tmp, info, note)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    if backup:
+        dest = mcap.with_name(mcap.name + ".damaged")
+        k = 2
+        while dest.exists():
+            dest = mcap.with_name(f"{mcap.name}.damaged{k}")
+            k += 1
+        os.replace(mcap, dest)
+        report.backup = dest
+    os.replace(tmp, mcap)
+    write_metadata_yaml(bag_dir, info)
+    report.action = "rebuilt"
+    report.bytes_discarded = scan.size - scan.valid_end if not scan.complete else 0
+    return report

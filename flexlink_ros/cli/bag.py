@@ -1,0 +1,132 @@
+"""flexlink bag info | repair | export | simulate: inspect, mend, export and make bags."""
+from __future__ import annotations
+
+import math
+import os
+import shlex
+import sys
+
+from ..bags import (bag_info, export_recording_csv, export_topic_csv, read_recording,
+                    repair_bag, write_bag_from_sim)
+from ._common import add_params_argument, params_from_args, write_json
+
+
+def register(sub) -> None:
+    p = sub.add_parser("bag", help="inspect, repair, export and simulate rosbag2 (MCAP) bags",
+                       description="Work with the rosbag2 MCAP bags the recorder writes.")
+    bsub = p.add_subparsers(dest="bag_command", metavar="ACTION", required=True)
+
+    q = bsub.add_parser("info", help="topics, types, counts, rates, duration, run metadata",
+                        description="Like `ros2 bag info`, plus message rates, offered QoS, the "
+                        "run metadata (command, git revision, parameter file) and whether the "
+                        "bag is complete. Exit code 1 for a damaged bag.")
+    q.add_argument("bag", help="bag directory (or its .mcap file)")
+    q.add_argument("--json", metavar="FILE", help="also write the information as JSON")
+    q.set_defaults(func=run_info)
+
+    q = bsub.add_parser("repair", help="rebuild the summary and metadata.yaml of a bag whose "
+                        "recorder was killed",
+                        description="Keep every complete, CRC-checked record up to the first "
+                        "damaged byte, rewrite the .mcap with a fresh summary and write "
+                        "metadata.yaml. The damaged original is kept as <file>.damaged.")
+    q.add_argument("bag", help="bag directory")
+    q.add_argument("--no-backup", action="store_true", help="delete the damaged original")
+    q.add_argument("--force", action="store_true", help="rewrite even a sound bag")
+    q.set_defaults(func=run_repair)
+
+    q = bsub.add_parser("export", help="CSV: one row per servo tick, or one topic's raw fields",
+                        description="Without --topic: the Recording on the servo tick grid "
+                        "(t_s, theta_c_rad, theta_rad, theta_dot_rad_s, tau_Nm, tip_m). With "
+                        "--topic: one row per message of that topic with every field.")
+    q.add_argument("bag", help="bag directory (or its .mcap file)")
+    q.add_argument("--csv", metavar="OUT", default="-", help="output file (default: stdout)")
+    q.add_argument("--topic", help="dump this topic's raw fields instead")
+    q.add_argument("--namespace", default="/flexlink", help="graph namespace (default "
+                   "/flexlink)")
+    q.set_defaults(func=run_export)
+
+    q = bsub.add_parser("simulate", help="write the bag the recorder would record of an "
+                        "offline simulated run",
+                        description="Play a step or minimum-jerk command on the offline testbed "
+                        "(the same Plant, Sensor and PD law as the ROS graph) and write the bag "
+                        "of it at the servo rate: /clock, joint_states, command, effort_command, "
+                        "plant/state (and optionally the trajectory).")
+    add_params_argument(q)
+    q.add_argument("--output", required=True, metavar="BAG",
+                   help="bag directory to create (never overwritten; '{stamp}' allowed)")
+    q.add_argument("--command", choices=("step", "min_jerk"), default="step")
+    q.add_argument("--target-deg", type=float, default=90.0, help="target angle, degrees")
+    q.add_argument("--tf", type=float, default=2.0, help="move time of min_jerk, s")
+    q.add_argument("--duration", type=float, default=6.0, help="simulated time, s")
+    q.add_argument("--trajectory", action="store_true",
+                   help="also write the command as a latched JointTrajectory")
+    q.add_argument("--description", default="", help="free text stored in the run metadata")
+    q.set_defaults(func=run_simulate)
+
+
+def run_info(args) -> int:
+    info = bag_info(args.bag)
+    print(info.format())
+    if args.json:
+        write_json(args.json, info.as_dict())
+    return 0 if info.complete else 1
+
+
+def run_repair(args) -> int:
+    report = repair_bag(args.bag, backup=not args.no_backup, force=args.force)
+    print(report.summary())
+    return 0
+
+
+def run_export(args) -> int:
+    try:
+        if args.topic:
+            rows = export_topic_csv(args.bag, args.topic, args.csv)
+        else:
+            rows = export_recording_csv(read_recording(args.bag, namespace=args.namespace),
+                                        args.csv)
+    except BrokenPipeError:  # `... | head`: the reader left; not an error
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
+    if args.csv != "-":
+        print(f"wrote {rows} rows to {args.csv}")
+    return 0
+
+
+def simulate_command_line(args) -> str:
+    """The canonical command that reproduces a `flexlink bag simulate` bag."""
+    parts = ["flexlink", "bag", "simulate"]
+    if args.params:
+        parts += ["--params", args.params]
+    parts += ["--command", args.command, "--target-deg", f"{args.target_deg:g}"]
+    if args.command == "min_jerk":
+        parts += ["--tf", f"{args.tf:g}"]
+    parts += ["--duration", f"{args.duration:g}"]
+    if args.trajectory:
+        parts.append("--trajectory")
+    if args.description:
+        parts += ["--description", args.description]
+    parts += ["--output", args.output]
+    return shlex.join(parts)
+
+
+def run_simulate(args) -> int:
+    from ..simulation import min_jerk, playback_metrics, simulate, step
+    params = params_from_args(args)
+    target = math.radians(args.target_deg)
+    rate = params.servo.rate
+    if args.command == "step":
+        cmd, tf = step(target, args.duration, rate), 0.0
+    else:
+        cmd, tf = min_jerk(target, args.tf, args.duration, rate), args.tf
+    res = simulate(params, cmd, args.duration)
+    path = write_bag_from_sim(res, args.output, params, command=simulate_command_line(args),
+                              description=args.description or None,
+                              trajectory=args.trajectory)
+    m = playback_metrics(res, target, tf)
+    info = bag_info(path)
+    print(f"wrote {path} ({info.message_count} messages, {info.size_bytes / 1024:.1f} KiB, "
+          f"{info.duration_s:g} s)")
+    print(f"final error {math.degrees(m.final_error_rad):+.3f} deg, peak tip "
+          f"{m.peak_tip_m * 1000:.1f} mm, residual tip {m.residual_tip_max_m * 1000:.2f} mm")
+    return 0

@@ -1,0 +1,140 @@
+"""flexlink diagnose: which physics does the model leave out of these recordings?
+
+    flexlink diagnose --model NOMINAL.yaml BAG [BAG ...] --json report.json --html report.html
+    flexlink diagnose --model NOMINAL.yaml --sim SIM_BAG BAG       # two recordings directly
+
+Progress (which candidate, how many done, elapsed) goes to stderr; a short summary (verdict,
+where, what, before/after fit) to stdout. Exit status 0 whatever the verdict (it is data, not
+an error); 2 on bad input.
+"""
+from __future__ import annotations
+
+import sys
+
+from ..errors import FlexlinkError
+from ..params import load_params
+from ._common import write_json
+
+
+def register(sub) -> None:
+    p = sub.add_parser(
+        "diagnose", help="find the physics a model leaves out of recordings",
+        description="Refit the nominal model's physical parameters on the bags, locate where the "
+        "residual is significant, rank a library of candidate effects (coulomb_friction, "
+        "stiction, backlash, torque_saturation, input_delay, flexible_mode, second_mode, "
+        "centrifugal_stiffening, encoder_quantization, gravity, cogging) by BIC and held-out "
+        "validation with forward selection, and report the verdict (no_mismatch, "
+        "missing_physics, unexplained), an improved parameter file, report.json and an HTML page.")
+    p.add_argument("bags", nargs="*", metavar="BAG", help="rosbag2 bag directories (or .mcap files)")
+    p.add_argument("--model", required=True, metavar="YAML",
+                   help="the nominal model (project parameter schema)")
+    p.add_argument("--sim", metavar="SIM_BAG",
+                   help="a recording of the simulated testbed (e.g. from the ROS graph): the "
+                   "parameter file stored in it becomes the nominal model (else --model), each "
+                   "bag with the same command is compared with it tick by tick, and the bags "
+                   "are diagnosed against that model")
+    p.add_argument("--json", metavar="FILE", help="write report.json here")
+    p.add_argument("--html", metavar="FILE", help="write a self-contained HTML report here")
+    p.add_argument("--params-out", metavar="YAML",
+                   help="write the improved model here (default: next to --json as "
+                   "improved.yaml, else not written)")
+    p.add_argument("--free", metavar="NAMES",
+                   help="comma-separated parameters refitted first (default: inertia, viscous, "
+                   "coulomb if non-zero, stiffness scale, structural damping, tip mass)")
+    p.add_argument("--candidates", metavar="NAMES", help="comma-separated subset of the library")
+    p.add_argument("--heldout-bag", action="append", default=[], metavar="BAG",
+                   help="hold this bag out for validation (repeatable); default: alternate "
+                   "1 s blocks of every bag")
+    p.add_argument("--block", type=float, default=1.0, metavar="S",
+                   help="length of the held-out blocks, s (default 1)")
+    p.add_argument("--max-effects", type=int, default=3, help="most effects to add (default 3)")
+    p.add_argument("--bic-threshold", type=float, default=None,
+                   help="BIC decrease a candidate must achieve (default 10)")
+    p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
+    p.set_defaults(func=run)
+
+
+def _read(path: str):
+    from ..bags import read_recording
+    rec = read_recording(path)
+    rec.name = str(path)
+    return rec
+
+
+def run(args) -> int:
+    from ..diagnosis import BIC_THRESHOLD, diagnose
+    from ..diagnosis.data import DiagnosisError
+    from pathlib import Path
+
+    if not args.bags:
+        raise DiagnosisError("no bags given: name at least one recording (BAG ...)")
+    nominal = load_params(args.model)
+    recordings = [_read(b) for b in args.bags]
+    direct = []
+    if args.sim:
+        sim_rec = _read(args.sim)
+        nominal = _nominal_from_sim(nominal, sim_rec, args)
+        direct = _direct_comparison(sim_rec, recordings)
+        for row in direct:
+            sig = ", ".join(f"{k} {v:.3g}" for k, v in row["rmse"].items())
+            print(f"{row['bag']} vs {row['sim']}: RMSE {sig} over {row['n']} ticks")
+    free = [s.strip() for s in args.free.split(",") if s.strip()] if args.free else None
+    cands = [s.strip() for s in args.candidates.split(",") if s.strip()] if args.candidates else None
+    heldout = [str(b) for b in args.heldout_bag]
+    params_out = args.params_out
+    if params_out is None and args.json:
+        params_out = str(Path(args.json).with_name("improved.yaml"))
+    progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
+    report = diagnose(nominal, recordings, free=free, candidates=cands, heldout_bags=heldout,
+                      block_s=args.block, max_effects=args.max_effects,
+                      bic_threshold=BIC_THRESHOLD if args.bic_threshold is None
+                      else args.bic_threshold, output_params=params_out, progress=progress)
+    if direct:
+        report.extra["direct_comparison"] = direct
+    print(report.summary())
+    if args.json:
+        write_json(args.json, report.to_dict())
+        print(f"report: {args.json}")
+    if args.html:
+        report.write_html(args.html)
+        print(f"html: {args.html}")
+    return 0
+
+
+def _nominal_from_sim(nominal, sim_rec, args):
+    """With --sim, the nominal model is the one the simulated recording was made with.
+
+    That is the parameter file stored in the simulated bag (with its effects and sensor noise
+    removed: what the simulation stands for), else --model.
+    """
+    from ..diagnosis.data import DiagnosisError
+    from ..params import params_from_dict
+    import yaml
+
+    if sim_rec.params_yaml:
+        try:
+            nominal = params_from_dict(yaml.safe_load(sim_rec.params_yaml),
+                                       source=f"{args.sim}:params.yaml").nominal()
+        except FlexlinkError as exc:
+            raise DiagnosisError(f"{args.sim}: its stored parameter file is not valid: {exc}") from None
+    return nominal
+
+
+def _direct_comparison(sim_rec, recordings) -> list[dict]:
+    """Tick-by-tick RMSE between the simulated recording and each bag (same command only)."""
+    import numpy as np
+    from ..bags import compare_recordings
+
+    rows = []
+    for rec in recordings:
+        n = min(len(rec), len(sim_rec))
+        same_cmd = n > 0 and np.allclose(rec.theta_c[:n], sim_rec.theta_c[:n], atol=1e-9)
+        if not same_cmd:
+            rows.append({"bag": rec.name, "sim": sim_rec.name, "n": 0, "rmse": {},
+                         "note": "different commands: not compared tick by tick"})
+            continue
+        cmp = compare_recordings(rec, sim_rec)
+        rows.append({"bag": rec.name, "sim": sim_rec.name, "n": cmp.n,
+                     "rmse": {s.signal: s.rmse for s in cmp.signals},
+                     "max_abs": {s.signal: s.max_abs for s in cmp.signals}})
+    return rows

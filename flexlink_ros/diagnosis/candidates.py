@@ -1,0 +1,397 @@
+"""The library of candidate effects: physics the nominal model may have left out.
+
+Each candidate is a model augmentation with parameters, written in the project's parameter
+schema, so that a winning candidate is simply a change of the parameter file:
+
+==========================  =============================================  ===================
+identifier                  augmentation                                   parameters
+==========================  =============================================  ===================
+coulomb_friction            actuator.coulomb when the nominal has 0         cd, N m
+stiction                    effects.stiction: breakaway above sliding       breakaway, N m
+backlash                    effects.backlash: dead band motor/hub           width, rad
+torque_saturation           effects.torque_saturation                       limit, N m
+input_delay                 effects.input_delay                             delay, s
+flexible_mode               model.type: flexible (nominal second-order)     link/actuator refit
+second_mode                 effects.second_mode                             frequency, coupling,
+                                                                            damping
+centrifugal_stiffening      model.centrifugal_stiffening: true              (none)
+encoder_quantization        sensor.encoder_counts (measurement effect)      counts/rev
+gravity                     effects.gravity: tilted axis                    tilt, rad
+cogging                     effects.cogging: position-periodic torque       amplitude, phase,
+                                                                            cycles_per_rev
+==========================  =============================================  ===================
+
+A candidate provides: when it applies (``applicable``), the fixed settings that switch it on
+(``fixed``), the parameters a refit estimates (``free``), a handful of trial values for the
+cheap screening stage (``probes``), and the figures it reports (``report``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Sequence
+
+from ..model.flexible import FlexibleLinkModel
+from ..params import Params
+from .data import Lattice
+from .fitting import FreeParam
+
+DEG = math.pi / 180.0
+
+
+@dataclass
+class Context:
+    """What the candidates need to know about the data and the current model."""
+
+    peak_tau: float                 # N m, largest recorded |tau|
+    kp: float                       # N m/rad
+    theta_span: float               # rad, range of the recorded hub angle
+    first_mode: float               # rad/s, clamped frequency of the current model's mode (0: none)
+    residual_peaks: list[float]     # rad/s, spectral peaks of the residual (strongest first)
+    lattice: Lattice | None
+    cogging_orders: list[tuple[int, float, float]] = field(default_factory=list)
+    # (cycles_per_rev, amplitude N m, phase rad) from the regressor screening, best first
+
+
+@dataclass
+class Candidate:
+    """One effect of the library (see the module docstring)."""
+
+    name: str
+    summary: str
+    kind: str                                        # 'dynamics', 'structure', 'measurement'
+    applies: Callable[[Params, Context], str | None]  # None: applicable; else the reason not
+    fixed: Callable[[Params, Context], dict]          # settings that switch the effect on
+    free: Callable[[Params, Context], list[FreeParam]]
+    probes: Callable[[Params, Context], list[dict]]   # trial values of the free effect params
+    report: Callable[[Params], dict]                  # the effect's figures in the fitted model
+    signature: str = ""                               # where it shows, for the evidence text
+    magnitude: str | None = None   # the parameter that scales the effect (screening rescales it)
+    signed: bool = False           # the magnitude may change sign (gravity's tilt)
+    quadrature: str | None = None  # phase parameter: probes come in pairs at phase 0 and pi/2
+
+    def applicable(self, params: Params, ctx: Context) -> str | None:
+        return self.applies(params, ctx)
+
+
+def _flex(params: Params) -> str | None:
+    return None if params.model.type == "flexible" else "needs the flexible model"
+
+
+def _absent(effect: str):
+    def f(params: Params, ctx: Context) -> str | None:
+        if params.model.type != "flexible":
+            return "needs the flexible model"
+        if effect in params.effects:
+            return f"effects.{effect} is already in the model"
+        return None
+    return f
+
+
+def _first_field(effect, field_name):
+    return lambda p: {field_name: float(p.effects[effect][field_name.split(".")[-1]])} \
+        if effect in p.effects else {}
+
+
+# -- the candidates -------------------------------------------------------------------------
+
+def _coulomb() -> Candidate:
+    def applies(p, ctx):
+        if p.model.type != "flexible":
+            return "needs the flexible model"
+        return None if p.actuator.coulomb == 0.0 else "the model already has Coulomb friction"
+
+    def free(p, ctx):
+        s = max(ctx.kp * 0.5 * DEG, 1e-4)
+        return [FreeParam("actuator.coulomb", s, 0.0, max(0.5 * ctx.peak_tau, 10 * s))]
+
+    def probes(p, ctx):
+        return [{"actuator.coulomb": ctx.kp * a * DEG} for a in (0.1, 0.3, 0.9, 2.0)]
+
+    return Candidate("coulomb_friction", "Coulomb (sliding) friction on the hub", "dynamics",
+                     applies, lambda p, c: {}, free, probes,
+                     lambda p: {"actuator.coulomb": p.actuator.coulomb},
+                     "the hub stops short of the command (stiction band) and at reversals",
+                     magnitude="actuator.coulomb")
+
+
+def _stiction() -> Candidate:
+    def scale(p, ctx):
+        return max(p.actuator.coulomb, ctx.kp * 0.3 * DEG)
+
+    def fixed(p, ctx):
+        return {"effects.stiction.breakaway": p.actuator.coulomb}
+
+    def free(p, ctx):
+        s = scale(p, ctx)
+        return [FreeParam("effects.stiction.excess", s, 0.0, 10 * s)]
+
+    def probes(p, ctx):
+        s = scale(p, ctx)
+        return [{"effects.stiction.excess": s * a} for a in (0.25, 0.6, 1.2, 2.5)]
+
+    return Candidate("stiction", "static friction (breakaway) above the sliding level",
+                     "dynamics", _absent("stiction"), fixed, free, probes,
+                     lambda p: {"effects.stiction.breakaway": p.effects["stiction"]["breakaway"]},
+                     "the hub stays stuck longer before it moves, at breakaway",
+                     magnitude="effects.stiction.excess")
+
+
+def _backlash() -> Candidate:
+    def free(p, ctx):
+        return [FreeParam("effects.backlash.width", 0.3 * DEG, 0.0, 5.0 * DEG)]
+
+    def probes(p, ctx):
+        return [{"effects.backlash.width": a * DEG} for a in (0.03, 0.1, 0.3, 1.0)]
+
+    return Candidate("backlash", "a dead band between motor and hub", "dynamics",
+                     _absent("backlash"), lambda p, c: {"effects.backlash.width": 0.0}, free,
+                     probes, lambda p: {"effects.backlash.width": p.effects["backlash"]["width"]},
+                     "at torque reversals and when the hub should hold still",
+                     magnitude="effects.backlash.width")
+
+
+def _saturation() -> Candidate:
+    def free(p, ctx):
+        return [FreeParam("effects.torque_saturation.limit", ctx.peak_tau, 0.1 * ctx.peak_tau,
+                          2.0 * ctx.peak_tau)]
+
+    def probes(p, ctx):
+        return [{"effects.torque_saturation.limit": ctx.peak_tau * a}
+                for a in (1.0, 0.93, 0.8, 0.6)]
+
+    return Candidate("torque_saturation", "the amplifier limits the motor torque", "dynamics",
+                     _absent("torque_saturation"),
+                     lambda p, c: {"effects.torque_saturation.limit": c.peak_tau * 10}, free,
+                     probes,
+                     lambda p: {"effects.torque_saturation.limit":
+                                p.effects["torque_saturation"]["limit"]},
+                     "at the start of fast moves, where the servo asks for the most torque")
+
+
+def _delay() -> Candidate:
+    def free(p, ctx):
+        return [FreeParam("effects.input_delay.delay", 0.01, 0.0, 0.1)]
+
+    def probes(p, ctx):
+        return [{"effects.input_delay.delay": d} for d in (0.003, 0.008, 0.016, 0.03)]
+
+    return Candidate("input_delay", "a transport delay of the torque command", "dynamics",
+                     _absent("input_delay"), lambda p, c: {"effects.input_delay.delay": 0.0},
+                     free, probes,
+                     lambda p: {"effects.input_delay.delay": p.effects["input_delay"]["delay"]},
+                     "during fast motion (a phase lag growing with frequency)",
+                     magnitude="effects.input_delay.delay")
+
+
+def _gravity() -> Candidate:
+    def free(p, ctx):
+        return [FreeParam("effects.gravity.tilt", 0.05, -math.pi / 2, math.pi / 2)]
+
+    def probes(p, ctx):
+        return [{"effects.gravity.tilt": t} for t in (0.01, 0.05)]
+
+    return Candidate("gravity", "the axis is tilted: gravity pulls the link", "dynamics",
+                     _absent("gravity"), lambda p, c: {"effects.gravity.tilt": 0.0}, free,
+                     probes, lambda p: {"effects.gravity.tilt": p.effects["gravity"]["tilt"]},
+                     "a position-dependent offset, largest where sin(theta) is",
+                     magnitude="effects.gravity.tilt", signed=True)
+
+
+def _cogging() -> Candidate:
+    def applies(p, ctx):
+        r = _absent("cogging")(p, ctx)
+        if r:
+            return r
+        if not ctx.cogging_orders:
+            return "no position-periodic pattern in the residual"
+        return None
+
+    def fixed(p, ctx):
+        n, a, ph = ctx.cogging_orders[0]
+        return {"effects.cogging.cycles_per_rev": n, "effects.cogging.amplitude": 0.0,
+                "effects.cogging.phase": ph}
+
+    def free(p, ctx):
+        s = max(1e-3, 0.01 * ctx.peak_tau)
+        return [FreeParam("effects.cogging.amplitude", s, 0.0, 0.5 * ctx.peak_tau),
+                FreeParam("effects.cogging.phase", 1.0, -4 * math.pi, 4 * math.pi)]
+
+    def probes(p, ctx):
+        out = []
+        for n, a, ph in ctx.cogging_orders[:8]:  # pairs in quadrature, per order
+            for phase in (0.0, 0.5 * math.pi):
+                out.append({"effects.cogging.cycles_per_rev": n, "effects.cogging.amplitude": a,
+                            "effects.cogging.phase": phase})
+        return out
+
+    return Candidate("cogging", "a position-periodic motor torque (cogging)", "dynamics",
+                     applies, fixed, free, probes,
+                     lambda p: {k: float(v) for k, v in (("effects.cogging.amplitude",
+                                p.effects["cogging"]["amplitude"]),
+                                ("effects.cogging.phase", p.effects["cogging"]["phase"]),
+                                ("effects.cogging.cycles_per_rev",
+                                 p.effects["cogging"]["cycles_per_rev"]))},
+                     "a ripple periodic in the hub angle while it moves",
+                     magnitude="effects.cogging.amplitude", quadrature="effects.cogging.phase")
+
+
+def _second_mode() -> Candidate:
+    def cmax(p):
+        m = FlexibleLinkModel.from_params(p)
+        room = (p.actuator.inertia * 0.5 + m.J - p.actuator.inertia) * m.Mqq / m.Mtq ** 2 - 1.0
+        return max(0.05, min(1.5, 0.9 * math.sqrt(max(room, 0.0))))
+
+    def fixed(p, ctx):
+        f = ctx.first_mode or 10.0
+        return {"effects.second_mode.frequency": 6.0 * f, "effects.second_mode.coupling": 0.0,
+                "effects.second_mode.damping": 0.02}
+
+    def free(p, ctx):
+        f = ctx.first_mode or 10.0
+        return [FreeParam("effects.second_mode.frequency", 6.0 * f, 1.3 * f, 40.0 * f),
+                FreeParam("effects.second_mode.coupling", 0.2, 0.0, cmax(p)),
+                FreeParam("effects.second_mode.damping", 0.02, 0.0, 0.5)]
+
+    def probes(p, ctx):
+        f = ctx.first_mode or 10.0
+        freqs = [w for w in ctx.residual_peaks if w > 1.3 * f][:2] or []
+        freqs += [3.5 * f, 6.0 * f]
+        out = []
+        for w in freqs[:3]:
+            for c in (0.15, 0.4):
+                out.append({"effects.second_mode.frequency": w,
+                            "effects.second_mode.coupling": min(c, cmax(p)),
+                            "effects.second_mode.damping": 0.02})
+        return out
+
+    return Candidate("second_mode", "a second flexible mode of the link", "dynamics",
+                     _absent("second_mode"), fixed, free, probes,
+                     lambda p: {f"effects.second_mode.{k}": float(v)
+                                for k, v in p.effects["second_mode"].items()},
+                     "a fast oscillation after each change of torque",
+                     magnitude="effects.second_mode.coupling")
+
+
+def _centrifugal() -> Candidate:
+    def applies(p, ctx):
+        if p.model.type != "flexible":
+            return "needs the flexible model"
+        return None if not p.model.centrifugal_stiffening else "already in the model"
+
+    return Candidate("centrifugal_stiffening", "centrifugal stiffening of the spinning link",
+                     "structure", applies, lambda p, c: {"model.centrifugal_stiffening": True},
+                     lambda p, c: [], lambda p, c: [{}], lambda p: {},
+                     "in fast motion (the link stiffens with theta_dot^2)")
+
+
+def _flexible_mode() -> Candidate:
+    def applies(p, ctx):
+        return None if p.model.type == "second_order" else "the model already has the flexible mode"
+
+    def report(p):
+        m = FlexibleLinkModel.from_params(p)
+        return {"clamped_frequency_rad_s": m.clamped_frequency,
+                "hub_free_frequency_rad_s": m.hub_free_frequency,
+                "link.stiffness_scale": p.link.stiffness_scale}
+
+    return Candidate("flexible_mode", "the link's flexible mode (the model is rigid second-order)",
+                     "structure", applies, lambda p, c: {"model.type": "flexible"},
+                     lambda p, c: [], lambda p, c: [{}], report,
+                     "a vibration near the link's mode after every move")
+
+
+def _encoder() -> Candidate:
+    def applies(p, ctx):
+        if ctx.lattice is None:
+            return "the hub angle is not on an encoder lattice"
+        if p.sensor.encoder_counts == ctx.lattice.counts:
+            return "the model already quantises the encoder"
+        return None
+
+    return Candidate("encoder_quantization", "the encoder quantises the hub angle", "measurement",
+                     applies, lambda p, c: {"sensor.encoder_counts": c.lattice.counts},
+                     lambda p, c: [], lambda p, c: [{}],
+                     lambda p: {"sensor.encoder_counts": float(p.sensor.encoder_counts),
+                                "resolution_rad": 2 * math.pi / p.sensor.encoder_counts},
+                     "a staircase / uniform noise of one count")
+
+
+def library() -> list[Candidate]:
+    """Every candidate effect, in a fixed order."""
+    return [_coulomb(), _stiction(), _backlash(), _saturation(), _delay(), _flexible_mode(),
+            _second_mode(), _centrifugal(), _encoder(), _gravity(), _cogging()]
+
+
+CANDIDATE_NAMES = tuple(c.name for c in library())
+
+
+def apply_values(params: Params, values: dict) -> Params:
+    """params with dotted values set; understands the stiction excess over sliding friction."""
+    upd = {}
+    excess = None
+    for k, v in values.items():
+        if k == "effects.stiction.excess":
+            excess = float(v)
+        elif k in ("sensor.encoder_counts", "effects.cogging.cycles_per_rev"):
+            upd[k] = int(round(v))
+        elif k in ("model.type", "model.centrifugal_stiffening"):
+            upd[k] = v
+        else:
+            upd[k] = float(v)
+    if excess is not None or ("stiction" in params.effects and "actuator.coulomb" in upd):
+        cd = upd.get("actuator.coulomb", params.actuator.coulomb)
+        if excess is None:
+            excess = max(params.effects["stiction"]["breakaway"] - params.actuator.coulomb, 0.0)
+        upd["effects.stiction.breakaway"] = cd + max(excess, 0.0)
+    return params.replace(upd)
+
+
+def current_value(params: Params, name: str) -> float:
+    """Value of a free parameter name in params (including the virtual stiction excess)."""
+    if name == "effects.stiction.excess":
+        return params.effects["stiction"]["breakaway"] - params.actuator.coulomb
+    return float(params.get(name))
+
+
+def base_free(params: Params, ctx: Context, names: Sequence[str] | None = None) -> list[FreeParam]:
+    """The nominal model's physical parameters refitted before any effect is tried.
+
+    Defaults: the second-order model's wn and zeta; for the flexible model the actuator's
+    inertia and viscous friction, its Coulomb friction when the nominal has some (a zero is a
+    structural choice: adding friction is the candidate coulomb_friction), and the link's
+    stiffness scale, structural damping and tip mass.
+    """
+    if params.model.type == "second_order":
+        default = ["second_order.wn", "second_order.zeta"]
+    else:
+        default = ["actuator.inertia", "actuator.viscous", "link.stiffness_scale",
+                   "link.structural_damping", "link.tip_mass"]
+        if params.actuator.coulomb > 0:
+            default.insert(2, "actuator.coulomb")
+    names = list(names) if names is not None else default
+    return [free_param(params, n, ctx) for n in names]
+
+
+def free_param(params: Params, name: str, ctx: Context) -> FreeParam:
+    """Scale and bounds of one physical parameter around its value in params."""
+    v = current_value(params, name)
+    rules = {
+        "actuator.inertia": (v, 0.2 * v, 5.0 * v),
+        "actuator.viscous": (max(v, 1e-3), 0.0, 20 * max(v, 1e-3) + 0.05),
+        "actuator.coulomb": (max(v, 1e-3), 0.0, max(10 * v, 0.5 * ctx.peak_tau)),
+        "link.stiffness_scale": (v, 0.25 * v, 4.0 * v),
+        "link.structural_damping": (max(v, 0.005), 0.0, 0.3),
+        "link.tip_mass": (max(v, 0.01), 0.0, 10 * max(v, 0.01) + 0.2),
+        "second_order.wn": (v, 0.2 * v, 5.0 * v),
+        "second_order.zeta": (max(v, 0.05), 0.0, 3.0),
+        "servo.kp": (v, 0.2 * v, 5 * v),
+        "servo.kd": (max(v, 1e-3), 0.0, 20 * max(v, 1e-3)),
+        "link.hub_radius": (max(v, 1e-3), 0.0, 5 * max(v, 0.01)),
+    }
+    if name in rules:
+        s, lo, hi = rules[name]
+    else:
+        s = max(abs(v), 1e-3)
+        lo, hi = (0.0 if v >= 0 else v - 20 * s), v + 20 * s
+    return FreeParam(name, float(s), float(lo), float(hi))

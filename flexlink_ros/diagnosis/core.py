@@ -1,0 +1,799 @@
+"""diagnose(): which physics did the nominal model leave out?
+
+The procedure (see README "Missing-physics finder")::
+
+    1. refit the nominal model's free physical parameters on the training samples
+       (so a mistuned parameter shows up as a parameter change, not as missing physics);
+    2. locate the significant residual windows and describe their regime;
+    3. forward selection over the candidate library:
+         screen every applicable candidate cheaply (a few trial values simulated exactly,
+         the base parameters re-adjusted to first order through the base Jacobian),
+         refit the most promising ones (effect parameters + base parameters, warm start),
+         rank by BIC on the training samples and by the likelihood on the held-out samples,
+         accept the best one if it pays for itself (delta BIC < -threshold and a held-out
+         improvement), and repeat on top of it;
+    4. refit the selected model on all samples (standard errors), write it;
+    5. verdict: no_mismatch / missing_physics / unexplained (a structured residual that no
+       candidate explains, with where and what it looks like).
+
+The measurement candidate (encoder quantisation) is decided before the dynamic ones, by the
+readings themselves: when every hub reading is a multiple of 2 pi / N, a continuous sensor model
+gives that event a probability (2 tol / resolution)^n, the quantising one 1; the log of that
+ratio is its evidence. The quantiser then enters the loop (the servo sees quantised angles).
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+import numpy as np
+
+from ..model.flexible import FlexibleLinkModel
+from ..params import Params, dump_params
+from ..recording import Recording
+from ..simulation import simulate
+from . import candidates as C
+from .data import (DiagnosisError, check_inputs, encoder_lattice, fold_masks, noise_levels,
+                   signals_of)
+from .fitting import Budget, FitResult, FreeParam, Problem, fit_quality, jacobian_columns
+from .localisation import (Window, cogging_orders, locate, mode_frequencies,
+                           regressor_correlations, shared_regime, spectral_peaks, whiteness)
+from .report import CandidateResult, DiagnosisReport
+
+#: A candidate must lower BIC by more than this on the training samples ("very strong"
+#: evidence on Kass and Raftery's scale) ...
+BIC_THRESHOLD = 10.0
+#: ... and improve the held-out likelihood by more than this (relative RMSE equivalent) ...
+MIN_HELDOUT = 0.002
+#: ... removing at least this share of the held-out residual's excess over the noise.
+MIN_SHARE = 0.3
+#: A remaining window is unexplained structure when its RMS reaches this many noise levels
+#: (or its peak UNEXPLAINED_PEAK) in a residual series that is not white.
+UNEXPLAINED_RMS = 2.5
+UNEXPLAINED_PEAK = 5.0
+
+
+@dataclass
+class Stage:
+    """A fitted model of the forward selection."""
+
+    params: Params
+    free: list[FreeParam]
+    fit: FitResult
+    effects: list[str]
+    loglik: float = 0.0
+    bic: float = 0.0
+    loglik_held: float = 0.0
+
+
+# -- likelihoods ---------------------------------------------------------------------------
+
+def _loglik(problem: Problem, residuals: list[dict], which: str) -> float:
+    """Concentrated Gaussian log-likelihood of the samples ``which`` ('train', 'held'), SI units."""
+    masks = problem.train if which == "train" else problem.held
+    total = 0.0
+    for i, s in problem.series:
+        e = residuals[i][s][masks[i]]
+        n = e.size
+        if n:
+            total += -0.5 * n * (math.log(2 * math.pi * max(float(e @ e) / n, 1e-300)) + 1.0)
+    return total
+
+
+def _n(problem: Problem, which: str) -> int:
+    masks = problem.train if which == "train" else problem.held
+    return int(sum(m.sum() for m in masks)) * len(problem.signals)
+
+
+def _score(problem: Problem, stage: Stage) -> Stage:
+    fit = stage.fit
+    stage.loglik = _loglik(problem, fit.residuals, "train")
+    stage.bic = len(stage.free) * math.log(max(_n(problem, "train"), 1)) - 2.0 * stage.loglik
+    stage.loglik_held = _loglik(problem, fit.residuals, "held") if _n(problem, "held") else 0.0
+    return stage
+
+
+def _explained_share(problem: Problem, new: Stage, old: Stage) -> float:
+    """Share of the held-out excess over the noise that the new model removes.
+
+    With the noise levels estimated from the data, a right model leaves (r / sigma)^2 = 1 on
+    average: the excess ms - 1 is what is left to explain. A candidate that only nibbles at it
+    (a wrong effect fitting a little of a structured error) is not the missing physics.
+    """
+    n = _n(problem, "held")
+    if n == 0:
+        return float("nan")
+    ms_old = sum(r for r, _ in problem.rss(old.fit.residuals, "held").values()) / n
+    ratio = math.exp(-2.0 * (new.loglik_held - old.loglik_held) / n)
+    return ms_old * (1.0 - ratio) / max(ms_old - 1.0, 0.05)
+
+
+def _heldout_improvement(problem: Problem, new: Stage, old: Stage) -> float:
+    """1 - exp(-(log L_new - log L_old) / n_held): the relative RMSE reduction for Gaussians."""
+    n = _n(problem, "held")
+    if n == 0:
+        return float("nan")
+    return 1.0 - math.exp(-(new.loglik_held - old.loglik_held) / n)
+
+
+# -- context for the candidates ---------------------------------------------------------------
+
+def _context(problem: Problem, stage: Stage, lattice, light: bool = False) -> C.Context:
+    recs = problem.recordings
+    p = stage.params
+    peak_tau = max(float(np.max(np.abs(r.tau))) for r in recs)
+    span = max(float(np.ptp(r.theta)) for r in recs)
+    first = 0.0
+    if p.model.type == "flexible":
+        first = FlexibleLinkModel.from_params(p).clamped_frequency
+    res = stage.fit.residuals
+    peaks, orders = [], []
+    if light:
+        return C.Context(peak_tau=max(peak_tau, 1e-6), kp=p.servo.kp, theta_span=span,
+                         first_mode=first, residual_peaks=peaks, lattice=lattice)
+    if p.model.type == "flexible" and "second_mode" not in p.effects:
+        m = FlexibleLinkModel.from_params(p)
+        peaks = mode_frequencies(recs, stage.fit.outputs, res, problem.train, problem.sigma,
+                                 problem.signals, m, lo=1.3 * first)
+    if not peaks:
+        for s in problem.signals:
+            peaks += spectral_peaks([res[i][s][problem.train[i]] for i in range(len(recs))],
+                                    recs[0].rate)
+    if p.model.type == "flexible" and "cogging" not in p.effects:
+        m = FlexibleLinkModel.from_params(p)
+        orders = cogging_orders(recs, res, problem.train, problem.sigma["theta"], m.J,
+                                p.servo.kp, p.servo.kd, p.actuator.viscous, top=8)
+    return C.Context(peak_tau=max(peak_tau, 1e-6), kp=p.servo.kp, theta_span=span,
+                     first_mode=first, residual_peaks=peaks, lattice=lattice,
+                     cogging_orders=orders)
+
+
+# -- screening ---------------------------------------------------------------------------
+
+class _Projector:
+    """Removes from a residual vector what a first-order change of the base parameters explains."""
+
+    def __init__(self, J: np.ndarray | None):
+        self.Q = None
+        if J is not None and J.size:
+            norms = np.linalg.norm(J, axis=0)
+            keep = norms > 0
+            if keep.any():
+                Q, R = np.linalg.qr(J[:, keep] / norms[keep])
+                ok = np.abs(np.diag(R)) > 1e-8 * np.max(np.abs(np.diag(R)))
+                self.Q = Q[:, ok]
+
+    def __call__(self, r: np.ndarray) -> np.ndarray:
+        if self.Q is None:
+            return r
+        return r - self.Q @ (self.Q.T @ r)
+
+
+def _segments(problem: Problem) -> list[tuple[tuple, slice]]:
+    out, k = [], 0
+    for i, s in problem.series:
+        n = int(problem.train[i].sum())
+        out.append(((i, s), slice(k, k + n)))
+        k += n
+    return out
+
+
+def _screen_loglik(problem: Problem, e: np.ndarray) -> float:
+    """Gaussian log-likelihood of a stacked normalised training residual (SI units)."""
+    total = 0.0
+    for (i, s), sl in _segments(problem):
+        seg = e[sl] * problem.sigma[s]
+        n = seg.size
+        if n:
+            total += -0.5 * n * (math.log(2 * math.pi * max(float(seg @ seg) / n, 1e-300)) + 1.0)
+    return total
+
+
+def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n):
+    """(screened delta BIC, best trial values, its starting model) of one candidate, or None.
+
+    Each trial value is simulated exactly; the base parameters are re-adjusted to first order
+    (the projection), and a trial's effect is also rescaled linearly along its magnitude.
+    """
+    penalty = len(cand.free(current.params, ctx)) * log_n
+    probes = cand.probes(current.params, ctx)
+    best = None
+    if cand.quadrature:
+        best = _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur,
+                                  penalty)
+        probes = []
+    for probe in probes:
+        try:
+            p_probe = _candidate_start(current, cand, ctx, probe)
+            ev = problem.evaluate(p_probe, theta0=current.fit.theta0)
+        except Exception:  # noqa: BLE001 - a trial value the model cannot run
+            continue
+        e = proj(problem.stacked(ev.residuals))
+        dbic = -2.0 * (_screen_loglik(problem, e) - ll_cur) + penalty
+        if best is None or dbic < best[0]:
+            best = (dbic, probe, p_probe)
+        if cand.magnitude and cand.magnitude in probe:
+            # the same shape with another amplitude: first-order rescaling of the probe
+            delta = r_cur - e
+            dd = float(delta @ delta)
+            if dd > 0:
+                alpha = float(delta @ r_cur) / dd
+                alpha = alpha if cand.signed else min(max(alpha, 0.0), 1.5)
+                if 0.02 < abs(alpha) and abs(alpha - 1.0) > 0.05:
+                    es = r_cur - alpha * delta
+                    db = -2.0 * (_screen_loglik(problem, es) - ll_cur) + penalty
+                    if db < best[0]:
+                        scaled = dict(probe)
+                        scaled[cand.magnitude] = probe[cand.magnitude] * alpha
+                        best = (db, scaled, None)
+    if best is not None and best[2] is None:  # a rescaled probe: build its starting model
+        try:
+            best = (best[0], best[1], _candidate_start(current, cand, ctx, best[1]))
+        except Exception:  # noqa: BLE001
+            return None
+    return best
+
+
+def _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur, penalty):
+    """Screen a periodic effect from probe pairs in quadrature (phase 0 and pi/2).
+
+    To first order the effect of an amplitude A at phase phi is A cos(phi) times the first
+    probe's plus A sin(phi) times the second's (per unit amplitude): one linear least-squares
+    fit per pair gives amplitude and phase, and the pair that explains most gives the order.
+    """
+    mag, quad = cand.magnitude, cand.quadrature
+    best = None
+    for a, b in zip(probes[::2], probes[1::2]):
+        deltas = []
+        for probe in (a, b):
+            try:
+                ev = problem.evaluate(_candidate_start(current, cand, ctx, probe),
+                                      theta0=current.fit.theta0)
+            except Exception:  # noqa: BLE001
+                break
+            deltas.append(r_cur - proj(problem.stacked(ev.residuals)))
+        if len(deltas) != 2:
+            continue
+        D = np.column_stack(deltas)
+        beta, *_ = np.linalg.lstsq(D, r_cur, rcond=None)
+        es = r_cur - D @ beta
+        dbic = -2.0 * (_screen_loglik(problem, es) - ll_cur) + penalty
+        if best is None or dbic < best[0]:
+            probe = dict(a)
+            probe[mag] = float(a[mag] * math.hypot(beta[0], beta[1]))
+            probe[quad] = float(a[quad] + math.atan2(beta[1], beta[0]))
+            best = (dbic, probe, None)
+    return best
+
+
+def _candidate_start(stage: Stage, cand: C.Candidate, ctx: C.Context, probe: dict) -> Params:
+    values = dict(cand.fixed(stage.params, ctx))
+    values.update(probe)
+    return C.apply_values(stage.params, values)
+
+
+# -- the procedure -------------------------------------------------------------------------------
+
+def diagnose(nominal: Params, recordings: Sequence[Recording], *,
+             free: Sequence[str] | None = None, candidates: Sequence[str] | None = None,
+             heldout_bags: Sequence[str] = (), block_s: float = 1.0, max_effects: int = 3,
+             bic_threshold: float = BIC_THRESHOLD, min_heldout: float = MIN_HELDOUT,
+             min_share: float = MIN_SHARE,
+             screen_top: int = 3, max_iter: int = 8, candidate_iter: int = 5,
+             n_bootstrap: int = 5, output_params: str | None = None,
+             progress: Callable[[str], None] | None = None) -> DiagnosisReport:
+    """Find the physics the nominal model leaves out of the recordings.
+
+    Parameters
+    ----------
+    nominal : Params
+        The model (flexible or second_order) as the user believes it.
+    recordings : sequence of Recording
+        Bags read with flexlink_ros.bags.read_recording, or Recording.from_sim. The hub angle
+        is required, the tip deflection is used when every recording has it.
+    free : sequence of str, optional
+        Physical parameters refitted before any effect is tried (default: see
+        candidates.base_free).
+    candidates : sequence of str, optional
+        Library entries to try (default: all of candidates.CANDIDATE_NAMES).
+    heldout_bags : sequence of str
+        Recordings held out whole for validation; default: alternate blocks of ``block_s``
+        seconds of every recording are held out.
+    max_effects : int
+        Most effects the forward selection adds.
+    bic_threshold, min_heldout, min_share : float
+        Acceptance: delta BIC < -bic_threshold on the training samples, held-out
+        improvement > min_heldout, and at least min_share of the held-out residual's excess
+        over the noise explained.
+    screen_top : int
+        Candidates refitted in full per round (the best of the screening).
+    max_iter, candidate_iter : int
+        Jacobians of the base/final fits and of each candidate refit.
+    n_bootstrap : int
+        Replicates of the parametric bootstrap of the found effects' parameters (0: none). The
+        sensor noise also drives the real hub through the servo, which the white-residual
+        standard errors ignore; the reported error is the larger of the two.
+    output_params : str, optional
+        Write the improved model there (YAML, the project's schema).
+    progress : callable(str), optional
+        Receives progress lines (which candidate, how many done, elapsed).
+
+    Returns
+    -------
+    DiagnosisReport
+    """
+    t_start = time.perf_counter()
+    recordings = check_inputs(nominal, recordings)
+    names = list(candidates) if candidates is not None else list(C.CANDIDATE_NAMES)
+    unknown = [n for n in names if n not in C.CANDIDATE_NAMES]
+    if unknown:
+        raise DiagnosisError(f"unknown candidate effect(s) {', '.join(unknown)}; known: "
+                             f"{', '.join(C.CANDIDATE_NAMES)}")
+    if max_effects < 0:
+        raise DiagnosisError(f"max_effects must be >= 0 (got {max_effects})")
+    library = [c for c in C.library() if c.name in names]
+    budget = Budget(progress)
+    signals = signals_of(recordings)
+    lattice = encoder_lattice([r.theta for r in recordings])
+    sigma = noise_levels(recordings, signals, lattice, nominal)
+    train, held = fold_masks(recordings, block_s, heldout_bags)
+    problem = Problem(recordings, signals, sigma, train, held, budget)
+
+    # 0. the nominal model as given
+    budget.say(f"nominal model on {len(recordings)} recording(s), signals {', '.join(signals)}")
+    try:
+        as_given = problem.evaluate(nominal)
+    except Exception as exc:  # noqa: BLE001
+        raise DiagnosisError(f"the nominal model cannot be simulated on these recordings: {exc}") from None
+
+    # 1. refit its free physical parameters
+    ctx0 = _context(problem, Stage(nominal, [], as_given, []), lattice, light=True)
+    try:
+        free0 = C.base_free(nominal, ctx0, free)
+    except Exception as exc:  # noqa: BLE001 - a bad --free name
+        raise DiagnosisError(f"bad free parameter list: {exc}") from None
+    budget.say(f"refitting the nominal parameters {', '.join(f.name for f in free0)}")
+    fit0 = problem.fit(nominal, free0, apply=C.apply_values, max_iter=max_iter,
+                       final_jacobian=True, label="nominal")
+    if fit0.failed:
+        raise DiagnosisError(fit0.message)
+    problem.theta0 = list(fit0.theta0)
+    base = _score(problem, Stage(fit0.params, free0, fit0, []))
+    stages = [base]
+    results: list[CandidateResult] = []
+    current = base
+
+    # the measurement candidate: decided by the readings themselves
+    enc = next((c for c in library if c.name == "encoder_quantization"), None)
+    if enc is not None:
+        why = enc.applicable(current.params, _context(problem, current, lattice, light=True))
+        if why:
+            results.append(CandidateResult(enc.name, 0, applicable=False, reason=why))
+        else:
+            current = _encoder_stage(problem, current, lattice, results, budget)
+            stages.append(current)
+
+    # 2./3. forward selection
+    for rnd in range(1, max_effects + 1):
+        ctx = _context(problem, current, lattice)
+        proj = _Projector(current.fit.jacobian)
+        r_cur = proj(problem.stacked(current.fit.residuals))
+        ll_cur = _screen_loglik(problem, r_cur)
+        N = max(_n(problem, "train"), 1)
+        todo = []
+        applicable = [c for c in library if c.name not in current.effects and c.kind != "measurement"]
+        for k, cand in enumerate(applicable, 1):
+            why = cand.applicable(current.params, ctx)
+            if why:
+                results.append(CandidateResult(cand.name, rnd, applicable=False, reason=why))
+                continue
+            budget.say(f"round {rnd}: screening {k}/{len(applicable)} {cand.name}")
+            best = _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur,
+                                     math.log(N))
+            if best is None:
+                results.append(CandidateResult(cand.name, rnd, applicable=False,
+                                               reason="the model cannot be simulated with it"))
+                continue
+            todo.append((best[0], cand, best[1], best[2]))
+        todo.sort(key=lambda x: x[0])
+        for dbic, cand, probe, _ in todo:
+            results.append(CandidateResult(cand.name, rnd, screened_delta_bic=dbic,
+                                           best_probe=probe))
+        # a refit rarely turns a screened gain below half the threshold into a real one
+        refit = [t for t in todo if t[0] < -0.5 * bic_threshold][:screen_top if rnd == 1
+                                                                  else max(1, screen_top - 1)]
+        scored = []
+        for j, (dbic, cand, probe, p_start) in enumerate(refit, 1):
+            budget.say(f"round {rnd}: refitting {j}/{len(refit)} {cand.name} "
+                       f"(screened delta BIC {dbic:+.0f})")
+            st = _refit_candidate(problem, current, cand, ctx, probe, p_start, candidate_iter)
+            if st is None:
+                continue
+            d = st.bic - current.bic
+            ho = _heldout_improvement(problem, st, current)
+            share = _explained_share(problem, st, current)
+            row = _find(results, cand.name, rnd)
+            row.refit = True
+            row.delta_bic = d
+            row.heldout_improvement = ho
+            row.explained_share = share
+            row.parameters = cand.report(st.params)
+            scored.append((d, ho, cand, st, row, share))
+        ok = [s for s in scored if s[0] < -bic_threshold and
+              (not math.isfinite(s[1]) or (s[1] > min_heldout and s[5] >= min_share))]
+        if not ok:
+            budget.say(f"round {rnd}: no candidate pays for itself; selection stops")
+            break
+        d, ho, cand, st, row, share = min(ok, key=lambda s: s[0])
+        row.accepted = True
+        budget.say(f"round {rnd}: accepted {cand.name} (delta BIC {d:+.0f}, held-out "
+                   f"{100 * ho:+.1f} %)")
+        current = st
+        stages.append(st)
+
+    # 4. the selected model (and the refitted nominal) on all samples, with standard errors
+    everything = [m | h for m, h in zip(train, held)]
+    full = Problem(recordings, signals, sigma, everything, [np.zeros_like(m) for m in held], budget)
+    budget.say("final fit of the selected model on all samples")
+    final_fit = full.fit(current.params, current.free, apply=C.apply_values,
+                         max_iter=max(2, max_iter // 2), final_jacobian=True, label="final",
+                         theta0=current.fit.theta0)
+    if final_fit.failed:
+        final_fit = current.fit
+    if current is base:
+        nominal_full = final_fit
+    else:
+        budget.say("refit of the nominal model on all samples (for the comparison)")
+        nominal_full = full.fit(base.params, base.free, apply=C.apply_values, max_iter=3,
+                                final_jacobian=True, label="nominal-all", theta0=base.fit.theta0)
+        if nominal_full.failed:
+            nominal_full = base.fit
+
+    # 5. where, what, verdict
+    report = _build_report(nominal, recordings, signals, sigma, lattice, problem, full, as_given,
+                           base, nominal_full, current, final_fit, stages, results, budget,
+                           t_start, heldout_bags, block_s)
+    # honest uncertainties of what was found (not of partial fits of an unexplained residual)
+    effect_names = [f.name for f in current.free if f.name not in {b.name for b in base.free}]
+    if (n_bootstrap >= 2 and effect_names and report.verdict == "missing_physics"
+            and not final_fit.failed):
+        boot = _bootstrap(full, current, final_fit, effect_names, n_bootstrap, budget)
+        _apply_bootstrap(report, boot)
+        report.wall_time_s = time.perf_counter() - t_start
+        report.simulations = budget.sims
+    if output_params:
+        dump_params(report.improved_params, output_params,
+                    header=f"improved model written by flexlink diagnose\nverdict: {report.verdict}"
+                    f"\nfindings: {', '.join(f['effect'] for f in report.findings) or 'none'}")
+        report.params_file = str(output_params)
+    return report
+
+
+def _find(results, name, rnd) -> CandidateResult:
+    for r in results:
+        if r.name == name and r.round == rnd and r.applicable:
+            return r
+    raise KeyError(name)
+
+
+def _encoder_stage(problem: Problem, current: Stage, lattice, results, budget):
+    """Accept encoder quantisation from the lattice test; put the quantiser into the loop."""
+    tol = 1e-9  # rad: how close a reading must be to the lattice (encoder_lattice's test)
+    n_tr, n_ho = (int(sum(m.sum() for m in ms)) for ms in (problem.train, problem.held))
+    llr = n_tr * math.log(lattice.resolution / (2 * tol))
+    N = max(_n(problem, "train"), 1)
+    dbic = -2.0 * llr + math.log(N)
+    on_held = []
+    for rec, m in zip(problem.recordings, problem.held):
+        k = rec.theta[m] / lattice.resolution
+        on_held.append(np.abs(k - np.round(k)) * lattice.resolution < tol)
+    share = float(np.mean(np.concatenate(on_held))) if n_ho else float("nan")
+    budget.say(f"encoder_quantization: every reading on a lattice of {lattice.counts} counts/rev")
+    p = C.apply_values(current.params, {"sensor.encoder_counts": lattice.counts})
+    ev = problem.evaluate(p, theta0=current.fit.theta0)
+    ev.names, ev.values, ev.x = list(current.fit.names), current.fit.values, current.fit.x
+    ev.jacobian = current.fit.jacobian
+    st = _score(problem, Stage(p, list(current.free), ev, current.effects + ["encoder_quantization"]))
+    row = CandidateResult("encoder_quantization", 0, screened_delta_bic=dbic, refit=True,
+                          delta_bic=dbic, heldout_improvement=share, explained_share=share,
+                          parameters={"sensor.encoder_counts": float(lattice.counts),
+                                      "resolution_rad": lattice.resolution}, accepted=True)
+    results.append(row)
+    return st
+
+
+def _refit_candidate(problem: Problem, current: Stage, cand: C.Candidate, ctx: C.Context,
+                     probe: dict, p_start: Params, iters: int) -> Stage | None:
+    """Full refit of one candidate on top of the current model (effect + base parameters)."""
+    if cand.name == "flexible_mode":
+        free = C.base_free(p_start, ctx)
+    else:
+        free = list(current.free)
+        have = {f.name for f in free}
+        free += [f for f in cand.free(p_start, ctx) if f.name not in have]
+    x0 = {f.name: C.current_value(p_start, f.name) for f in free}
+    x0.update({k: v for k, v in probe.items() if k in x0})
+    # the base parameters' sensitivities are known from the current fit: only the effect's
+    # columns are simulated each iteration (a flexible_mode switch changes the model: all fresh)
+    known = None if cand.name == "flexible_mode" else jacobian_columns(
+        current.fit, current.free, len(problem.recordings))
+    fit = problem.fit(p_start, free, apply=C.apply_values, x0=x0, max_iter=iters,
+                      final_jacobian=True, label=cand.name, theta0=current.fit.theta0,
+                      known_columns=known)
+    if fit.failed:
+        return None
+    return _score(problem, Stage(fit.params, free, fit, current.effects + [cand.name]))
+
+
+# -- the report -----------------------------------------------------------------------------------
+
+def _stderr_map(fit: FitResult) -> dict[str, float]:
+    if fit.stderr is None:
+        return {n: float("nan") for n in fit.names}
+    return {n: float(s) for n, s in zip(fit.names, fit.stderr)}
+
+
+def _structured(recordings, residuals, sigma, signals, masks) -> tuple[bool, list[dict]]:
+    """Is a residual more than noise? Per series: excess energy and whiteness."""
+    rows = []
+    structured = False
+    for i, (rec, res) in enumerate(zip(recordings, residuals)):
+        for s in signals:
+            m = masks[i]
+            z = res[s][m] / sigma[s]
+            ms = float(np.mean(z * z))
+            w = whiteness(rec, res[s], s, mask=m)
+            # structure: clearly more than the noise AND not white
+            bad = ms > 1.5 and w["ljung_box_p"] < 1e-4
+            structured |= bad
+            rows.append({"bag": rec.name, "signal": s, "mean_square_z": ms, **w,
+                         "structured": bad})
+    return structured, rows
+
+
+def _bootstrap(full: Problem, current: Stage, final_fit: FitResult, names: list[str], n: int,
+               budget: Budget, seed: int = 12345) -> dict[str, dict]:
+    """Parametric bootstrap of the effect parameters: the error the sensor noise really causes.
+
+    The fitted model plays every recorded command n times with sensor noise at the estimated
+    levels, in the loop as on the testbed (the servo sees the noisy readings, which moves the
+    hub and, through friction, where it stops); each replicate is refitted from the estimate
+    (effect parameters and the base parameters correlated with them). Returns per parameter
+    the replicates' standard deviation, bias and RMS error about the estimate.
+    """
+    from .data import difference_noise
+    from .fitting import quiet
+    recs = full.recordings
+    params = final_fit.params
+    idx = {nm: i for i, nm in enumerate(final_fit.names)}
+    chosen = set(names)
+    if final_fit.correlation is not None:
+        for nm in names:
+            if nm in idx:
+                row = final_fit.correlation[idx[nm]]
+                chosen |= {final_fit.names[j] for j in range(len(row))
+                           if np.isfinite(row[j]) and abs(row[j]) > 0.3}
+    free = [f for f in current.free if f.name in chosen]
+    x0 = {nm: final_fit.value(nm) for nm in chosen if nm in idx}
+    res_q = 2 * math.pi / params.sensor.encoder_counts if params.sensor.encoder_counts else 0.0
+    noise = {"sensor.noise_theta": math.sqrt(max(full.sigma["theta"] ** 2 - res_q ** 2 / 12, 0.0)),
+             "sensor.noise_theta_dot": float(np.sqrt(np.mean(
+                 [difference_noise(r.theta_dot) ** 2 for r in recs]))),
+             "sensor.noise_tip": full.sigma.get("tip", 0.0)}
+    samples = []
+    budget.say(f"bootstrap of {', '.join(names)} ({n} replicates)")
+    for k in range(n):
+        reps = []
+        for i, rec in enumerate(recs):
+            pk = quiet(params).replace({**noise, "sensor.seed": seed + 97 * k + i})
+            res = simulate(pk, rec.theta_c, (len(rec) - 1) / rec.rate, theta0=final_fit.theta0[i])
+            budget.sims += 1
+            r = Recording.from_sim(res, name=rec.name, rate=rec.rate)
+            if rec.tip is None:
+                r.tip = None
+            reps.append(r)
+        prob = Problem(reps, full.signals, full.sigma, full.train, full.held, budget)
+        prob.theta0 = list(final_fit.theta0)
+        f = prob.fit(params, free, apply=C.apply_values, x0=x0, max_iter=3, fit_theta0=False,
+                     label="bootstrap")
+        if not f.failed:
+            samples.append([f.value(nm) for nm in names])
+    if len(samples) < 2:
+        return {}
+    S = np.array(samples)
+    est = np.array([final_fit.value(nm) for nm in names])
+    sd = S.std(axis=0, ddof=1)
+    bias = S.mean(axis=0) - est
+    return {nm: {"sd": float(sd[j]), "bias": float(bias[j]),
+                 "rmse": float(math.sqrt(sd[j] ** 2 + bias[j] ** 2)), "n": int(S.shape[0])}
+            for j, nm in enumerate(names)}
+
+
+def _apply_bootstrap(report: DiagnosisReport, boot: dict) -> None:
+    """Raise each finding's standard error to the bootstrap's RMS error where that is larger."""
+    for f in report.findings:
+        for k in f["parameters"]:
+            b = boot.get("effects.stiction.excess" if k == "effects.stiction.breakaway" else k)
+            if not b:
+                continue
+            f.setdefault("bootstrap", {})[k] = b
+            se = f["stderr"].get(k)
+            if se is None or not math.isfinite(se) or se < b["rmse"]:
+                f["stderr"][k] = b["rmse"]
+
+
+def _build_report(nominal, recordings, signals, sigma, lattice, problem, full, as_given, base,
+                  nominal_full, current, final_fit, stages, results, budget, t_start,
+                  heldout_bags, block_s) -> DiagnosisReport:
+    everything = full.train
+    # fits
+    fit_nominal = fit_quality(recordings, as_given.outputs, signals, everything)
+    fit_refitted = fit_quality(recordings, nominal_full.outputs, signals, everything)
+    fit_improved = fit_quality(recordings, final_fit.outputs, signals, everything)
+    held_rows = []
+    if _n(problem, "held"):
+        before = fit_quality(recordings, base.fit.outputs, signals, problem.held)
+        after = fit_quality(recordings, current.fit.outputs, signals, problem.held)
+        for b, a in zip(before, after):
+            if b["n"] == 0:
+                continue
+            held_rows.append({"bag": b["bag"], "signal": b["signal"], "n": b["n"],
+                              "rmse_before": b["rmse"], "rmse_after": a["rmse"],
+                              "nrmse_before": b["nrmse"], "nrmse_after": a["nrmse"]})
+    # whiteness and structure before/after
+    structured_before, white_before = _structured(recordings, nominal_full.residuals, sigma,
+                                                  signals, everything)
+    structured_after, white_after = _structured(recordings, final_fit.residuals, sigma, signals,
+                                                everything)
+    # windows: Bonferroni over every window position of every series
+    n_tests = sum(len(r) for r in recordings) * len(signals)
+    level = 1.0 - 0.01 / max(n_tests, 1)
+    before_windows = locate(recordings, nominal_full.residuals, sigma, signals, level=level)
+    after_windows = locate(recordings, final_fit.residuals, sigma, signals, level=level)
+    # what remains counts as structure only where the series as a whole is not white either
+    # (a lone window of a white residual is the tail of the noise, not missing physics), and
+    # only when it is material: the sensor noise also drives the real hub through the servo,
+    # which leaves stick positions a fraction of a count apart from any noise-free model
+    nonwhite = {(w["bag"], w["signal"]) for w in white_after if w["ljung_box_p"] < 1e-3}
+    after_windows = [w for w in after_windows
+                     if ((w.bag, w.signal) in nonwhite and (w.rms_z >= UNEXPLAINED_RMS
+                                                           or w.peak_z >= UNEXPLAINED_PEAK))
+                     or w.peak_z > 2 * UNEXPLAINED_PEAK]
+    accepted = [r for r in results if r.accepted]
+    # the effects' signature where the residual alone is not locally significant
+    mismatch = list(before_windows)
+    signature = []
+    if accepted:
+        diff = [{s: final_fit.outputs[i][s] - nominal_full.outputs[i][s] for s in signals}
+                for i in range(len(recordings))]
+        peak = max(float(np.max(np.abs(d[s][1:]))) / sigma[s] for d in diff for s in signals)
+        if peak > 0:
+            thr = max(0.25 * peak, 0.3) ** 2
+            signature = locate(recordings, diff, sigma, signals, threshold=thr, window_s=0.3)
+            if not mismatch:
+                mismatch = signature
+    regime_all = shared_regime(mismatch)
+    corr_before = regressor_correlations(recordings, nominal_full.residuals, everything)
+    # findings with uncertainties from the final fit
+    se = _stderr_map(final_fit)
+    findings = []
+    for row in accepted:
+        params = row.parameters = _final_effect_parameters(row.name, final_fit.params)
+        stderr = {k: se.get(k, se.get("effects.stiction.excess") if k ==
+                            "effects.stiction.breakaway" else float("nan")) for k in params}
+        findings.append({
+            "effect": row.name, "parameters": params, "stderr": stderr, "bootstrap": {},
+            "evidence": _evidence(row, regime_all, corr_before, lattice),
+            "delta_bic": row.delta_bic, "heldout_improvement": row.heldout_improvement,
+            "explained_share": row.explained_share, "round": row.round})
+    # parameter changes (the base physical parameters of the selected model vs the nominal)
+    changes = []
+    for f in base.free:
+        try:
+            nom = C.current_value(nominal, f.name)
+        except Exception:  # noqa: BLE001
+            continue
+        if f.name not in final_fit.names:
+            continue
+        val = final_fit.value(f.name)
+        sd = se.get(f.name, float("nan"))
+        rel = (val - nom) / abs(nom) if nom != 0 else float("inf") if val != 0 else 0.0
+        significant = bool(math.isfinite(sd) and abs(val - nom) > 3 * sd and abs(rel) > 0.02)
+        changes.append({"name": f.name, "nominal": nom, "fitted": val, "stderr": sd,
+                        "relative_change": rel, "significant": significant,
+                        "fitted_without_effects": nominal_full.value(f.name)
+                        if f.name in nominal_full.names else val})
+    # unexplained structure
+    unexplained = []
+    if structured_after or after_windows:
+        corr_after = regressor_correlations(recordings, final_fit.residuals, everything)
+        for w in after_windows:
+            unexplained.append({"bag": w.bag, "t_start": w.t_start, "t_end": w.t_end,
+                                "signal": w.signal,
+                                "description": _describe_unexplained(w, final_fit, recordings,
+                                                                     sigma, corr_after)})
+        if not after_windows:
+            for row in white_after:
+                if row["structured"]:
+                    rec = next(r for r in recordings if r.name == row["bag"])
+                    unexplained.append({
+                        "bag": row["bag"], "t_start": 0.0, "t_end": rec.duration,
+                        "signal": row["signal"],
+                        "description": (f"the whole {row['signal']} residual is structured "
+                                        f"(mean square {row['mean_square_z']:.2f} x noise^2, "
+                                        f"Ljung-Box p = {row['ljung_box_p']:.1e}) but no window "
+                                        "stands out; " + _corr_text(corr_after))})
+    if unexplained:
+        verdict = "unexplained"
+    elif findings:
+        verdict = "missing_physics"
+    else:
+        verdict = "no_mismatch"
+    improved = final_fit.params.replace(meta={**dict(final_fit.params.meta), "diagnosis": {
+        "verdict": verdict, "findings": [f["effect"] for f in findings],
+        "recordings": [r.name for r in recordings]}})
+    return DiagnosisReport(
+        verdict=verdict, nominal_params=nominal, refitted_params=nominal_full.params,
+        improved_params=improved, signals=list(signals), noise=sigma,
+        lattice=None if lattice is None else {"counts": lattice.counts,
+                                               "resolution": lattice.resolution},
+        fit_nominal=fit_nominal, fit_refitted=fit_refitted, fit_improved=fit_improved,
+        heldout=held_rows, parameter_changes=changes,
+        mismatch=[{**w.as_dict(), "significance": "local" if before_windows else "signature"}
+                  for w in mismatch],
+        mismatch_regime=regime_all, findings=findings, unexplained=unexplained,
+        candidates=results, whiteness_before=white_before, whiteness_after=white_after,
+        correlations_before=corr_before, recordings=recordings,
+        outputs_nominal=as_given.outputs, outputs_refitted=nominal_full.outputs,
+        outputs_improved=final_fit.outputs, residuals_refitted=nominal_full.residuals,
+        residuals_improved=final_fit.residuals, after_windows=[w.as_dict() for w in after_windows],
+        selection=[{"effects": list(s.effects), "bic": s.bic, "loglik": s.loglik,
+                    "loglik_held": s.loglik_held, "k": len(s.free)} for s in stages],
+        heldout_scheme={"bags": list(heldout_bags)} if heldout_bags else {"block_s": block_s},
+        wall_time_s=time.perf_counter() - t_start, simulations=budget.sims)
+
+
+def _final_effect_parameters(name: str, params: Params) -> dict:
+    cand = next(c for c in C.library() if c.name == name)
+    return {k: float(v) for k, v in cand.report(params).items()}
+
+
+def _corr_text(corr: dict) -> str:
+    top = sorted(corr.items(), key=lambda kv: -abs(kv[1]))[:2]
+    return "strongest correlations with " + ", ".join(f"{k} ({v:+.2f})" for k, v in top)
+
+
+def _evidence(row: CandidateResult, regime: str, corr: dict, lattice) -> str:
+    cand = next(c for c in C.library() if c.name == row.name)
+    parts = [f"{cand.summary}: BIC {row.delta_bic:+.1f} on the fitted samples"]
+    if row.heldout_improvement is not None and math.isfinite(row.heldout_improvement):
+        parts.append(f"held-out residual {100 * row.heldout_improvement:.1f} % smaller")
+    if regime:
+        parts.append(f"the nominal residual is largest {regime}")
+    parts.append(f"expected signature: {cand.signature}")
+    if row.name == "encoder_quantization" and lattice is not None:
+        parts.append(f"every hub reading is a multiple of 2 pi / {lattice.counts} rad")
+    parts.append(_corr_text(corr))
+    return "; ".join(parts)
+
+
+def _describe_unexplained(w: Window, fit: FitResult, recordings, sigma, corr) -> str:
+    rec_i = next(i for i, r in enumerate(recordings) if r.name == w.bag)
+    rec = recordings[rec_i]
+    r = fit.residuals[rec_i][w.signal]
+    a, b = int(round(w.t_start * rec.rate)), int(round(w.t_end * rec.rate)) + 1
+    seg = r[a:b]
+    unit = "rad" if w.signal == "theta" else "m"
+    mean = float(np.mean(seg))
+    rms = float(np.sqrt(np.mean(seg ** 2)))
+    shape = []
+    if w.frequency_hz:
+        shape.append(f"an oscillation at {w.frequency_hz:.1f} Hz")
+    elif abs(mean) > 0.8 * rms:
+        shape.append("an offset" if np.ptp(seg) < 2 * abs(mean) else "a drift")
+    else:
+        shape.append("an irregular error")
+    return (f"{shape[0]} of {rms:.3g} {unit} RMS ({w.rms_z:.1f} x noise, peak {w.peak_z:.1f}) "
+            f"{w.regime}, which no candidate effect explains; " + _corr_text(corr))

@@ -1,0 +1,230 @@
+"""What the diagnosis needs to know about the data before any model is run.
+
+* which signals every recording carries (the hub angle always; the tip when recorded),
+* how large the measurement noise is, estimated from the data alone (no model), so that
+  "the model explains the data to the noise level" has a meaning,
+* whether the hub angle sits on an encoder lattice (a quantised encoder),
+* which samples are used for fitting and which are held out for validation.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+
+from ..errors import IdentificationError
+from ..params import Params
+from ..recording import Recording
+
+try:  # the identification engine's checks, when present (same messages everywhere)
+    from ..identification.data import check_recordings as _check_recordings
+except ImportError:  # pragma: no cover - identification is part of the package
+    _check_recordings = None
+
+
+class DiagnosisError(IdentificationError):
+    """The diagnosis cannot run on these inputs (no data, bad data, bad options)."""
+
+
+#: Signals the diagnosis compares, in this order; 'tip' only when every recording has it.
+SIGNALS = ("theta", "tip")
+
+
+def check_inputs(nominal: Params, recordings: Sequence[Recording]) -> list[Recording]:
+    """Validate the nominal model and the recordings; raise DiagnosisError naming the problem.
+
+    Parameters
+    ----------
+    nominal : Params
+        The model to diagnose.
+    recordings : sequence of Recording
+        At least one; each with finite theta_c, theta (and tip when present) on the servo grid.
+
+    Returns
+    -------
+    list of Recording
+    """
+    if not isinstance(nominal, Params):
+        raise DiagnosisError(f"the nominal model must be a Params, got {type(nominal).__name__}")
+    recordings = list(recordings) if recordings is not None else []
+    if not recordings:
+        raise DiagnosisError("no recordings given: the diagnosis needs at least one bag")
+    names = [getattr(r, "name", None) for r in recordings]
+    if len(set(names)) != len(names):
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise DiagnosisError(f"recordings must have distinct names; repeated: {', '.join(map(str, dup))}")
+    for rec in recordings:
+        if not isinstance(rec, Recording):
+            raise DiagnosisError(f"expected a Recording, got {type(rec).__name__}")
+        for sig in ("theta_dot", "tau"):
+            a = getattr(rec, sig)
+            if a is not None and not np.all(np.isfinite(a)):
+                k = int(np.argmax(~np.isfinite(a)))
+                raise DiagnosisError(f"recording '{rec.name}': signal {sig} has "
+                                     f"{int((~np.isfinite(a)).sum())} non-finite (NaN/inf) "
+                                     f"sample(s), the first at sample {k}")
+    sigs = ("theta", "tip") if all(r.tip is not None for r in recordings) else ("theta",)
+    try:
+        if _check_recordings is not None:
+            _check_recordings(recordings, params=nominal, signals=sigs)
+        else:
+            _own_checks(recordings, nominal)
+    except IdentificationError as exc:
+        raise DiagnosisError(str(exc)) from None
+    return recordings
+
+
+def _own_checks(recordings, nominal):  # pragma: no cover - used only without identification
+    for rec in recordings:
+        for sig in ("theta_c", "theta", "tip"):
+            a = getattr(rec, sig)
+            if a is not None and not np.all(np.isfinite(a)):
+                raise DiagnosisError(f"recording '{rec.name}': signal {sig} has non-finite samples")
+        if len(rec) < 50:
+            raise DiagnosisError(f"recording '{rec.name}': {len(rec)} samples are too few")
+        if abs(rec.rate - nominal.servo.rate) > 1e-9:
+            raise DiagnosisError(f"recording '{rec.name}': rate {rec.rate} Hz differs from "
+                                 f"servo.rate {nominal.servo.rate} Hz")
+
+
+def signals_of(recordings: Sequence[Recording]) -> tuple[str, ...]:
+    """The signals compared: theta, plus tip when every recording has it."""
+    return SIGNALS if all(r.tip is not None for r in recordings) else ("theta",)
+
+
+def measured(rec: Recording, signal: str) -> np.ndarray:
+    return getattr(rec, signal)
+
+
+# -- noise ----------------------------------------------------------------------------------
+
+def difference_noise(y: np.ndarray, order: int = 3) -> float:
+    """Standard deviation of white measurement noise in y, from its order-th differences.
+
+    For white noise e the k-th difference has variance C(2k, k) sigma^2, while a signal that is
+    smooth on the sample grid is suppressed by (omega dt)^k. The median absolute deviation makes
+    the estimate robust to the samples where the motion is fast (a minority in a slew).
+
+    Parameters
+    ----------
+    y : ndarray
+        Samples on a uniform grid.
+    order : int
+        Difference order k (3 suppresses the testbed's 2 Hz mode by ~70x at 50 Hz).
+
+    Returns
+    -------
+    float
+        sigma estimate, in the unit of y (0 for noise-free data at rest).
+    """
+    y = np.asarray(y, float)
+    if y.size <= order + 2:
+        return 0.0
+    d = np.diff(y, n=order)
+    mad = float(np.median(np.abs(d - np.median(d))))
+    return 1.4826 * mad / math.sqrt(math.comb(2 * order, order))
+
+
+@dataclass(frozen=True)
+class Lattice:
+    """An encoder lattice found in the hub angle."""
+
+    counts: int          # counts per revolution
+    resolution: float    # rad, 2 pi / counts
+    fraction_on: float   # share of samples within 1e-9 rad of the lattice
+
+
+def encoder_lattice(thetas: Sequence[np.ndarray], max_counts: int = 2 ** 20) -> Lattice | None:
+    """Detect a quantised encoder: every hub-angle sample a multiple of 2 pi / N.
+
+    The smallest non-zero step between distinct sample values estimates the resolution; N is
+    the integer nearest 2 pi / resolution, and the lattice is accepted when 99 % of the samples
+    of every recording lie on it (to 1e-9 rad). Returns None otherwise.
+    """
+    vals = np.concatenate([np.asarray(t, float) for t in thetas])
+    u = np.unique(vals)
+    if u.size < 3:
+        return None
+    steps = np.diff(u)
+    steps = steps[steps > 1e-12]
+    if steps.size == 0:
+        return None
+    res0 = float(np.min(steps))
+    counts = int(round(2.0 * math.pi / res0))
+    if counts <= 0 or counts > max_counts:
+        return None
+    best = None
+    for n in {counts, counts - 1, counts + 1}:
+        if n <= 0:
+            continue
+        res = 2.0 * math.pi / n
+        k = vals / res
+        on = float(np.mean(np.abs(k - np.round(k)) * res < 1e-9))
+        if best is None or on > best.fraction_on:
+            best = Lattice(n, res, on)
+    return best if best is not None and best.fraction_on >= 0.99 else None
+
+
+def noise_levels(recordings: Sequence[Recording], signals: Sequence[str],
+                 lattice: Lattice | None = None, declared: Params | None = None
+                 ) -> dict[str, float]:
+    """One noise standard deviation per signal, pooled over the recordings.
+
+    The model-free difference estimate, floored by the quantisation noise resolution/sqrt(12)
+    when the angle sits on a lattice (at rest a quantised angle is constant and its differences
+    vanish) and by a tiny absolute floor so that noise-free data stay usable.
+    """
+    out = {}
+    for sig in signals:
+        est = [difference_noise(getattr(r, sig)) for r in recordings]
+        sigma = float(np.sqrt(np.mean(np.square(est))))
+        floor = 1e-9
+        if sig == "theta":
+            res = 0.0
+            if lattice is not None:
+                res = lattice.resolution
+            elif declared is not None and declared.sensor.encoder_counts > 0:
+                res = 2 * math.pi / declared.sensor.encoder_counts
+            if res > 0:
+                # quantisation adds res^2 / 12 that the differences of a staircase miss
+                sigma = math.sqrt(sigma ** 2 + res ** 2 / 12.0)
+        out[sig] = max(sigma, floor)
+    return out
+
+
+# -- which samples fit, which validate ------------------------------------------------------
+
+def fold_masks(recordings: Sequence[Recording], block_s: float = 1.0,
+               heldout_bags: Sequence[str] = ()) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Training and held-out sample masks per recording.
+
+    With ``heldout_bags`` those recordings are held out whole and the others fit. Otherwise
+    every recording is cut into blocks of ``block_s`` seconds, alternately fitted and held out,
+    so that both sets see the move and the rest after it. Sample 0 (the initial condition the
+    simulation starts from) is in neither.
+    """
+    names = [r.name for r in recordings]
+    unknown = [b for b in heldout_bags if b not in names]
+    if unknown:
+        raise DiagnosisError(f"held-out bag(s) {', '.join(unknown)} are not among the recordings "
+                             f"({', '.join(names)})")
+    if heldout_bags and len(set(heldout_bags)) >= len(recordings):
+        raise DiagnosisError("every recording is held out: keep at least one for fitting")
+    if not block_s > 0:
+        raise DiagnosisError(f"held-out block length must be > 0 s (got {block_s!r})")
+    train, held = [], []
+    for rec in recordings:
+        n = len(rec)
+        if heldout_bags:
+            ho = np.full(n, rec.name in heldout_bags)
+        else:
+            t = np.arange(n) / rec.rate
+            ho = (np.floor(t / block_s).astype(int) % 2) == 1
+        ho[0] = False
+        tr = ~ho
+        tr[0] = False
+        train.append(tr)
+        held.append(ho)
+    return train, held

@@ -1,0 +1,176 @@
+"""A self-contained HTML page of a diagnosis (plots embedded as base64 PNG)."""
+from __future__ import annotations
+
+import base64
+import html
+import io
+import math
+
+import numpy as np
+
+
+def _png(fig) -> str:
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=90, bbox_inches="tight")
+    import matplotlib.pyplot as plt
+    plt.close(fig)
+    return base64.b64encode(buf.getvalue()).decode("ascii")
+
+
+def _fmt(v, digits=4) -> str:
+    if v is None:
+        return "&ndash;"
+    if isinstance(v, bool):
+        return "yes" if v else "no"
+    if isinstance(v, (int, np.integer)):
+        return str(int(v))
+    try:
+        f = float(v)
+    except (TypeError, ValueError):
+        return html.escape(str(v))
+    if not math.isfinite(f):
+        return "&ndash;"
+    return f"{f:.{digits}g}"
+
+
+def _table(rows: list[dict], cols: list[tuple[str, str]]) -> str:
+    if not rows:
+        return "<p><i>none</i></p>"
+    head = "".join(f"<th>{html.escape(t)}</th>" for _, t in cols)
+    body = []
+    for r in rows:
+        cells = []
+        for k, _ in cols:
+            v = r.get(k)
+            if isinstance(v, dict):
+                v = ", ".join(f"{a} = {_fmt(b)}" for a, b in v.items())
+                cells.append(f"<td>{html.escape(v)}</td>")
+            elif isinstance(v, str):
+                cells.append(f"<td>{html.escape(v)}</td>")
+            else:
+                cells.append(f"<td>{_fmt(v)}</td>")
+        body.append("<tr>" + "".join(cells) + "</tr>")
+    return f"<table><tr>{head}</tr>{''.join(body)}</table>"
+
+
+def _plots(report) -> list[tuple[str, str]]:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    out = []
+    for i, rec in enumerate(report.recordings):
+        t = np.arange(len(rec)) / rec.rate
+        sigs = report.signals
+        fig, axes = plt.subplots(2 * len(sigs), 1, figsize=(9, 2.6 * 2 * len(sigs)), sharex=True)
+        axes = np.atleast_1d(axes)
+        for j, s in enumerate(sigs):
+            unit = "rad" if s == "theta" else "m"
+            ax = axes[2 * j]
+            ax.plot(t, getattr(rec, s), "k.", ms=2, label="measured")
+            ax.plot(t, report.outputs_nominal[i][s], color="tab:gray", lw=1, label="nominal")
+            ax.plot(t, report.outputs_refitted[i][s], color="tab:blue", lw=1, label="nominal refitted")
+            ax.plot(t, report.outputs_improved[i][s], color="tab:red", lw=1, label="improved")
+            ax.set_ylabel(f"{s} [{unit}]")
+            ax.legend(loc="best", fontsize=7)
+            ax = axes[2 * j + 1]
+            ax.plot(t, report.residuals_refitted[i][s], color="tab:blue", lw=0.8,
+                    label="residual, nominal refitted")
+            ax.plot(t, report.residuals_improved[i][s], color="tab:red", lw=0.8,
+                    label="residual, improved")
+            sd = report.noise[s]
+            ax.axhspan(-2 * sd, 2 * sd, color="0.85", zorder=0, label="+-2 sigma noise")
+            for w in report.mismatch:
+                if w["bag"] == rec.name and w["signal"] == s:
+                    ax.axvspan(w["t_start"], w["t_end"], color="orange", alpha=0.3, lw=0)
+            for w in report.unexplained:
+                if w["bag"] == rec.name and w.get("signal", s) == s:
+                    ax.axvspan(w["t_start"], w["t_end"], color="purple", alpha=0.2, lw=0)
+            ax.set_ylabel(f"residual [{unit}]")
+            ax.legend(loc="best", fontsize=7)
+        axes[-1].set_xlabel("t [s]")
+        fig.suptitle(rec.name, fontsize=10)
+        out.append((rec.name, _png(fig)))
+    return out
+
+
+_CSS = """body{font-family:sans-serif;max-width:1000px;margin:auto;padding:1em;color:#222}
+table{border-collapse:collapse;margin:0.5em 0;font-size:0.85em}
+td,th{border:1px solid #bbb;padding:2px 6px;text-align:left}th{background:#eee}
+.verdict{font-size:1.4em;padding:0.3em 0.6em;display:inline-block;border-radius:4px}
+.no_mismatch{background:#d4f4d4}.missing_physics{background:#fde2b8}.unexplained{background:#f4c6c6}
+pre{background:#f6f6f6;padding:0.5em;font-size:0.85em;overflow-x:auto}"""
+
+
+def render_html(report) -> str:
+    """The whole report as one HTML string."""
+    d = report.to_dict()
+    parts = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>flexlink diagnosis</title>"
+             f"<style>{_CSS}</style></head><body>",
+             "<h1>Missing-physics diagnosis</h1>",
+             f"<p>Nominal model: <code>{html.escape(str(report.nominal_params.source))}</code>; "
+             f"{len(report.recordings)} recording(s); signals {', '.join(report.signals)}; "
+             f"noise {', '.join(f'{k} {v:.3g}' for k, v in report.noise.items())}</p>",
+             f"<p class='verdict {report.verdict}'>verdict: <b>{report.verdict}</b></p>",
+             f"<pre>{html.escape(report.summary())}</pre>",
+             "<h2>Findings</h2>",
+             _table(d["findings"], [("effect", "effect"), ("parameters", "parameters"),
+                                    ("stderr", "standard errors"), ("delta_bic", "delta BIC"),
+                                    ("heldout_improvement", "held-out improvement"),
+                                    ("evidence", "evidence")]),
+             "<h2>Parameter changes</h2>",
+             _table(d["parameter_changes"], [("name", "parameter"), ("nominal", "nominal"),
+                                             ("fitted", "fitted"), ("stderr", "stderr"),
+                                             ("relative_change", "relative change"),
+                                             ("significant", "significant")]),
+             "<h2>Where the nominal model disagrees</h2>",
+             f"<p>{html.escape(report.mismatch_regime or 'nowhere significant')}</p>",
+             _table(d["mismatch"], [("bag", "bag"), ("signal", "signal"), ("t_start", "from s"),
+                                    ("t_end", "to s"), ("rms_z", "RMS / noise"),
+                                    ("regime", "regime"), ("significance", "test")]),
+             "<h2>Unexplained</h2>",
+             _table(d["unexplained"], [("bag", "bag"), ("t_start", "from s"), ("t_end", "to s"),
+                                       ("description", "description")]),
+             "<h2>Fit per bag and signal</h2>"]
+    fits = []
+    for a, b, c in zip(d["nominal"]["fit"], d["refitted"]["fit"], d["improved"]["fit"]):
+        fits.append({"bag": a["bag"], "signal": a["signal"], "rmse_nominal": a["rmse"],
+                     "nrmse_nominal": a["nrmse"], "rmse_refitted": b["rmse"],
+                     "nrmse_refitted": b["nrmse"], "rmse_improved": c["rmse"],
+                     "nrmse_improved": c["nrmse"]})
+    parts.append(_table(fits, [("bag", "bag"), ("signal", "signal"),
+                               ("rmse_nominal", "RMSE nominal"), ("nrmse_nominal", "NRMSE % nominal"),
+                               ("rmse_refitted", "RMSE refitted"),
+                               ("nrmse_refitted", "NRMSE % refitted"),
+                               ("rmse_improved", "RMSE improved"),
+                               ("nrmse_improved", "NRMSE % improved")]))
+    parts.append("<h3>Held-out samples</h3>")
+    parts.append(_table(d["heldout"], [("bag", "bag"), ("signal", "signal"), ("n", "samples"),
+                                       ("rmse_before", "RMSE before"), ("rmse_after", "RMSE after"),
+                                       ("nrmse_before", "NRMSE % before"),
+                                       ("nrmse_after", "NRMSE % after")]))
+    parts.append("<h3>Residual whiteness (Ljung-Box, 20 lags)</h3>")
+    wrows = []
+    for a, b in zip(d["whiteness"]["before"], d["whiteness"]["after"]):
+        wrows.append({"bag": a["bag"], "signal": a["signal"], "ms_before": a["mean_square_z"],
+                      "p_before": a["ljung_box_p"], "ms_after": b["mean_square_z"],
+                      "p_after": b["ljung_box_p"]})
+    parts.append(_table(wrows, [("bag", "bag"), ("signal", "signal"),
+                                ("ms_before", "mean (r/sigma)^2 before"), ("p_before", "p before"),
+                                ("ms_after", "mean (r/sigma)^2 after"), ("p_after", "p after")]))
+    parts.append("<h2>Plots</h2><p>Orange: windows where the refitted nominal model disagrees; "
+                 "purple: what remains unexplained; grey band: +-2 sigma of the noise.</p>")
+    try:
+        for name, png in _plots(report):
+            parts.append(f"<h3>{html.escape(name)}</h3><img alt='{html.escape(name)}' "
+                         f"src='data:image/png;base64,{png}'/>")
+    except ImportError:  # pragma: no cover - matplotlib missing
+        parts.append("<p><i>matplotlib is not installed: no plots</i></p>")
+    parts.append("<h2>Candidates</h2>")
+    parts.append(_table(d["candidates"], [("round", "round"), ("effect", "effect"),
+                                          ("applicable", "applicable"), ("reason", "why not"),
+                                          ("screened_delta_bic", "screened delta BIC"),
+                                          ("delta_bic", "refit delta BIC"),
+                                          ("heldout_improvement", "held-out"),
+                                          ("accepted", "accepted")]))
+    parts.append("</body></html>")
+    return "\n".join(parts)

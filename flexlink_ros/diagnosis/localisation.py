@@ -1,0 +1,446 @@
+"""Where and in which operating regime the model and the data disagree.
+
+The residual of a signal, divided by its noise level, is white with unit variance where the
+model is right. A window of W samples whose mean square exceeds the 99.9 % point of
+chi^2(W)/W is significant; neighbouring significant windows are merged into intervals. Each
+interval is described by the regime the testbed was in (at rest, moving fast, at a velocity
+reversal, after the move, at high torque, with the residual oscillating at some frequency), and
+the whole residual by its statistics: whiteness (Ljung-Box), spectrum peaks, and correlation
+with physically meaningful regressors (sign(theta_dot), theta_dot^2, position, delayed torque).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Sequence
+
+import numpy as np
+from scipy import signal as sps
+from scipy import stats
+
+from ..recording import Recording
+
+try:
+    from ..identification.residuals import residual_analysis as _residual_analysis
+except ImportError:  # pragma: no cover
+    _residual_analysis = None
+
+
+@dataclass
+class Window:
+    """A time interval of one recording where a residual is significant."""
+
+    bag: str
+    signal: str
+    t_start: float      # s from the recording's start
+    t_end: float
+    peak_z: float       # largest |residual| / noise inside
+    rms_z: float        # RMS of residual / noise inside
+    regime: str
+    labels: tuple[str, ...]
+    frequency_hz: float | None = None
+
+    def as_dict(self) -> dict:
+        return {"bag": self.bag, "signal": self.signal, "t_start": self.t_start,
+                "t_end": self.t_end, "regime": self.regime, "peak_z": self.peak_z,
+                "rms_z": self.rms_z, "labels": list(self.labels),
+                "frequency_hz": self.frequency_hz}
+
+
+def moving_mean(x: np.ndarray, w: int) -> np.ndarray:
+    """Centred moving average of x over w samples (shorter at the ends)."""
+    w = max(1, int(w))
+    c = np.concatenate([[0.0], np.cumsum(x)])
+    n = x.size
+    lo = np.clip(np.arange(n) - w // 2, 0, n)
+    hi = np.clip(lo + w, 0, n)
+    lo = np.clip(hi - w, 0, n)
+    return (c[hi] - c[lo]) / np.maximum(hi - lo, 1)
+
+
+def significant_intervals(z: np.ndarray, rate: float, window_s: float = 0.3,
+                          level: float = 0.999, min_gap_s: float = 0.2,
+                          threshold: float | None = None, relative: float = 0.0
+                          ) -> list[tuple[int, int]]:
+    """Sample intervals [i0, i1) where the local mean square of z is significantly above 1.
+
+    Parameters
+    ----------
+    z : ndarray
+        Residual divided by the noise level.
+    rate : float
+        Sample rate, Hz.
+    window_s : float
+        Width of the local window, s.
+    level : float
+        Confidence of the chi^2 test of each window.
+    min_gap_s : float
+        Intervals closer than this are merged.
+    threshold : float, optional
+        Mean-square threshold instead of the chi^2 quantile.
+    relative : float
+        Also require the local mean square to reach this fraction of its maximum (so that a
+        residual significant everywhere is located where it is largest).
+    """
+    w = max(3, int(round(window_s * rate)))
+    ms = moving_mean(z * z, w)
+    thr = threshold if threshold is not None else stats.chi2.ppf(level, w) / w
+    if relative > 0 and ms.size:
+        thr = max(thr, relative * float(np.max(ms[1:] if ms.size > 1 else ms)))
+    hot = ms > thr
+    hot[0] = False
+    out: list[tuple[int, int]] = []
+    idx = np.nonzero(hot)[0]
+    if idx.size == 0:
+        return out
+    start = prev = idx[0]
+    gap = int(round(min_gap_s * rate))
+    for i in idx[1:]:
+        if i - prev > gap + 1:
+            out.append((start, prev + 1))
+            start = i
+        prev = i
+    out.append((start, prev + 1))
+    # widen by half a window on each side: the moving mean smears by that much
+    half = w // 2
+    return [(max(1, a - half // 2), min(z.size, b + half // 2)) for a, b in out]
+
+
+def dominant_frequency(x: np.ndarray, rate: float, min_cycles: float = 2.0) -> tuple[float | None, float]:
+    """(frequency Hz of the strongest spectral peak, share of power within +-20 % of it).
+
+    None when the segment is too short to hold min_cycles of that frequency.
+    """
+    x = np.asarray(x, float) - np.mean(x)
+    n = x.size
+    if n < 8 or not np.any(x):
+        return None, 0.0
+    nfft = max(256, 1 << int(math.ceil(math.log2(n))) + 1)
+    X = np.abs(np.fft.rfft(x * np.hanning(n), nfft)) ** 2
+    f = np.fft.rfftfreq(nfft, 1.0 / rate)
+    X[0] = 0.0
+    k = int(np.argmax(X))
+    fk = float(f[k])
+    if fk <= 0 or fk * n / rate < min_cycles:
+        return None, 0.0
+    band = (f > 0.8 * fk) & (f < 1.2 * fk)
+    share = float(X[band].sum() / max(X.sum(), 1e-300))
+    return fk, share
+
+
+def spectral_peaks(residuals: Sequence[np.ndarray], rate: float, n_peaks: int = 3) -> list[float]:
+    """Frequencies (rad/s) of the strongest peaks of the averaged residual spectrum."""
+    specs = []
+    nper = 128
+    for r in residuals:
+        r = np.asarray(r, float)
+        if r.size < 32:
+            continue
+        f, P = sps.welch(r - r.mean(), fs=rate, nperseg=min(nper, r.size))
+        specs.append(P / max(np.median(P), 1e-300))
+    if not specs:
+        return []
+    m = min(s.size for s in specs)
+    P = np.mean([s[:m] for s in specs], axis=0)
+    f = f[:m]
+    pk, props = sps.find_peaks(P, prominence=0.0)
+    if pk.size == 0:
+        return []
+    order = pk[np.argsort(-P[pk])]
+    return [float(2 * math.pi * f[i]) for i in order[:n_peaks] if f[i] > 0]
+
+
+# -- regimes --------------------------------------------------------------------------------
+
+@dataclass
+class RegimeFeatures:
+    """Per-sample descriptors of the operating state of one recording."""
+
+    at_rest: np.ndarray
+    fast: np.ndarray
+    reversal: np.ndarray
+    after_move: np.ndarray
+    during_move: np.ndarray
+    high_torque: np.ndarray
+    start_of_move: np.ndarray
+    speed_scale: float
+
+
+def regime_features(rec: Recording, sigma_rate: float | None = None) -> RegimeFeatures:
+    """Classify every sample of a recording into operating regimes (from the measured data)."""
+    n = len(rec)
+    w = np.asarray(rec.theta_dot, float)
+    rate = rec.rate
+    # a smoothed rate: the measured one is noisy
+    ws = moving_mean(w, 5)
+    wmax = float(np.max(np.abs(ws))) if n else 0.0
+    noise_w = sigma_rate if sigma_rate is not None else 1.4826 * float(
+        np.median(np.abs(np.diff(w) - np.median(np.diff(w))))) / math.sqrt(2)
+    rest_thr = max(3.0 * noise_w, 0.02 * wmax, 1e-4)
+    at_rest = np.abs(ws) < rest_thr
+    fast = np.abs(ws) > 0.5 * wmax if wmax > 0 else np.zeros(n, bool)
+    sgn = np.sign(np.where(np.abs(ws) > rest_thr, ws, 0.0))
+    reversal = np.zeros(n, bool)
+    last, last_i = 0.0, -1
+    for i in range(n):  # a sign change of the motion with at most 0.5 s of rest in between
+        if sgn[i] != 0:
+            if last != 0 and sgn[i] != last and i - last_i < 0.5 * rate:
+                a, b = max(0, last_i - int(0.1 * rate)), min(n, i + int(0.1 * rate))
+                reversal[a:b] = True
+            last, last_i = sgn[i], i
+    # the move ends when the command has stopped changing AND the hub has (nearly) stopped: a
+    # step command never moves, yet its response lasts seconds
+    dc = np.abs(np.diff(rec.theta_c, prepend=rec.theta_c[0]))
+    moving_cmd = dc > 1e-9
+    last_change = int(np.nonzero(moving_cmd)[0][-1]) if moving_cmd.any() else 0
+    busy = np.abs(ws) > 0.1 * wmax if wmax > 0 else np.zeros(n, bool)
+    last_busy = int(np.nonzero(busy)[0][-1]) if busy.any() else 0
+    t = np.arange(n)
+    after = t > max(last_change, last_busy) + int(0.1 * rate)
+    during = ~after
+    tau = np.asarray(rec.tau, float)
+    tmax = float(np.max(np.abs(tau))) if n else 0.0
+    high = np.abs(tau) > 0.7 * tmax if tmax > 0 else np.zeros(n, bool)
+    start = np.zeros(n, bool)
+    moving = ~at_rest
+    for i in range(1, n):
+        if moving[i] and not moving[i - 1]:
+            start[max(0, i - int(0.05 * rate)): i + int(0.2 * rate)] = True
+    return RegimeFeatures(at_rest, fast, reversal, after, during, high, start, wmax)
+
+
+_LABEL_TEXT = {
+    "reversal": "at velocity reversals",
+    "at_rest": "at rest",
+    "fast": "during fast motion",
+    "start": "as the hub starts to move",
+    "high_torque": "at high torque",
+    "after": "after the move",
+    "during": "during the move",
+}
+
+
+def describe_interval(feat: RegimeFeatures, a: int, b: int, residual: np.ndarray,
+                      rate: float) -> tuple[str, tuple[str, ...], float | None]:
+    """(regime text, labels, oscillation frequency Hz or None) of samples [a, b)."""
+    sl = slice(a, b)
+    share = {
+        "reversal": float(np.mean(feat.reversal[sl])),
+        "at_rest": float(np.mean(feat.at_rest[sl])),
+        "fast": float(np.mean(feat.fast[sl])),
+        "start": float(np.mean(feat.start_of_move[sl])),
+        "high_torque": float(np.mean(feat.high_torque[sl])),
+        "after": float(np.mean(feat.after_move[sl])),
+    }
+    labels = [k for k in ("reversal", "start", "fast", "high_torque", "at_rest")
+              if share[k] >= (0.2 if k in ("reversal", "start") else 0.5)]
+    phase = "after" if share["after"] >= 0.5 else "during"
+    labels.insert(0, phase)
+    freq, pshare = dominant_frequency(residual[sl], rate)
+    text = ", ".join(_LABEL_TEXT[k] for k in labels)
+    if freq is not None and pshare > 0.5:
+        text += f", oscillating at {freq:.1f} Hz ({2 * math.pi * freq:.0f} rad/s)"
+    else:
+        freq = None
+    return text, tuple(labels), freq
+
+
+def locate(recordings: Sequence[Recording], residuals: Sequence[dict], sigma: dict,
+           signals: Sequence[str], *, window_s: float = 0.3, level: float = 0.999,
+           threshold: float | None = None, relative: float = 0.1) -> list[Window]:
+    """Significant windows of every recording and signal, with their regimes."""
+    out = []
+    for rec, res in zip(recordings, residuals):
+        feat = regime_features(rec)
+        for s in signals:
+            z = res[s] / sigma[s]
+            for a, b in significant_intervals(z, rec.rate, window_s, level, threshold=threshold,
+                                              relative=relative):
+                text, labels, freq = describe_interval(feat, a, b, res[s], rec.rate)
+                seg = z[a:b]
+                out.append(Window(rec.name, s, float(a / rec.rate), float((b - 1) / rec.rate),
+                                  float(np.max(np.abs(seg))), float(np.sqrt(np.mean(seg ** 2))),
+                                  text, labels, freq))
+    return out
+
+
+def shared_regime(windows: Sequence[Window]) -> str:
+    """The regime most windows share, in words ('' when there are none)."""
+    if not windows:
+        return ""
+    weights: dict[str, float] = {}
+    total = 0.0
+    for w in windows:
+        d = max(w.t_end - w.t_start, 0.02)
+        total += d
+        for lab in w.labels:
+            weights[lab] = weights.get(lab, 0.0) + d
+    common = [k for k in ("reversal", "start", "fast", "high_torque", "at_rest", "after", "during")
+              if weights.get(k, 0.0) >= 0.4 * total]
+    if "after" in common and "during" in common:
+        common.remove("during")
+    freqs = [w.frequency_hz for w in windows if w.frequency_hz]
+    text = " and ".join(_LABEL_TEXT[k] for k in common) if common else "in varying regimes"
+    if freqs and len(freqs) >= 0.5 * len(windows):
+        text += f", oscillating at about {float(np.median(freqs)):.1f} Hz"
+    return text
+
+
+# -- residual statistics ----------------------------------------------------------------------
+
+def whiteness(rec: Recording, residual: np.ndarray, signal: str, mask: np.ndarray | None = None,
+              max_lag: int = 20) -> dict:
+    """Ljung-Box whiteness of a residual: {'q', 'p', 'white', 'lag1'} (identification's test)."""
+    if _residual_analysis is not None:
+        try:
+            ra = _residual_analysis(rec, residual, None, max_lag=max_lag, signal=signal, mask=mask)
+            return {"ljung_box_q": ra.ljung_box_q, "ljung_box_p": ra.ljung_box_p,
+                    "white": bool(ra.white), "lag1": float(ra.autocorrelation[1]),
+                    "independent_of_input": bool(ra.independent)}
+        except Exception:  # noqa: BLE001 - a degenerate residual (e.g. all zero): report as white
+            pass
+    e = np.asarray(residual, float)[mask] if mask is not None else np.asarray(residual, float)
+    e = e - e.mean()
+    n = e.size
+    c0 = float(e @ e)
+    if c0 == 0 or n < 4 * max_lag:
+        return {"ljung_box_q": 0.0, "ljung_box_p": 1.0, "white": True, "lag1": 0.0,
+                "independent_of_input": True}
+    rho = np.array([float(e[k:] @ e[:-k]) / c0 for k in range(1, max_lag + 1)])
+    q = float(n * (n + 2) * np.sum(rho ** 2 / (n - np.arange(1, max_lag + 1))))
+    p = float(stats.chi2.sf(q, max_lag))
+    return {"ljung_box_q": q, "ljung_box_p": p, "white": p >= 0.01, "lag1": float(rho[0]),
+            "independent_of_input": True}
+
+
+def regressors(rec: Recording, delay_ticks: int = 1) -> dict[str, np.ndarray]:
+    """Physically meaningful regressors along the measured trajectory."""
+    w = moving_mean(np.asarray(rec.theta_dot, float), 3)
+    th = np.asarray(rec.theta, float)
+    tau = np.asarray(rec.tau, float)
+    dtau = np.diff(tau, prepend=tau[0]) * rec.rate
+    return {
+        "sign(theta_dot)": np.sign(w) * (np.abs(w) > 0.02 * max(np.max(np.abs(w)), 1e-12)),
+        "theta_dot": w,
+        "theta_dot^2": w * np.abs(w),
+        "theta": th - th.mean(),
+        "sin(theta)": np.sin(th),
+        "tau": tau,
+        "d tau/dt (delay)": dtau,
+        "time": np.arange(th.size) / rec.rate,
+    }
+
+
+def regressor_correlations(recordings: Sequence[Recording], residuals: Sequence[dict],
+                           masks: Sequence[np.ndarray], signal: str = "theta") -> dict[str, float]:
+    """Pooled correlation of the residual with each regressor (sign included)."""
+    acc: dict[str, list] = {}
+    for rec, res, m in zip(recordings, residuals, masks):
+        r = res[signal][m]
+        for name, x in regressors(rec).items():
+            acc.setdefault(name, []).append((r, x[m]))
+    out = {}
+    for name, pairs in acc.items():
+        r = np.concatenate([p[0] for p in pairs])
+        x = np.concatenate([p[1] for p in pairs])
+        r0, x0 = r - r.mean(), x - x.mean()
+        den = math.sqrt(float(r0 @ r0) * float(x0 @ x0))
+        out[name] = float(r0 @ x0) / den if den > 0 else 0.0
+    return out
+
+
+def closed_loop_filter(J: float, kp: float, kd: float, bv: float, rate: float):
+    """(b, a) of the sampled rigid closed loop from a torque disturbance to the hub angle."""
+    num = [1.0]
+    den = [J, kd + bv, kp]
+    b, a, _ = sps.cont2discrete((num, den), 1.0 / rate, method="zoh")
+    return np.ravel(b), np.ravel(a)
+
+
+def cogging_orders(recordings: Sequence[Recording], residuals: Sequence[dict],
+                   masks: Sequence[np.ndarray], sigma_theta: float, J: float, kp: float,
+                   kd: float, bv: float, max_order: int = 72, top: int = 3
+                   ) -> list[tuple[int, float, float]]:
+    """Screen position-periodic torques: which cycles_per_rev explains the hub residual best.
+
+    For each order n the torques sin(n theta) and cos(n theta) along the measured angle are
+    passed through the rigid closed loop (a linear filter) and the residual is regressed on the
+    two responses. Returns [(n, amplitude N m, phase rad)] of the best orders whose fit is
+    significant (F-test at 99.9 %, Bonferroni over the orders tried), best first.
+    """
+    b, a = closed_loop_filter(J, kp, kd, bv, recordings[0].rate)
+    r_all = np.concatenate([res["theta"][m] for res, m in zip(residuals, masks)]) / sigma_theta
+    n_tot = r_all.size
+    if n_tot < 50:
+        return []
+    rss0 = float(r_all @ r_all)
+    scored = []
+    for n in range(1, max_order + 1):
+        cols = []
+        for rec, m in zip(recordings, masks):
+            th = np.asarray(rec.theta, float)
+            ys = sps.lfilter(b, a, -np.sin(n * th))
+            yc = sps.lfilter(b, a, -np.cos(n * th))
+            cols.append(np.column_stack([ys, yc])[m])
+        X = np.vstack(cols) / sigma_theta
+        if not np.all(np.isfinite(X)) or np.linalg.norm(X) == 0:
+            continue
+        coef, *_ = np.linalg.lstsq(X, r_all, rcond=None)
+        e = r_all - X @ coef
+        rss = float(e @ e)
+        F = ((rss0 - rss) / 2) / max(rss / (n_tot - 2), 1e-300)
+        p = float(stats.f.sf(F, 2, n_tot - 2))
+        A = float(math.hypot(*coef))
+        # torque -A sin(n th + ph) = c_s (-sin n th) + c_c (-cos n th): c_s = A cos ph, c_c = A sin ph
+        ph = float(math.atan2(coef[1], coef[0]))
+        scored.append((p, n, A, ph))
+    scored.sort()
+    alpha = 1e-3 / max(len(scored), 1)
+    return [(n, A, ph) for p, n, A, ph in scored[:top] if p < alpha]
+
+
+def mode_frequencies(recordings: Sequence[Recording], outputs: Sequence[dict],
+                     residuals: Sequence[dict], masks: Sequence[np.ndarray], sigma: dict,
+                     signals: Sequence[str], model, lo: float, damping: float = 0.02,
+                     top: int = 2) -> list[float]:
+    """Screen a second flexible mode: at which frequency does a resonator explain the tip residual?
+
+    A mode q2 excited by the hub obeys q2'' + 2 zeta w q2' + w^2 q2 = -(c Mtq / Mqq) theta''
+    to first order in its coupling c, and adds phi(L) q2 to the tip. For a grid of w the hub
+    acceleration (to first order tau / J, piecewise constant) is passed through that resonator
+    and the tip residual regressed on the response. Returns the best frequencies (rad/s) whose fit is significant (F-test at
+    99.9 %, Bonferroni over the grid), best first; [] without a tip signal.
+    """
+    if "tip" not in signals:
+        return []
+    rate = recordings[0].rate
+    hi = 0.95 * math.pi * rate
+    if not lo > 0 or lo >= hi:
+        return []
+    grid = lo * (hi / lo) ** np.linspace(0.0, 1.0, 48)
+    r_all = np.concatenate([res["tip"][m] for res, m in zip(residuals, masks)]) / sigma["tip"]
+    n_tot = r_all.size
+    if n_tot < 50:
+        return []
+    rss0 = float(r_all @ r_all)
+    # the hub acceleration that excites the mode, to first order the motor torque over the
+    # rotor inertia: held over each servo period, so the ZOH resonator below is exact for it
+    acc = [np.asarray(rec.tau, float) / model.J for rec in recordings]
+    gain = model.integrals.phi_L * model.Mtq / model.Mqq
+    scored = []
+    for w in grid:
+        b, a, _ = sps.cont2discrete(([-gain], [1.0, 2 * damping * w, w * w]), 1.0 / rate,
+                                    method="zoh")
+        b, a = np.ravel(b), np.ravel(a)
+        x = np.concatenate([sps.lfilter(b, a, th_dd)[m] for th_dd, m in zip(acc, masks)])
+        x = x / sigma["tip"]
+        xx = float(x @ x)
+        if not xx > 0:
+            continue
+        c = float(x @ r_all) / xx
+        rss = rss0 - c * c * xx
+        F = (rss0 - rss) / max(rss / (n_tot - 1), 1e-300)
+        scored.append((float(stats.f.sf(F, 1, n_tot - 1)), float(w), c))
+    scored.sort()
+    alpha = 1e-3 / max(len(scored), 1)
+    return [w for p, w, c in scored[:top] if p < alpha and c > 0]

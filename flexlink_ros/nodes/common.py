@@ -1,0 +1,483 @@
+"""What the flexlink nodes share: topic names, QoS, parameter declaration, message helpers, main().
+
+Topic names are relative (``joint_states``) and the nodes live in the namespace ``/flexlink``
+by default, so ``--ros-args -r __ns:=/other`` moves a whole graph. Only ``/clock`` is absolute.
+"""
+from __future__ import annotations
+
+import math
+import os
+import signal
+import sys
+import threading
+import time
+from contextlib import ExitStack
+from dataclasses import dataclass
+from typing import Any, Callable, Sequence
+
+import rclpy
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                SetParametersResult)
+from rclpy.clock import Clock, ClockType
+from rclpy.duration import Duration
+from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
+try:  # the wait-set binding rclpy.wait_for_message uses; without it spin() uses the executor
+    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+except ImportError:  # pragma: no cover
+    _rclpy = None
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+from sensor_msgs.msg import JointState
+
+from ..errors import FlexlinkError, ParameterError
+from ..params import Params, default_params_path, load_params
+from .cores import NS_PER_S, stamp_ns
+from .dds import dds_profile_env
+
+NAMESPACE = "/flexlink"
+JOINT_STATES = "joint_states"        # plant -> servo: measured hub and tip
+EFFORT_COMMAND = "effort_command"    # servo -> plant: motor torque
+COMMAND = "command"                  # player -> servo: theta_c
+TRAJECTORY = "trajectory"            # optimizer -> player: JointTrajectory
+PLANT_STATE = "plant/state"          # plant: true state [theta, q1]
+CLOCK = "/clock"                     # plant: simulation time (lockstep)
+
+HUB = "hub"
+MODES = ("lockstep", "realtime")
+
+#: The loop's topics (joint_states, effort_command, command, plant/state, /clock): reliable
+#: and transient-local with a deep history, so a subscriber that matches a writer late (DDS
+#: discovery finishes at different times for different pairs of processes) still gets every
+#: sample from t = 0, and a recorder lagging by seconds at 50 Hz (~1 s at 1 kHz) loses
+#: nothing. The loop nodes ignore history published before they started (see
+#: :meth:`FlexlinkNode.is_history`). rclpy's best-effort /clock time source is compatible.
+DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+CLOCK_QOS = DATA_QOS
+#: The optimizer's trajectory: latched, so a player started later still gets the last one.
+TRAJECTORY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                            reliability=ReliabilityPolicy.RELIABLE,
+                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def steady_clock() -> Clock:
+    """A wall clock for timers that must run whatever /clock does."""
+    return Clock(clock_type=ClockType.STEADY_TIME)
+
+
+# --------------------------------------------------------------------------------------------
+# parameters
+# --------------------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class RosParam:
+    """One ROS parameter of a node: its default, range and meaning (also the README table).
+
+    ``default`` may be a callable of the loaded :class:`Params` (defaults from the file).
+    """
+
+    name: str
+    default: Any
+    description: str
+    lo: float | None = None
+    hi: float | None = None
+    read_only: bool = False
+    choices: tuple = ()
+    default_text: str = ""
+
+    def descriptor(self, value: Any) -> ParameterDescriptor:
+        d = ParameterDescriptor(description=self.description, read_only=self.read_only)
+        if self.choices:
+            d.additional_constraints = "one of " + ", ".join(self.choices)
+        if self.lo is not None and isinstance(value, float):
+            d.floating_point_range = [FloatingPointRange(from_value=float(self.lo),
+                                                         to_value=float(self.hi), step=0.0)]
+        elif self.lo is not None and isinstance(value, int) and not isinstance(value, bool):
+            d.integer_range = [IntegerRange(from_value=int(self.lo), to_value=int(self.hi),
+                                            step=1)]
+        return d
+
+    def check(self, value: Any) -> str:
+        """'' if ``value`` is admissible, else the reason."""
+        if self.choices and value not in self.choices:
+            return f"{self.name} must be one of {', '.join(self.choices)} (got {value!r})"
+        if isinstance(value, float) and not math.isfinite(value):
+            return f"{self.name} must be finite (got {value!r})"
+        if isinstance(value, (int, float)) and not isinstance(value, bool) and \
+                self.lo is not None and not self.lo <= value <= self.hi:
+            return f"{self.name} must be in [{self.lo:g}, {self.hi:g}] (got {value!r})"
+        return ""
+
+
+def declare_parameters(node: Node, specs: Sequence[RosParam], params: Params | None) -> dict:
+    """Declare ``specs`` on ``node`` and return name -> value.
+
+    Raises
+    ------
+    ParameterError
+        An override (``-p``, a params file) of the wrong type or out of range, naming the
+        node and the parameter.
+    """
+    values = {}
+    for spec in specs:
+        default = spec.default(params) if callable(spec.default) else spec.default
+        try:
+            value = node.declare_parameter(spec.name, default, spec.descriptor(default)).value
+        except Exception as exc:  # rclpy raises several types for bad overrides
+            raise ParameterError(f"{exc}",
+                                 field=f"{node.get_fully_qualified_name()}:{spec.name}") from None
+        reason = spec.check(value)
+        if reason:
+            raise ParameterError(reason, field=f"{node.get_fully_qualified_name()}:{spec.name}")
+        values[spec.name] = value
+    return values
+
+
+def check_parameter_update(specs: Sequence[RosParam], parameters: Sequence[Parameter],
+                           extra: Callable[[Parameter], str] | None = None) -> SetParametersResult:
+    """The on-set-parameters callback body: reject with a reason, accept otherwise."""
+    by_name = {s.name: s for s in specs}
+    for p in parameters:
+        spec = by_name.get(p.name)
+        if spec is not None:
+            reason = spec.check(p.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+        if extra is not None:
+            reason = extra(p)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+    return SetParametersResult(successful=True)
+
+
+PARAMS_FILE = RosParam("params_file", "", "parameter YAML (physics, servo, sensor, effects); "
+                       "empty: the shipped config/testbed.yaml", read_only=True,
+                       default_text="'' (config/testbed.yaml)")
+MODE = RosParam("mode", "lockstep", "lockstep: the plant owns /clock and waits for the servo "
+                "each tick (deterministic); realtime: wall-clock timers like hardware",
+                read_only=True, choices=MODES)
+
+
+def load_node_params(node: Node) -> tuple[Params, str]:
+    """Declare params_file and mode; load the parameter file (ParameterError if bad)."""
+    path = node.declare_parameter("params_file", "", PARAMS_FILE.descriptor("")).value
+    mode = node.declare_parameter("mode", "lockstep", MODE.descriptor("lockstep")).value
+    reason = MODE.check(mode)
+    if reason:
+        raise ParameterError(reason, field=f"{node.get_fully_qualified_name()}:mode")
+    params = load_params(path if path else default_params_path())
+    return params, mode
+
+
+def use_sim_time(node: Node) -> None:
+    """Lockstep: make the node follow /clock (sets use_sim_time if the user did not)."""
+    if not node.get_parameter("use_sim_time").value:
+        node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+
+
+# --------------------------------------------------------------------------------------------
+# messages
+# --------------------------------------------------------------------------------------------
+
+def msg_stamp_ns(header) -> int:
+    return stamp_ns(header.stamp.sec, header.stamp.nanosec)
+
+
+def joint_state(ns: int, names: list[str], position, velocity, effort) -> JointState:
+    msg = JointState()
+    msg.header.stamp.sec = ns // NS_PER_S
+    msg.header.stamp.nanosec = ns % NS_PER_S
+    msg.name = names
+    msg.position = position
+    msg.velocity = velocity
+    msg.effort = effort
+    return msg
+
+
+class DropCounter:
+    """Counts dropped messages per topic and warns at most once per second (wall time)."""
+
+    def __init__(self, logger, period_s: float = 1.0):
+        self.logger = logger
+        self.period = period_s
+        self.counts: dict[str, int] = {}
+        self._last_warn: dict[str, float] = {}
+        self._unreported: dict[str, int] = {}
+
+    def drop(self, topic: str, reason: str) -> None:
+        self.counts[topic] = self.counts.get(topic, 0) + 1
+        self._unreported[topic] = self._unreported.get(topic, 0) + 1
+        now = time.monotonic()
+        if now - self._last_warn.get(topic, -math.inf) >= self.period:
+            self._last_warn[topic] = now
+            n = self._unreported.pop(topic)
+            self.logger.warning(f"dropped {n} bad message(s) on {topic} "
+                                f"({self.counts[topic]} in total): {reason}")
+
+    @property
+    def total(self) -> int:
+        return sum(self.counts.values())
+
+
+class Throttle:
+    """True at most once per ``period_s`` of wall time (for repeated warnings)."""
+
+    def __init__(self, period_s: float = 1.0):
+        self.period = period_s
+        self._last = -math.inf
+
+    def __call__(self) -> bool:
+        now = time.monotonic()
+        if now - self._last >= self.period:
+            self._last = now
+            return True
+        return False
+
+
+INPUT_LOSS_S = 1.0  # wall seconds of silence after which an input counts as lost
+
+
+class InputMonitor:
+    """Warns once when an input that was arriving stops for ``timeout_s`` of wall time (its
+    publisher died or stalled), naming the topic, and says when it is back.
+
+    The node keeps running; :meth:`seen` is called for every accepted message.
+    """
+
+    def __init__(self, node: Node, consequence: str, timeout_s: float = INPUT_LOSS_S):
+        self.node = node
+        self.consequence = consequence
+        self.timeout = timeout_s
+        self.last: dict[str, float] = {}
+        self.lost: set[str] = set()
+        self.losses = 0
+        node.create_timer(timeout_s / 4, self.check, clock=steady_clock())
+
+    def seen(self, topic: str) -> None:
+        self.last[topic] = time.monotonic()
+        if topic in self.lost:
+            self.lost.discard(topic)
+            self.node.get_logger().info(f"input {topic} is back")
+
+    def check(self) -> None:
+        now = time.monotonic()
+        for topic, last in self.last.items():
+            if topic not in self.lost and now - last >= self.timeout:
+                self.lost.add(topic)
+                self.losses += 1
+                self.node.get_logger().warning(
+                    f"input lost: no message on {topic} for {now - last:.1f} s (its publisher "
+                    f"stopped or died); {self.consequence}")
+
+
+def flush(node: Node, timeout_s: float = 2.0) -> None:
+    """Wait (at most ``timeout_s`` in all) until the subscribers acknowledged every sample.
+
+    A sample a slow subscriber missed is sent again only while its writer exists, so a node
+    waits for this before it goes away (with the 20 ms heartbeat of
+    :mod:`flexlink_ros.nodes.dds` it takes a few tens of milliseconds).
+    """
+    deadline = time.monotonic() + timeout_s
+    for pub in list(node.publishers):
+        left = deadline - time.monotonic()
+        if left <= 0:
+            break
+        try:
+            if pub.topic_name in ("/parameter_events", "/rosout") or \
+                    pub.get_subscription_count() == 0:
+                continue
+            pub.wait_for_all_acked(Duration(nanoseconds=int(left * NS_PER_S)))
+        except Exception:  # the context may already be shut down
+            return
+
+
+# --------------------------------------------------------------------------------------------
+# node base and main()
+# --------------------------------------------------------------------------------------------
+
+class FlexlinkNode(Node):
+    """A Node in the /flexlink namespace with a drop counter and a ``finished`` future.
+
+    A slow steady timer keeps the executor waking up, so Ctrl-C (a Python KeyboardInterrupt)
+    is handled within 0.1 s even when no message arrives. ``hot_subscriptions`` lists the
+    subscriptions of the lockstep loop, which :func:`spin` serves without the executor.
+    """
+
+    def __init__(self, name: str, namespace: str = NAMESPACE, **kwargs):
+        super().__init__(name, namespace=namespace, **kwargs)
+        self.finished = Future()
+        self.drops = DropCounter(self.get_logger())
+        self.hot_subscriptions: list = []
+        self.failure = ""   # set when the node had to stop (main exits with code 3)
+        self.start_wall_ns = time.time_ns()
+        self.history_skipped = 0
+        self._wake_timer = self.create_timer(0.1, _noop, clock=steady_clock())
+
+    def is_history(self, info) -> bool:
+        """True for a sample published before this node started (transient-local history of
+        an earlier run or of a node that was restarted): the loop must not act on it."""
+        if info is not None and info.get("source_timestamp", 0) < self.start_wall_ns:
+            self.history_skipped += 1
+            return True
+        return False
+
+
+def _noop() -> None:
+    pass
+
+
+HOT_WAIT_NS = 2_000_000     # the lean wait returns at least this often (ns)
+FULL_SPIN_PERIOD_S = 0.01   # the executor serves everything else at least this often
+
+
+def spin(node: FlexlinkNode, executor) -> None:
+    """Spin ``node`` until ``node.finished``; hot subscriptions get a lean wait loop.
+
+    rclpy's executor rebuilds its whole wait set in Python for every callback (~0.3 ms here),
+    which would dominate a lockstep tick. The loop tick's subscriptions are instead waited
+    on alone (the same wait-set calls rclpy.wait_for_message makes) and drained in order;
+    every other entity (timers, parameter services, /clock for the node clock) is served by
+    the executor between them, at least every FULL_SPIN_PERIOD_S.
+    """
+    hot = [s for s in node.hot_subscriptions if s is not None]
+    wait_set_type = getattr(_rclpy, "WaitSet", None) if _rclpy is not None else None
+    if not hot or wait_set_type is None:
+        executor.spin_until_future_complete(node.finished)
+        return
+    context = node.context
+    wait_set = wait_set_type(len(hot), 0, 0, 0, 0, 0, context.handle)
+    last_full = 0.0
+    finished = node.finished.done
+    monotonic = time.monotonic
+    while not finished():
+        with ExitStack() as stack:
+            for sub in hot:
+                stack.enter_context(sub.handle)
+            wait_set.clear_entities()
+            for sub in hot:
+                wait_set.add_subscription(sub.handle)
+            wait_set.wait(HOT_WAIT_NS)
+            ready = wait_set.get_ready_entities("subscription")
+        for sub in hot:
+            if sub.handle.pointer not in ready:
+                continue
+            while True:
+                with sub.handle:
+                    got = sub.handle.take_message(sub.msg_type, sub.raw)
+                if got is None:
+                    break
+                sub.callback(*got)
+        now = monotonic()
+        if not ready or now - last_full >= FULL_SPIN_PERIOD_S:
+            last_full = now
+            executor.spin_once(timeout_sec=0)
+        if not context.ok():
+            raise ExternalShutdownException()
+
+
+# --------------------------------------------------------------------------------------------
+# main()
+# --------------------------------------------------------------------------------------------
+
+HELP = """usage: {prog} [--ros-args -p NAME:=VALUE ... -r __ns:=/NAMESPACE]
+
+{doc}
+ROS parameters (set with -p NAME:=VALUE or --params-file config/ros_params.yaml):
+{table}
+"""
+
+
+def parameter_help(specs: Sequence[RosParam]) -> str:
+    rows = []
+    for s in specs:
+        default = s.default_text or repr(s.default)
+        rng = f" [{s.lo:g}, {s.hi:g}]" if s.lo is not None else ""
+        ro = " (read-only)" if s.read_only else ""
+        rows.append(f"  {s.name:<20} default {default}{rng}{ro}\n      {s.description}")
+    return "\n".join(rows)
+
+
+def node_main(factory: Callable[[], Node], prog: str, doc: str, specs: Sequence[RosParam],
+              args: list[str] | None = None) -> int:
+    """Run one node: rclpy.init, spin, Ctrl-C / SIGTERM handling, clean shutdown.
+
+    Returns 0 on Ctrl-C (SIGINT) or when the node finishes, 1 on external shutdown (SIGTERM),
+    2 when the node cannot start (bad parameter file or parameter value: one line on stderr),
+    3 when it had to stop (``node.failure``, e.g. the simulation left its validity range).
+    """
+    argv = list(sys.argv[1:] if args is None else args)
+    own = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
+    if "-h" in own or "--help" in own:
+        print(HELP.format(prog=prog, doc=doc.strip(), table=parameter_help(specs)))
+        return 0
+    # SIGINT stays Python's KeyboardInterrupt so the node can flush its last messages (set
+    # explicitly: a shell starts background jobs with SIGINT ignored); SIGTERM becomes rclpy's
+    # ExternalShutdownException.
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    os.environ.update(dds_profile_env(os.environ))
+    rclpy.init(args=[prog, *argv], signal_handler_options=SignalHandlerOptions.SIGTERM)
+    node = None
+    code = 0
+    try:
+        node = factory()
+        executor = SingleThreadedExecutor()
+        executor.add_node(node)
+        spin(node, executor)
+        flush(node)
+        if node.failure:
+            print(f"{prog}: error: {node.failure}", file=sys.stderr)
+            code = 3
+    except KeyboardInterrupt:
+        if node is not None:
+            try:
+                flush(node)
+            except KeyboardInterrupt:
+                pass
+    except ExternalShutdownException:
+        code = 1
+    except FlexlinkError as exc:
+        print(f"{prog}: error: {exc}", file=sys.stderr)
+        code = 2
+    except Exception:
+        if rclpy.ok():
+            raise
+        code = 1  # SIGTERM shut the context down while the executor was between waits
+    finally:
+        if not shutdown_rclpy([node] if node is not None else []):
+            print(f"{prog}: DDS shutdown hung (a Fast DDS participant-deletion race); exiting "
+                  "without it", file=sys.stderr)
+            sys.stdout.flush()
+            sys.stderr.flush()
+            os._exit(code)
+    return code
+
+
+SHUTDOWN_TIMEOUT_S = 3.0
+SHUTDOWN_HUNG: list = []  # one entry per shutdown_rclpy() that timed out
+
+
+def shutdown_rclpy(nodes: Sequence[Node], timeout_s: float = SHUTDOWN_TIMEOUT_S) -> bool:
+    """Destroy ``nodes`` and shut rclpy down; False if that did not finish in ``timeout_s``.
+
+    Fast DDS 2.14 can deadlock (spinning) while it deletes a participant if a discovery
+    callback for another process that is exiting at the same moment is in flight. The
+    deletion runs in a helper thread so the caller can exit anyway instead of hanging.
+    """
+    def work() -> None:
+        for node in nodes:
+            try:
+                node.destroy_node()
+            except Exception:
+                pass
+        rclpy.try_shutdown()
+    worker = threading.Thread(target=work, name="rclpy-shutdown", daemon=True)
+    worker.start()
+    worker.join(timeout_s)
+    if worker.is_alive():
+        SHUTDOWN_HUNG.append(time.monotonic())
+        return False
+    return True

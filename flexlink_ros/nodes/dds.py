@@ -1,0 +1,58 @@
+"""Fast DDS settings for the flexlink nodes (no ROS import: bringup uses it for its children).
+
+Fast DDS's reliable writers send a heartbeat only every 3 s by default, and a reader
+acknowledges (or asks for a lost sample again) only when it gets one. A lockstep graph running
+tens of times faster than real time publishes a whole run in under a second, so the last
+samples of a run, or samples a slow recorder's shared-memory queue dropped in a burst, would
+wait up to 3 s for their repair, and a node exiting at the end of a run would take them with
+it. A 20 ms heartbeat makes ``wait_for_all_acked`` (used by the nodes before they exit) return
+within a few tens of milliseconds. Nothing else is changed, and a user's own profile file
+(FASTRTPS_DEFAULT_PROFILES_FILE or FASTDDS_DEFAULT_PROFILES_FILE) is always left alone.
+"""
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+PROFILE_VARS = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+HEARTBEAT_NS = 20_000_000
+
+PROFILE_XML = f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- written by flexlink_ros (flexlink_ros/nodes/dds.py): faster reliability heartbeats -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="flexlink_data_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>{HEARTBEAT_NS}</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+  <publisher profile_name="flexlink_publisher" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>{HEARTBEAT_NS}</nanosec></heartbeatPeriod>
+    </times>
+  </publisher>
+</profiles>
+"""
+
+
+def profile_path() -> Path:
+    """Where the profile is written: one file per user in the temporary folder."""
+    return Path(tempfile.gettempdir()) / f"flexlink-fastdds-{os.getuid()}.xml"
+
+
+def dds_profile_env(environ) -> dict:
+    """The variables to add to ``environ`` so Fast DDS loads the flexlink profile.
+
+    Empty if the environment already names a profile file. Writes the file if needed.
+    """
+    if any(environ.get(v) for v in PROFILE_VARS):
+        return {}
+    path = profile_path()
+    try:
+        if not path.is_file() or path.read_text() != PROFILE_XML:
+            tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+            tmp.write_text(PROFILE_XML)
+            tmp.replace(path)
+    except OSError:
+        return {}  # the defaults work too, only the end of a run is slower
+    return {"FASTRTPS_DEFAULT_PROFILES_FILE": str(path)}

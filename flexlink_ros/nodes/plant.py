@@ -1,0 +1,369 @@
+"""The plant node: the simulated testbed hardware (motor, hub, flexible link, encoder, amplifier).
+
+Subscribes ``effort_command`` (JointState ["hub"], effort [tau]) and publishes
+``joint_states`` (JointState ["hub", "tip"]: position [theta, tip deflection], velocity
+[theta_dot, tip rate], effort [applied torque, 0]) at the sensor rate, optionally the true state
+on ``plant/state`` (["hub", "mode_1"]: [theta, q1], [theta_dot, q1_dot]), and in lockstep
+``/clock``. The physics is :class:`flexlink_ros.simulation.Plant` behind
+:class:`flexlink_ros.nodes.cores.PlantCore`; this node only moves messages and keeps time.
+
+Lockstep tick protocol (the default): the plant publishes /clock t_k and the sample stamped t_k,
+the player answers /clock t_k with the command for t_(k+1) (so the command of each tick is
+already there), the servo answers with effort_command stamped t_k once it holds the sample and
+the command of t_k, and the plant advances one servo period (N sensor sub-steps) only when that
+effort arrives. If the servo stops answering for ``lockstep_timeout`` wall seconds the plant
+runs on in real time with the held torque, and the watchdog zeroes it after
+``watchdog_timeout`` of plant time, as an amplifier would.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+
+from .common import (CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, EFFORT_COMMAND, HUB, JOINT_STATES, MODE,
+                     PARAMS_FILE, PLANT_STATE, FlexlinkNode, RosParam, Throttle,
+                     check_parameter_update, declare_parameters, joint_state, load_node_params,
+                     msg_stamp_ns, node_main, steady_clock, use_sim_time)
+from ..errors import SimulationError
+from .cores import NS_PER_S, BadMessage, PlantCore, Sample, joint_values
+
+PARAMETERS = [
+    PARAMS_FILE,
+    MODE,
+    RosParam("sensor_rate", lambda p: float(p.sensor_rate), "joint_states rate, Hz; in lockstep "
+             "a whole multiple of the servo rate (the plant sub-steps between servo ticks)",
+             1.0, 1000.0, read_only=True, default_text="params file sensor.rate (0: servo.rate)"),
+    RosParam("watchdog_timeout", 0.1, "plant-time seconds without an effort command after which "
+             "the amplifier applies zero torque", 0.001, 10.0),
+    RosParam("publish_state", True, "also publish the true state on plant/state"),
+    RosParam("lockstep_timeout", 1.0, "lockstep: wall seconds without the servo's answer after "
+             "which the plant runs on in real time with the held torque (watchdog applies)",
+             0.01, 3600.0),
+    RosParam("duration", 0.0, "plant-time seconds after which the plant stops and exits "
+             "(0: run until stopped)", 0.0, 1.0e6),
+    RosParam("wait_for_observers", 0, "lockstep: subscribers besides the servo (recorders) that "
+             "joint_states must have before t = 0", 0, 100),
+    RosParam("initial_theta", 0.0, "hub angle at t = 0, rad", -100.0, 100.0, read_only=True),
+]
+
+UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # an endpoint discovered before its node's name
+OBSERVER_PATIENCE_S = 3.0  # an observer that records only some loop topics is not waited for
+STARTUP_GRACE_S = 0.1    # wall time between "graph complete" and t = 0
+FIRST_ANSWER_WARN_S = 5.0  # no answer to t = 0 for this long: say what may be wrong
+
+
+class PlantNode(FlexlinkNode):
+    """The plant (see the module docstring). ``local=True``: driven in-process (single process)."""
+
+    def __init__(self, *, local: bool = False, **kwargs):
+        super().__init__("plant", **kwargs)
+        self.params, self.mode = load_node_params(self)
+        v = declare_parameters(self, PARAMETERS[2:], self.params)
+        self.core = PlantCore(self.params, v["sensor_rate"], v["watchdog_timeout"],
+                              v["initial_theta"])
+        self.lockstep = self.mode == "lockstep"
+        self.local = local
+        self.publish_state = v["publish_state"]
+        self.lockstep_timeout = v["lockstep_timeout"]
+        self.wait_for_observers = v["wait_for_observers"]
+        self._set_duration(v["duration"])
+        self.add_on_set_parameters_callback(
+            lambda ps: check_parameter_update(PARAMETERS, ps, self._check_update))
+        self.add_post_set_parameters_callback(self._apply_update)
+        if self.lockstep:
+            use_sim_time(self)
+
+        self.js_pub = self.create_publisher(JointState, JOINT_STATES, DATA_QOS)
+        self.state_pub = self.create_publisher(JointState, PLANT_STATE, DATA_QOS)
+        self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS) if self.lockstep else None
+        self.effort_sub = None
+        if not local:
+            self.effort_sub = self.create_subscription(JointState, EFFORT_COMMAND,
+                                                       self.on_effort, DATA_QOS)
+            if self.lockstep:
+                self.hot_subscriptions = [self.effort_sub]
+        self._watchdog_warn = Throttle(1.0)
+        self._wait_log = Throttle(2.0)
+        self.started = False
+        self.awaiting: int | None = None   # stamp (ns) whose effort the lockstep waits for
+        self.answered = False              # the servo has answered at least once
+        self.free_run = False              # lockstep lost its servo: running in real time
+        self.stale = 0                     # efforts for other ticks (duplicates, late)
+        self._ready_since: float | None = None
+        self._wait_since = 0.0
+        self._observer_seen: dict = {}
+        self._started_at = time.monotonic()
+        if not local:
+            self._supervisor = self.create_timer(self.params.servo.period, self._supervise,
+                                                 clock=steady_clock())
+        self.get_logger().info(
+            f"plant ({self.mode}, {self.params.source}): joint_states at "
+            f"{self.core.sensor_rate:g} Hz on {self.js_pub.topic_name}, servo period "
+            f"{self.params.servo.period * 1000:g} ms, watchdog {self.core.watchdog_timeout:g} s"
+            + (f", stops at t = {self.duration:g} s" if self.duration else ""))
+
+    # -- parameters -------------------------------------------------------------------------
+    def _set_duration(self, duration: float) -> None:
+        self.duration = duration
+        self.end_ns = int(round(duration / self.params.servo.period)) * self.core.tick_ns \
+            if duration > 0 else None
+
+    def _check_update(self, p) -> str:
+        if p.name == "wait_for_observers" and self.started:
+            return "wait_for_observers only matters before t = 0; the plant has started"
+        return ""
+
+    def _apply_update(self, parameters) -> None:
+        for p in parameters:
+            if p.name == "watchdog_timeout":
+                self.core.set_watchdog_timeout(p.value)
+            elif p.name == "publish_state":
+                self.publish_state = p.value
+            elif p.name == "lockstep_timeout":
+                self.lockstep_timeout = p.value
+            elif p.name == "duration":
+                self._set_duration(p.value)
+            elif p.name == "wait_for_observers":
+                self.wait_for_observers = p.value
+
+    # -- publishing -------------------------------------------------------------------------
+    def _emit(self) -> Sample:
+        """Measure, publish the sample (joint_states first: the servo waits for it; then
+        /clock in lockstep, then the true state), return it."""
+        s = self.core.measure()
+        ns = s.stamp_ns if self.lockstep else self.get_clock().now().nanoseconds
+        self.js_pub.publish(joint_state(ns, ["hub", "tip"], [s.theta, s.tip],
+                                        [s.theta_dot, s.tip_rate], [s.tau, 0.0]))
+        if self.lockstep:
+            clock = Clock()
+            clock.clock.sec = ns // NS_PER_S
+            clock.clock.nanosec = ns % NS_PER_S
+            self.clock_pub.publish(clock)
+        if self.publish_state:
+            self.state_pub.publish(joint_state(ns, ["hub", "mode_1"], [s.true_theta, s.true_q],
+                                               [s.true_theta_dot, s.true_q_dot], []))
+        return s
+
+    def _step(self) -> Sample | None:
+        """One servo period of N sensor sub-steps, publishing every sample; returns the last
+        (None if the simulation had to stop)."""
+        for _ in range(self.core.substeps):
+            try:
+                tripped = self.core.step()
+            except SimulationError as exc:
+                self._fail(exc)
+                return None
+            if tripped:
+                self._warn_watchdog()
+            s = self._emit()
+        return s
+
+    def _fail(self, exc: SimulationError) -> None:
+        """The model left its validity range (or diverged): stop, say why, exit with 3."""
+        self.awaiting = None
+        self.failure = f"simulation stopped: {exc}"
+        self.get_logger().error(self.failure)
+        if not self.finished.done():
+            self.finished.set_result(False)
+
+    def _warn_watchdog(self) -> None:
+        if self._watchdog_warn():
+            self.get_logger().warning(
+                f"no effort command for {self.core.watchdog_timeout:g} s of plant time "
+                f"(t = {self.core.now_ns / NS_PER_S:.3f} s): watchdog, torque set to zero")
+
+    # -- lockstep -----------------------------------------------------------------------------
+    def not_ready(self) -> str:
+        """Why the lockstep cannot start yet ('' when the graph is complete).
+
+        In lockstep it needs a servo (subscribing joint_states and command, publishing
+        effort_command) and a player (publishing command) unless they run in this process;
+        in both modes ``wait_for_observers`` other nodes on joint_states (recorders), each
+        also subscribed to the other topics of the loop (or OBSERVER_PATIENCE_S after it
+        showed up). In real time the plant, like hardware, does not wait for a servo.
+        """
+        js = self.js_pub.topic_name
+        command = self.resolve_topic_name(COMMAND)
+        effort = self.resolve_topic_name(EFFORT_COMMAND)
+        in_loop = self.lockstep and not self.local   # real time: the hardware just runs
+        if in_loop:
+            if self.count_publishers(effort) < 1:
+                return f"waiting for a servo publishing {effort}"
+            if self.count_publishers(command) < 1:
+                return f"waiting for a player publishing {command}"
+            if self.count_subscribers(command) < 1:
+                return f"waiting for a servo subscribing {command}"
+        infos = {t: self.get_subscriptions_info_by_topic(t) for t in (js, command, effort, CLOCK)}
+        infos["effort publishers"] = self.get_publishers_info_by_topic(effort)
+        if self.publish_state:
+            infos[self.state_pub.topic_name] = self.get_subscriptions_info_by_topic(
+                self.state_pub.topic_name)
+        if any(i.node_name == UNKNOWN_NODE for found in infos.values() for i in found):
+            # endpoints seen before their node's name (a DDS app without ROS never gets one)
+            since = self._observer_seen.setdefault(("", UNKNOWN_NODE), time.monotonic())
+            if time.monotonic() - since < OBSERVER_PATIENCE_S:
+                return "waiting for the graph to name every endpoint's node"
+        nodes = {t: {(i.node_namespace, i.node_name) for i in found} for t, found in infos.items()}
+        servos = nodes.pop("effort publishers")
+        readers = nodes[js]
+        if in_loop and not readers & servos:
+            return f"waiting for the servo to subscribe {js}"
+        observers = readers - servos
+        if len(observers) < self.wait_for_observers:
+            return (f"waiting for {self.wait_for_observers} observer(s) (recorders) on {js}, "
+                    f"have {len(observers)}")
+        if self.wait_for_observers:
+            now = time.monotonic()
+            for node in sorted(observers):
+                first = self._observer_seen.setdefault(node, now)
+                missing = [t for t, subs in nodes.items() if node not in subs and
+                           (t != CLOCK or self.lockstep)]
+                if missing and now - first < OBSERVER_PATIENCE_S:
+                    return f"waiting for {node[0].rstrip('/')}/{node[1]} to subscribe {missing}"
+        return ""
+
+    def start_lockstep(self) -> Sample:
+        """Publish the sample of t = 0 and wait for its effort."""
+        self.started = True
+        self._started_at = time.monotonic()
+        s = self._emit()
+        self.awaiting = s.stamp_ns
+        self._wait_since = time.monotonic()
+        self.get_logger().info("lockstep started: t = 0 published")
+        return s
+
+    def answer(self, tau: float) -> Sample | None:
+        """The servo's torque for the awaited tick: advance one servo period.
+
+        Returns the sample of the next tick, or None when the plant has finished (``duration``
+        reached, or the simulation had to stop: ``failure``).
+        """
+        self.answered = True
+        if self.free_run:
+            self.free_run = False
+            self.get_logger().info(f"servo answered tick t = {self.awaiting / NS_PER_S:.3f} s: "
+                                   "lockstep resumed")
+        self.core.set_command(tau)
+        if self.end_ns is not None and self.awaiting >= self.end_ns:
+            self._finish()
+            return None
+        s = self._step()
+        if s is not None:
+            self.awaiting = s.stamp_ns
+            self._wait_since = time.monotonic()
+        return s
+
+    def _finish(self) -> None:
+        self.awaiting = None
+        if not self.finished.done():
+            sim = self.core.now_ns / NS_PER_S
+            wall = time.monotonic() - self._started_at
+            self.get_logger().info(
+                f"reached t = {sim:g} s: done in {wall:.3f} s of wall time "
+                f"({sim / max(wall, 1e-9):.1f}x real time; {self.drops.total} bad message(s) "
+                f"dropped, {self.core.watchdog_trips} watchdog trip(s))")
+            self.finished.set_result(True)
+
+    def on_effort(self, msg: JointState, info: dict) -> None:
+        if self.is_history(info):
+            return
+        try:
+            tau = joint_values(msg.name, {"effort": msg.effort}, HUB, ("effort",))["effort"]
+            stamp = msg_stamp_ns(msg.header)
+        except BadMessage as exc:
+            self.drops.drop(self.effort_sub.topic_name, str(exc))
+            return
+        if not self.lockstep:
+            self.core.set_command(tau)
+        elif stamp == self.awaiting:
+            self.answer(tau)
+        elif self.free_run and self.awaiting is not None:
+            self.core.set_command(tau)  # the servo is back but behind: hold its torque
+        else:
+            self.stale += 1
+
+    def _supervise(self) -> None:
+        """Lockstep housekeeping at the servo rate (wall clock): start, stalls, free-run."""
+        if self.finished.done():
+            return
+        now = time.monotonic()
+        if not self.started:
+            reason = self.not_ready()
+            if reason:
+                self._ready_since = None
+                if self._wait_log():
+                    self.get_logger().info(reason)
+            elif self._ready_since is None:
+                self._ready_since = now
+            elif now - self._ready_since >= STARTUP_GRACE_S:
+                if self.lockstep:
+                    self.start_lockstep()
+                else:
+                    self._start_realtime()
+            return
+        if not self.lockstep:
+            return
+        if self.awaiting is None:
+            return
+        waited = now - self._wait_since
+        if not self.answered:
+            if waited >= FIRST_ANSWER_WARN_S:
+                self.get_logger().warning(
+                    f"no effort command for t = 0 after {waited:.0f} s: is the servo running "
+                    f"in lockstep with the same params file (servo.rate)?")
+                self._wait_since = now
+            return
+        if not self.free_run and waited < self.lockstep_timeout:
+            return
+        if not self.free_run:
+            self.free_run = True
+            self.get_logger().warning(
+                f"no effort command for tick t = {self.awaiting / NS_PER_S:.3f} s within "
+                f"{self.lockstep_timeout:g} s: running on in real time with the held torque")
+        if self.end_ns is not None and self.awaiting >= self.end_ns:
+            self._finish()
+            return
+        s = self._step()
+        if s is not None:
+            self.awaiting = s.stamp_ns
+
+    # -- real time ----------------------------------------------------------------------------
+    def _start_realtime(self) -> None:
+        self.destroy_timer(self._supervisor)
+        self.started = True
+        self._started_at = time.monotonic()
+        self._last_wall_ns = time.monotonic_ns()
+        self.create_timer(1.0 / self.core.sensor_rate, self._realtime_tick, clock=steady_clock())
+        self._emit()
+        self.get_logger().info("real time started: t = 0 published")
+
+    def _realtime_tick(self) -> None:
+        if self.finished.done():
+            return
+        now = time.monotonic_ns()
+        elapsed = now - self._last_wall_ns
+        self._last_wall_ns = now
+        if elapsed > NS_PER_S // 4:
+            self.get_logger().warning(f"timer stalled {elapsed / 1e6:.0f} ms: advancing 250 ms")
+            elapsed = NS_PER_S // 4
+        try:
+            tripped = self.core.step_wall(elapsed)
+        except SimulationError as exc:
+            self._fail(exc)
+            return
+        if tripped:
+            self._warn_watchdog()
+        self._emit()
+        if self.end_ns is not None and self.core.now_ns >= self.end_ns:
+            self._finish()
+
+
+def main(args: list[str] | None = None) -> int:
+    return node_main(PlantNode, "flexlink-plant", __doc__, PARAMETERS, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,267 @@
+"""The player node: publishes theta_c on ``command`` at the servo rate from a trajectory.
+
+The trajectory is the latest ``trajectory`` message (trajectory_msgs/JointTrajectory,
+transient-local, joint "hub") or the file named by the ``trajectory_file`` parameter (JSON
+with "t" and "theta_c" lists as ``flexlink optimize --json`` writes, or CSV t,theta_c).
+``command`` is JointState ["hub"]: position [theta_c], velocity [theta_c_dot].
+
+Services: ``~/start`` and ``~/stop`` (std_srvs/Trigger), ``~/play`` (std_srvs/SetBool).
+Before start the player holds the first value, after the end the last one; stop holds the
+last value sent and start resumes from there, so the command never jumps because of the
+player (:class:`flexlink_ros.nodes.cores.PlayerCore`).
+
+In lockstep the player answers /clock t_k with the command for the next tick t_(k+1) (and for
+t_k itself if it has not sent it), so the servo never waits for it.
+"""
+from __future__ import annotations
+
+import sys
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_srvs.srv import SetBool, Trigger
+from trajectory_msgs.msg import JointTrajectory
+
+from ..errors import ParameterError
+from .common import (CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, HUB, JOINT_STATES, MODE,
+                     PARAMS_FILE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode, InputMonitor,
+                     RosParam, check_parameter_update,
+                     declare_parameters, joint_state, load_node_params, node_main, steady_clock,
+                     use_sim_time)
+from .cores import (BadMessage, PlayerCore, joint_values, load_trajectory_file, period_ns,
+                    stamp_ns,
+                    trajectory_from_samples)
+
+PARAMETERS = [
+    PARAMS_FILE,
+    MODE,
+    RosParam("trajectory_file", "", "JSON (\"t\", \"theta_c\" lists) or CSV t,theta_c to play; "
+             "empty: play what arrives on the trajectory topic", default_text="''"),
+    RosParam("autostart", False, "start playing as soon as a trajectory is loaded"),
+    RosParam("hold_position", 0.0, "theta_c held while no trajectory is loaded, rad",
+             -100.0, 100.0),
+    RosParam("wait_for_trajectory", False, "publish nothing until a trajectory is loaded (a "
+             "lockstep graph then waits at t = 0 for it: deterministic with the optimizer)"),
+    RosParam("rate", lambda p: float(p.servo.rate), "command rate, Hz (real time; in lockstep "
+             "it must equal the params file's servo.rate)", 1.0, 1000.0, read_only=True,
+             default_text="params file servo.rate"),
+]
+
+#: The plant's latest sample only (transient local: the last one published before we joined).
+LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                        reliability=ReliabilityPolicy.RELIABLE,
+                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
+MAX_CATCH_UP = 1000  # ticks published at once after a clock jump; more are skipped
+
+
+def trajectory_message_samples(msg: JointTrajectory):
+    """(t, theta_c, theta_c_dot or None) of the hub in a JointTrajectory, or BadMessage."""
+    names = list(msg.joint_names)
+    if HUB not in names:
+        raise BadMessage(f"joint names {names} do not include '{HUB}'")
+    if len(set(names)) != len(names):
+        raise BadMessage(f"duplicate joint names {names}")
+    if not msg.points:
+        raise BadMessage("the trajectory has no points")
+    i = names.index(HUB)
+    t, pos, vel = [], [], []
+    with_vel = all(len(p.velocities) for p in msg.points)
+    for k, p in enumerate(msg.points):
+        if len(p.positions) != len(names):
+            raise BadMessage(f"point {k} has {len(p.positions)} positions for {len(names)} joints")
+        if with_vel and len(p.velocities) != len(names):
+            raise BadMessage(f"point {k} has {len(p.velocities)} velocities for {len(names)} "
+                             "joints")
+        t.append(p.time_from_start.sec + p.time_from_start.nanosec * 1e-9)
+        pos.append(p.positions[i])
+        if with_vel:
+            vel.append(p.velocities[i])
+    return t, pos, (vel if with_vel else None)
+
+
+class PlayerNode(FlexlinkNode):
+    """The trajectory player (see the module docstring). ``local=True``: driven in-process."""
+
+    def __init__(self, *, local: bool = False, **kwargs):
+        super().__init__("player", **kwargs)
+        self.params, self.mode = load_node_params(self)
+        v = declare_parameters(self, PARAMETERS[2:], self.params)
+        self.lockstep = self.mode == "lockstep"
+        if self.lockstep and abs(v["rate"] - self.params.servo.rate) > 1e-9:
+            raise ParameterError(
+                f"in lockstep the player runs at the params file's servo.rate "
+                f"({self.params.servo.rate:g} Hz)", field="player:rate", value=v["rate"])
+        self.rate = v["rate"]
+        self.tick_ns = period_ns(self.rate)
+        self.autostart = v["autostart"]
+        self.wait_for_trajectory = v["wait_for_trajectory"]
+        self.core = PlayerCore(v["hold_position"])
+        self.cmd_pub = None
+        self._pending = None   # trajectory loaded by the parameter check, applied after set
+        if v["trajectory_file"]:
+            self._load(load_trajectory_file(v["trajectory_file"], self.rate))
+        self.add_on_set_parameters_callback(
+            lambda ps: check_parameter_update(PARAMETERS, ps, self._check_update))
+        self.add_post_set_parameters_callback(self._apply_update)
+        if self.lockstep:
+            use_sim_time(self)
+        self._ensure_publisher()
+        self.next_tick: int | None = None   # lockstep: first tick not yet published
+        self.hub_theta: float | None = None  # the plant's latest hub angle (restart: hold it)
+        self._rejoin_at: int | None = None
+        self._watch_hub = self.lockstep and not local
+        self._hub_sub = None
+        if self.lockstep and not local:
+            self.hot_subscriptions = [self.create_subscription(Clock, CLOCK, self.on_clock,
+                                                               CLOCK_QOS)]
+            # a restarted player learns where the hub is (the plant's latest sample) so it
+            # can hold it instead of jumping to the trajectory's start
+            self._hub_sub = self.create_subscription(JointState, JOINT_STATES,
+                                                     self.on_joint_state, LATEST_QOS)
+            self.inputs = InputMonitor(self, "no command is sent until the clock is back")
+        elif not self.lockstep:
+            self.create_timer(1.0 / self.rate, self._realtime_tick, clock=steady_clock())
+        self.traj_sub = self.create_subscription(JointTrajectory, TRAJECTORY, self.on_trajectory,
+                                                 TRAJECTORY_QOS)
+        self.create_service(Trigger, "~/start", self._srv_start)
+        self.create_service(Trigger, "~/stop", self._srv_stop)
+        self.create_service(SetBool, "~/play", self._srv_play)
+
+    # -- trajectories -------------------------------------------------------------------------
+    def _load(self, traj) -> None:
+        message = self.core.load(traj)
+        log = self.get_logger()
+        (log.warning if self.core.blocked else log.info)(message)
+        if self.autostart:
+            ok, why = self.core.start()
+            (log.info if ok else log.warning)(f"autostart: {why}")
+        self._ensure_publisher()
+
+    def _ensure_publisher(self) -> None:
+        # Created only once there is something to play when waiting for a trajectory: a
+        # lockstep plant starts when it sees this publisher in the graph.
+        if self.cmd_pub is None and (self.core.traj is not None or not self.wait_for_trajectory):
+            self.cmd_pub = self.create_publisher(JointState, COMMAND, DATA_QOS)
+
+    def on_trajectory(self, msg: JointTrajectory) -> None:
+        try:
+            t, pos, vel = trajectory_message_samples(msg)
+            traj = trajectory_from_samples(t, pos, self.rate, vel, source=self.traj_sub.topic_name)
+        except (BadMessage, ParameterError) as exc:
+            self.drops.drop(self.traj_sub.topic_name, str(exc))
+            return
+        self._load(traj)
+
+    def _check_update(self, p) -> str:
+        if p.name == "trajectory_file":
+            self._pending = None
+            if p.value:
+                try:
+                    self._pending = load_trajectory_file(p.value, self.rate)
+                except ParameterError as exc:
+                    return str(exc)
+        return ""
+
+    def _apply_update(self, parameters) -> None:
+        for p in parameters:
+            if p.name == "trajectory_file" and self._pending is not None:
+                traj, self._pending = self._pending, None
+                self._load(traj)
+            elif p.name == "autostart":
+                self.autostart = p.value
+            elif p.name == "hold_position" and self.core.traj is None:
+                self.core.held = p.value
+
+    # -- services -----------------------------------------------------------------------------
+    def _reply(self, response, ok: bool, message: str):
+        response.success, response.message = ok, message
+        (self.get_logger().info if ok else self.get_logger().warning)(message)
+        return response
+
+    def _srv_start(self, request, response):
+        return self._reply(response, *self.core.start())
+
+    def _srv_stop(self, request, response):
+        return self._reply(response, *self.core.stop())
+
+    def _srv_play(self, request, response):
+        return self._reply(response, *(self.core.start() if request.data else self.core.stop()))
+
+    # -- publishing ---------------------------------------------------------------------------
+    def _send(self, stamp: int) -> float:
+        theta_c, theta_c_dot = self.core.next()
+        self.cmd_pub.publish(joint_state(stamp, ["hub"], [theta_c], [theta_c_dot], []))
+        return theta_c
+
+    def advance_to(self, ns: int) -> list[tuple[int, float]]:
+        """The clock reads ``ns``: send the commands up to the tick after it.
+
+        Returns the (stamp, theta_c) sent; empty while there is nothing to play
+        (``wait_for_trajectory``).
+        """
+        if self.cmd_pub is None:
+            return []
+        k = ns // self.tick_ns
+        first = k if ns % self.tick_ns == 0 else k + 1
+        if self.next_tick is None and ns > 0 and self._watch_hub and not self._rejoined():
+            self._rejoin_at = ns   # wait for the hub angle before the first command
+            return []
+        if self.next_tick is None or first < self.next_tick - 2:
+            if self.next_tick is not None:
+                self.get_logger().info("the clock went back (a new plant?): following it")
+            self.next_tick = first
+        last = k + 1   # one tick ahead: the servo has the command before the measurement
+        if last - self.next_tick >= MAX_CATCH_UP:
+            self.next_tick = last - 1
+        if self._hub_sub is not None:   # the first command is out: rejoining is decided
+            self.destroy_subscription(self._hub_sub)
+            self._hub_sub = None
+        sent = []
+        while self.next_tick <= last:
+            stamp = self.next_tick * self.tick_ns
+            sent.append((stamp, self._send(stamp)))
+            self.next_tick += 1
+        return sent
+
+    def _rejoined(self) -> bool:
+        """The loop ran before this player's first /clock (a restart): hold the hub's
+        measured angle; False while that angle is not known yet."""
+        if self.hub_theta is None:
+            return False
+        self._rejoin_at = None
+        self.get_logger().warning(f"joined a running loop: {self.core.rejoin(self.hub_theta)}")
+        return True
+
+    def on_joint_state(self, msg: JointState, info: dict) -> None:
+        try:
+            theta = joint_values(msg.name, {"position": msg.position}, HUB,
+                                 ("position",))["position"]
+        except BadMessage:
+            return   # the servo counts and reports bad samples
+        self.hub_theta = theta
+        if self._rejoin_at is not None:
+            self.advance_to(self._rejoin_at)
+
+    def on_clock(self, msg: Clock, info: dict) -> None:
+        if self.is_history(info):
+            return
+        try:
+            ns = stamp_ns(msg.clock.sec, msg.clock.nanosec)
+        except BadMessage as exc:
+            self.drops.drop(CLOCK, str(exc))
+            return
+        self.inputs.seen(CLOCK)
+        self.advance_to(ns)
+
+    def _realtime_tick(self) -> None:
+        if self.cmd_pub is not None:
+            self._send(self.get_clock().now().nanoseconds)
+
+
+def main(args: list[str] | None = None) -> int:
+    return node_main(PlayerNode, "flexlink-player", __doc__, PARAMETERS, args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

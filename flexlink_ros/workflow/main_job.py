@@ -1,0 +1,283 @@
+"""The main job: the paper's whole workflow on the simulated testbed, through the ROS 2 graph.
+
+1. bring up the testbed (plant with Coulomb friction and sensor noise, servo, player, recorder)
+   and the optimizer node;
+2. 90 deg step -> bag -> second-order fit (wn, zeta beside the paper's 4.147 rad/s, 0.145);
+3. second-order optimized slew requested through the optimizer service, played, recorded;
+4. the recordings diagnosed against the friction-free model -> the missing physics, named;
+5. high-fidelity grey-box identification, high-fidelity slew requested, played, recorded:
+   final error inside the stiction band, small residual vibration;
+6. report.html with PNG plots and summary.json in the output folder.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from ..errors import FlexlinkError
+from ..params import Params, dump_params, load_params, default_params_path
+
+PAPER = {"wn": 4.147, "zeta": 0.145}
+
+
+@dataclass
+class JobOptions:
+    out: Path
+    target_deg: float = 90.0
+    tf: float = 2.0
+    intervals: int = 20
+    params: Path | None = None
+    noise_theta: float = 2e-4      # rad, encoder-like noise of the recorded hub angle
+    noise_tip: float = 2e-4        # m, tip sensor noise
+    seed: int = 1
+    domain_id: int | None = None
+    step_duration: float = 6.0
+    settle_window: float = 4.0     # s recorded after tf
+    quick: bool = False            # CI: a smaller candidate library and fewer refits
+
+
+@dataclass
+class Step:
+    number: int
+    name: str
+    seconds: float = 0.0
+    ok: bool = False
+    figures: dict = field(default_factory=dict)
+    error: str = ""
+    t0: float = 0.0
+
+
+class StepFailed(FlexlinkError):
+    def __init__(self, step: Step, message: str):
+        self.step = step
+        super().__init__(f"step {step.number} ({step.name}) failed: {message}")
+
+
+def _domain_id(requested: int | None) -> int:
+    if requested is not None:
+        return requested
+    env = os.environ.get("ROS_DOMAIN_ID")
+    if env and env.isdigit() and 0 < int(env) <= 101:
+        return int(env)
+    return 1 + os.getpid() % 101
+
+
+def _tail_mean(x: np.ndarray, n: int = 10) -> float:
+    return float(np.mean(x[-n:]))
+
+
+def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
+    """Run the whole workflow; returns the summary (also written to summary.json).
+
+    Raises StepFailed naming the step on any failure (summary.json is still written).
+    """
+    from ..bags import read_recording
+    from ..identification import fit_grey_box, fit_second_order, DEFAULT_FREE
+    from ..diagnosis import diagnose
+    from ..simulation import simulate
+    from .graph import Graph
+    from .report import write_report
+
+    out = Path(opts.out).resolve()
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "bags").mkdir(exist_ok=True)
+    models = out / "models"
+    models.mkdir(exist_ok=True)
+    for old in (out / "bags").iterdir():  # a bag is never overwritten: refuse a used folder
+        raise FlexlinkError(f"{out / 'bags'} is not empty ({old.name}); give another --out")
+    target = math.radians(opts.target_deg)
+    steps: list[Step] = []
+    summary: dict = {"output": str(out), "target_rad": target, "tf_s": opts.tf,
+                     "intervals": opts.intervals, "bags": [], "paper": PAPER, "steps": []}
+    state: dict = {}
+    graph: Graph | None = None
+    t_job = time.perf_counter()
+
+    def begin(name: str) -> Step:
+        step = Step(len(steps) + 1, name)
+        steps.append(step)
+        log(f"[{step.number}/6] {name} ...")
+        step.t0 = time.perf_counter()
+        return step
+
+    def end(step: Step, line: str) -> None:
+        step.seconds = time.perf_counter() - step.t0
+        step.ok = True
+        log(f"      {line}  ({step.seconds:.1f} s)")
+
+    def record(name: str, **run) -> "Recording":
+        bag = graph.run(name, bag=out / "bags" / name, **run)
+        summary["bags"].append(str(bag))
+        return read_recording(bag)
+
+    try:
+        # 1 -----------------------------------------------------------------------------------
+        step = begin("bring up the testbed graph and the optimizer")
+        base = load_params(opts.params or default_params_path())
+        plant = base.replace({"sensor.noise_theta": opts.noise_theta,
+                              "sensor.noise_tip": opts.noise_tip, "sensor.seed": opts.seed})
+        plant_file = models / "testbed_plant.yaml"
+        dump_params(plant, plant_file, header="the plant of this run: testbed, Coulomb friction "
+                    "and sensor noise on")
+        if plant.actuator.coulomb <= 0:
+            raise FlexlinkError(f"{plant.source}: the main job needs Coulomb friction on "
+                                "(actuator.coulomb > 0)")
+        phi_L = 2.0 * plant.link.length ** 3  # tip deflection per unit modal amplitude
+        domain = _domain_id(opts.domain_id)
+        graph = Graph(out, domain)
+        graph.start_optimizer()
+        step.figures = {"ros_domain_id": domain, "plant_params": str(plant_file),
+                        "discovery": "LOCALHOST"}
+        end(step, f"ROS_DOMAIN_ID {domain}, loopback-only discovery; plant {plant_file.name}")
+
+        # 2 -----------------------------------------------------------------------------------
+        step = begin("90 deg step -> bag -> second-order fit")
+        rec_step = record("01_step", params_file=plant_file, command="step",
+                          target_deg=opts.target_deg, duration=opts.step_duration)
+        so = fit_second_order([rec_step], t_window=(0.0, opts.step_duration), params=base)
+        so_file = models / "second_order.yaml"
+        dump_params(so.params, so_file, header="second-order model identified from the 90 deg step")
+        state.update(rec_step=rec_step, so=so)
+        step.figures = {"wn": so.wn, "zeta": so.zeta, "wn_stderr": so.stderr["wn"],
+                        "zeta_stderr": so.stderr["zeta"], "params_file": str(so_file)}
+        summary["step_fit"] = dict(step.figures)
+        end(step, f"wn = {so.wn:.4f} rad/s (paper 4.147), zeta = {so.zeta:.4f} (paper 0.145)")
+
+        # 3 -----------------------------------------------------------------------------------
+        step = begin("second-order design via the optimizer service, played and recorded")
+        design_so = graph.optimize(model="second_order", params_file=so_file, target=target,
+                                   tf=opts.tf, intervals=opts.intervals,
+                                   result_file=models / "design_second_order.json")
+        rec_so = record("02_second_order_design", params_file=plant_file,
+                        trajectory_file=models / "design_second_order.json",
+                        duration=opts.tf + opts.settle_window)
+        m_so = _measured_metrics(rec_so, target, opts.tf, phi_L)
+        state.update(rec_so=rec_so, design_so=design_so)
+        step.figures = {**m_so, "solve_time_s": design_so["solve_time_s"],
+                        "iterations": design_so["iterations"],
+                        "constraint_residuals": design_so["constraint_residuals"]}
+        summary["second_order_design"] = dict(step.figures)
+        end(step, f"final error {math.degrees(m_so['final_error_rad']):+.3f} deg, residual tip "
+                  f"{m_so['residual_tip_max_m'] * 1000:.2f} mm (SLSQP {design_so['iterations']} it, "
+                  f"{design_so['solve_time_s'] * 1000:.0f} ms)")
+
+        # 4 -----------------------------------------------------------------------------------
+        step = begin("diagnose the recordings against the friction-free model")
+        nominal = base.replace({"actuator.coulomb": 0.0})
+        nominal_file = models / "nominal_friction_free.yaml"
+        dump_params(nominal, nominal_file, header="the model the paper started from: no Coulomb "
+                    "friction")
+        diag_dir = out / "diagnosis"
+        diag_dir.mkdir(exist_ok=True)
+        kwargs = {"candidates": ("coulomb_friction", "stiction", "input_delay", "gravity",
+                                 "torque_saturation")} if opts.quick else {}
+        report = diagnose(nominal, [rec_step, rec_so], output_params=str(diag_dir / "improved.yaml"),
+                          progress=lambda msg: log(f"      {msg}"), **kwargs)
+        report.write_json(diag_dir / "report.json")
+        report.write_html(diag_dir / "report.html")
+        effects = [f["effect"] for f in report.findings]
+        state.update(diagnosis=report)
+        step.figures = {"verdict": report.verdict, "effects": effects,
+                        "findings": [{"effect": f["effect"], "parameters": f["parameters"],
+                                      "stderr": f["stderr"]} for f in report.findings],
+                        "report_html": str(diag_dir / "report.html"),
+                        "improved_params": str(diag_dir / "improved.yaml")}
+        summary["diagnosis"] = dict(step.figures)
+        found = ", ".join(f"{f['effect']} ({', '.join(f'{k} = {v:.4g}' for k, v in f['parameters'].items())})"
+                          for f in report.findings) or "nothing"
+        end(step, f"verdict {report.verdict}: {found}")
+
+        # 5 -----------------------------------------------------------------------------------
+        step = begin("high-fidelity identification and design, played and recorded")
+        improved = load_params(diag_dir / "improved.yaml")
+        free = [n for n in DEFAULT_FREE if _has_field(improved, n)]
+        hf = fit_grey_box(improved, [rec_step, rec_so], free=free)
+        hf_file = models / "high_fidelity.yaml"
+        dump_params(hf.params, hf_file, header="high-fidelity model identified from the step and "
+                    "the second-order run")
+        design_hf = graph.optimize(model="high_fidelity", params_file=hf_file, target=target,
+                                   tf=opts.tf, intervals=opts.intervals,
+                                   result_file=models / "design_high_fidelity.json")
+        rec_hf = record("03_high_fidelity_design", params_file=plant_file,
+                        trajectory_file=models / "design_high_fidelity.json",
+                        duration=opts.tf + opts.settle_window)
+        m_hf = _measured_metrics(rec_hf, target, opts.tf, phi_L)
+        band = hf.params.actuator.coulomb / hf.params.servo.kp
+        true_band = plant.actuator.coulomb / plant.servo.kp
+        predicted = simulate(hf.params.replace({"sensor.noise_theta": 0.0, "sensor.noise_tip": 0.0}),
+                             rec_hf.theta_c, rec_hf.duration)
+        state.update(rec_hf=rec_hf, design_hf=design_hf, hf=hf, predicted_hf=predicted)
+        step.figures = {**m_hf, "stiction_band_rad": true_band,
+                        "identified_stiction_band_rad": band,
+                        "inside_stiction_band": abs(m_hf["final_error_rad"]) <= true_band,
+                        "identified": hf.values, "stderr": hf.stderr,
+                        "solve_time_s": design_hf["solve_time_s"],
+                        "iterations": design_hf["iterations"],
+                        "constraint_residuals": design_hf["constraint_residuals"],
+                        "params_file": str(hf_file)}
+        summary["high_fidelity_design"] = dict(step.figures)
+        end(step, f"final error {math.degrees(m_hf['final_error_rad']):+.3f} deg (band "
+                  f"+-{math.degrees(true_band):.2f} deg), residual tip "
+                  f"{m_hf['residual_tip_max_m'] * 1000:.2f} mm")
+
+        # 6 -----------------------------------------------------------------------------------
+        step = begin("write the report")
+        paths = write_report(out, summary, state, base, plant)
+        step.figures = {k: str(v) for k, v in paths.items()}
+        summary["report"] = step.figures
+        end(step, f"report: {paths['html']}")
+    except FlexlinkError as exc:
+        failing = steps[-1] if steps else Step(0, "set-up")
+        failing.error = str(exc)
+        raise StepFailed(failing, str(exc)) from exc
+    except Exception as exc:  # a bug: keep the traceback in the summary for the report
+        failing = steps[-1] if steps else Step(0, "set-up")
+        failing.error = "".join(traceback.format_exception_only(type(exc), exc)).strip()
+        raise StepFailed(failing, failing.error) from exc
+    finally:
+        if graph is not None:
+            graph.close()
+        summary["steps"] = [{"number": s.number, "name": s.name, "ok": s.ok,
+                             "seconds": round(s.seconds, 3), "error": s.error} for s in steps]
+        summary["wall_time_s"] = time.perf_counter() - t_job
+        from ..cli._common import write_json
+        write_json(out / "summary.json", summary)
+    return summary
+
+
+def _has_field(p: Params, name: str) -> bool:
+    try:
+        p.get(name)
+        return True
+    except FlexlinkError:
+        return False
+
+
+def _measured_metrics(rec, target: float, tf: float, phi_L: float) -> dict:
+    """What the recording shows of a slew: final error, overshoot, residual vibration.
+
+    From the measured (noisy) signals, and from the plant's true state (plant/state topic)
+    when the bag has it: the noise floor of the tip sensor is not vibration.
+    """
+    after = rec.t - rec.t[0] >= tf - 1e-9
+    theta_end = _tail_mean(rec.theta)
+    tip = rec.tip if rec.tip is not None else np.zeros_like(rec.theta)
+    sgn = 1.0 if target >= 0 else -1.0
+    out = {"final_error_rad": target - theta_end,
+            "overshoot_rad": float(max(0.0, np.max(sgn * (rec.theta - target)))),
+            "peak_torque_nm": float(np.max(np.abs(rec.tau))),
+            "peak_tip_m": float(np.max(np.abs(tip))),
+            "residual_tip_max_m": float(np.max(np.abs(tip[after]))),
+            "residual_hub_max_rad": float(np.max(np.abs(rec.theta[after] - theta_end)))}
+    true = rec.meta.get("true_state") or {}
+    if "theta" in true and "q" in true:
+        out["final_error_true_rad"] = float(target - true["theta"][-1])
+        out["residual_tip_true_m"] = float(np.max(np.abs(phi_L * np.asarray(true["q"])[after])))
+    return out
