@@ -6,7 +6,9 @@ Prints one JSON document:
 
 * ``lockstep_multi_process``: ``flexlink-bringup`` (plant, servo and player processes over DDS)
   playing a 6 s minimum-jerk 90 deg maneuver; the loop time is what the plant reports from
-  t = 0 to the end (process start-up and shutdown are given separately as ``total_wall_s``).
+  t = 0 to the end (process start-up and shutdown are given separately as ``total_wall_s``,
+  and the CPU time of all processes of the run, start-up included, as ``cpu_s_all_processes``;
+  on a shared machine the load average tells how much of the 2 cores the run had).
   Target: at least 20x faster than real time.
 * ``lockstep_single_process``: the same with ``--single-process``. Target: at least 100x.
 * ``lockstep_multi_process_1khz_sensor``: the multi-process run with joint_states at 1 kHz.
@@ -24,6 +26,7 @@ import argparse
 import json
 import os
 import re
+import resource
 import statistics
 import subprocess
 import sys
@@ -36,10 +39,13 @@ DONE = re.compile(r"reached t = ([0-9.]+) s: done in ([0-9.]+) s of wall time")
 def bringup(args: list[str], env: dict, timeout: float = 120.0) -> dict:
     """Run flexlink-bringup; the plant's loop time and the whole run's wall time."""
     start = time.monotonic()
+    cpu0 = resource.getrusage(resource.RUSAGE_CHILDREN)
     proc = subprocess.run([sys.executable, "-m", "flexlink_ros.nodes.bringup", *args], env=env,
                           capture_output=True, text=True, timeout=timeout,
                           stdin=subprocess.DEVNULL)
     total = time.monotonic() - start
+    cpu1 = resource.getrusage(resource.RUSAGE_CHILDREN)
+    cpu = (cpu1.ru_utime - cpu0.ru_utime) + (cpu1.ru_stime - cpu0.ru_stime)
     if proc.returncode != 0:
         raise RuntimeError(f"bringup {' '.join(args)} failed ({proc.returncode}):\n"
                            f"{proc.stderr[-3000:]}")
@@ -47,7 +53,8 @@ def bringup(args: list[str], env: dict, timeout: float = 120.0) -> dict:
     if m is None:
         raise RuntimeError(f"no 'done in' line from the plant:\n{proc.stderr[-3000:]}")
     sim, loop = float(m.group(1)), float(m.group(2))
-    return {"sim_time_s": sim, "loop_wall_s": loop, "speedup": sim / loop, "total_wall_s": total}
+    return {"sim_time_s": sim, "loop_wall_s": loop, "speedup": sim / loop, "total_wall_s": total,
+            "cpu_s_all_processes": cpu}
 
 
 def lockstep(label: str, extra: list[str], env: dict, repeat: int) -> dict:

@@ -120,6 +120,22 @@ def node_cmd(node: str, *args) -> list[str]:
     return head + [str(a) for a in args]
 
 
+def stop(proc: subprocess.Popen) -> None:
+    """SIGINT to the process group, SIGKILL after 10 s; always reaped."""
+    for sig in (signal.SIGINT, signal.SIGKILL):
+        if proc.poll() is not None:
+            return
+        try:
+            os.killpg(proc.pid, sig)
+        except ProcessLookupError:
+            return
+        try:
+            proc.wait(timeout=10)
+            return
+        except subprocess.TimeoutExpired:
+            continue
+
+
 def run_graph(workdir: Path, env: dict, sim_seconds: float) -> dict:
     """The lockstep graph with a 1 kHz sensor, recorded; counts per topic against the plant."""
     import math
@@ -155,12 +171,12 @@ def run_graph(workdir: Path, env: dict, sim_seconds: float) -> dict:
                             "-p", "sensor_rate:=1000.0", "-p", "wait_for_observers:=1"))
     try:
         plant_exit = procs["plant"].wait(timeout=30 + 5 * sim_seconds)
+    except subprocess.TimeoutExpired:
+        plant_exit = None  # the graph hung: reported, not raised
     finally:
         wall = time.perf_counter() - wall0
         for name in ("servo", "player", "plant"):
-            if procs[name].poll() is None:
-                os.killpg(procs[name].pid, signal.SIGINT)
-                procs[name].wait(timeout=10)
+            stop(procs[name])
         time.sleep(0.5)
         os.killpg(procs["recorder"].pid, signal.SIGINT)
         _, status, usage = os.wait4(procs["recorder"].pid, 0)

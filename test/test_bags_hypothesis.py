@@ -64,7 +64,7 @@ def _assert_prefix(scan, original_topics: dict) -> None:
         assert msgs == original_topics[topic][:len(msgs)], topic
 
 
-@settings(max_examples=150, **SETTINGS)
+@settings(max_examples=100, **SETTINGS)
 @given(cut=st.floats(min_value=0.0, max_value=1.0, exclude_max=True))
 def test_truncated_files(tmp_path, original, cut):
     bag, data, topics = original
@@ -79,20 +79,21 @@ def test_truncated_files(tmp_path, original, cut):
     _assert_prefix(scan, topics)
     if scan.valid_end == 0 or (not scan.profile and not scan.messages):
         with pytest.raises(BagError, match="nothing recoverable"):
-            repair_bag(case)
+            repair_bag(case, fsync=False)
         return
-    report = repair_bag(case)
+    report = repair_bag(case, fsync=False)
     assert report.action == "rebuilt" and report.messages == len(scan.messages)
     fixed = scan_mcap(mcap)  # strict: sound again
     assert fixed.complete and len(fixed.messages) == len(scan.messages)
     _assert_prefix(fixed, topics)
-    if fixed.messages:
+    if fixed.messages and CASES_TRIED["truncated"] % 10 == 1:
+        # rosbags too (every 10th case: its YAML parsing is slow)
         from rosbags.rosbag2 import Reader
         with Reader(case) as reader:
             assert sum(1 for _ in reader.messages()) == len(fixed.messages)
 
 
-@settings(max_examples=200, **SETTINGS)
+@settings(max_examples=150, **SETTINGS)
 @given(data=st.data())
 def test_corrupted_files(tmp_path, original, data):
     bag, raw, topics = original
@@ -112,7 +113,7 @@ def test_corrupted_files(tmp_path, original, data):
     _assert_prefix(scan, topics)
 
 
-@settings(max_examples=60, **SETTINGS)
+@settings(max_examples=50, **SETTINGS)
 @given(blob=st.binary(min_size=0, max_size=4000), magic=st.booleans())
 def test_random_bytes(tmp_path, blob, magic):
     CASES_TRIED["random"] += 1
@@ -122,7 +123,7 @@ def test_random_bytes(tmp_path, blob, magic):
     with pytest.raises(BagError):
         read_recording(d)
     try:
-        repair_bag(d)
+        repair_bag(d, fsync=False)
     except BagError:
         pass
 

@@ -169,7 +169,7 @@ def test_quantised_encoder_is_a_measurement_finding():
 def test_improved_model_file_is_written_and_loads(tmp_path):
     out = tmp_path / "improved.yaml"
     truth = P.replace({"effects.input_delay": {"delay": 0.004}})
-    rep = diagnose(P, recordings(truth, seed=15), candidates=["input_delay", "backlash"],
+    rep = diagnose(P, recordings(truth, seed=15), candidates=["input_delay", "stiction"],
                    output_params=str(out), n_bootstrap=0)
     assert rep.verdict == "missing_physics" and rep.findings[0]["effect"] == "input_delay"
     p = load_params(out)

@@ -130,10 +130,13 @@ def test_servo_pairs_measurement_and_command_of_the_same_tick():
     assert servo.add_measurement(0, 0.3, 0.0) is None           # stale
 
 
-def test_servo_follows_a_restarted_clock():
+def test_servo_ignores_late_samples_and_restarts_only_when_told():
     servo = ServoCore(1.0, 0.0, TICK)
     servo.add_measurement(100 * TICK, 0.0, 0.0)
     servo.add_command(100 * TICK, 1.0)
+    servo.add_measurement(0, 0.5, 0.0)          # a late duplicate: never answered again
+    assert servo.add_command(0, 1.0) is None and servo.resets == 0
+    servo.reset()                               # the node saw a new plant start over
     servo.add_measurement(0, 0.5, 0.0)
     assert servo.add_command(0, 1.0) == pytest.approx(0.5)
     assert servo.resets == 1

@@ -102,8 +102,8 @@ def test_trajectory_samples_are_valid_or_rejected(t, theta, with_rate, rate):
 @given(events=st.lists(st.tuples(st.sampled_from(["meas", "cmd"]), st.integers(-3, 40),
                                  floats, floats), max_size=60))
 def test_servo_core_answers_each_tick_at_most_once_with_finite_torque(events):
-    """Measurements and commands in any order, duplicated, late, non-finite (what passes the
-    node's checks is finite; the core must not be trusted to see only that)."""
+    """Measurements and commands in any order, duplicated, late: each tick is answered once
+    (until a stamp far back resets the core: a restarted plant)."""
     CASES["servo event sequences"] += 1
     core = ServoCore(1.2579, 0.08551, 20_000_000)
     answered = Counter()
@@ -111,8 +111,11 @@ def test_servo_core_answers_each_tick_at_most_once_with_finite_torque(events):
         if not (math.isfinite(a) and math.isfinite(b)):
             continue  # joint_values drops these before the core
         stamp = max(k, 0) * 20_000_000
+        resets = core.resets
         tau = (core.add_measurement(stamp, a, b) if kind == "meas"
                else core.add_command(stamp, a))
+        if core.resets != resets:   # the clock went back: a new plant, ticks count afresh
+            answered.clear()
         if tau is not None:
             answered[stamp] += 1
             assert math.isfinite(tau) or max(abs(a), abs(b)) > 1e300
@@ -129,7 +132,6 @@ def test_player_core_never_jumps_more_than_one_step(ops, target, hub):
     step = max(traj.max_step, 1e-9)
     core = PlayerCore(0.0)
     prev = None
-    jumps_allowed = 0
     for op in ops:
         if op == "load":
             core.load(traj)
@@ -140,7 +142,6 @@ def test_player_core_never_jumps_more_than_one_step(ops, target, hub):
             core.stop()
         elif op == "rejoin":
             core.rejoin(hub)   # a restart: the new hold value is the hub angle by design
-            jumps_allowed += 1
             prev = None
         else:
             value, rate = core.next()

@@ -101,7 +101,7 @@ def _metadata_for(scan: ScanResult, file_name: str, repaired: str | None) -> dic
                         max(times) if times else 0, custom)
 
 
-def _rewrite(scan: ScanResult, target: Path, info: dict, note: dict) -> None:
+def _rewrite(scan: ScanResult, target: Path, info: dict, note: dict, fsync: bool) -> None:
     """Write the recovered records into a fresh, fully indexed MCAP file."""
     from mcap.writer import CompressionType, Writer
     with open(target, "xb") as f:
@@ -126,10 +126,12 @@ def _rewrite(scan: ScanResult, target: Path, info: dict, note: dict) -> None:
         w.add_metadata("rosbag2", {"serialized_metadata": inner, "ROS_DISTRO": "jazzy"})
         w.finish()
         f.flush()
-        os.fsync(f.fileno())
+        if fsync:
+            os.fsync(f.fileno())
 
 
-def repair_bag(path: str | Path, *, backup: bool = True, force: bool = False) -> RepairReport:
+def repair_bag(path: str | Path, *, backup: bool = True, force: bool = False,
+               fsync: bool = True) -> RepairReport:
     """Make a damaged or unfinished bag readable again.
 
     Parameters
@@ -140,6 +142,8 @@ def repair_bag(path: str | Path, *, backup: bool = True, force: bool = False) ->
         Keep the damaged original as ``<file>.damaged`` (default); else delete it.
     force : bool
         Rewrite the file even if it is sound.
+    fsync : bool
+        Make the rebuilt file durable before it replaces the original (default).
 
     Returns
     -------
@@ -198,7 +202,7 @@ def repair_bag(path: str | Path, *, backup: bool = True, force: bool = False) ->
             "bytes_discarded": str(scan.size - scan.valid_end)}
     tmp = mcap.with_name(f".{mcap.name}.repairing.{os.getpid()}.{int(time.time())}")
     try:
-        _rewrite(scan, tmp, info, note)
+        _rewrite(scan, tmp, info, note, fsync)
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise

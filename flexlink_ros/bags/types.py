@@ -166,6 +166,7 @@ def ensure_type(msgtype: str, definition: str | None = None) -> None:
         raise BagError(f"cannot parse the definition of {msgtype}: {exc}") from None
 
 
+@functools.lru_cache(maxsize=None)
 def message_definition(msgtype: str) -> str:
     """The concatenated ros2msg definition rosbag2 stores as the MCAP schema."""
     ensure_type(msgtype)
@@ -173,6 +174,7 @@ def message_definition(msgtype: str) -> str:
     return text
 
 
+@functools.lru_cache(maxsize=None)
 def type_hash(msgtype: str) -> str:
     """RIHS01 type description hash of ``msgtype`` (as rclpy reports it)."""
     ensure_type(msgtype)

@@ -106,7 +106,7 @@ def _coulomb() -> Candidate:
         return [FreeParam("actuator.coulomb", s, 0.0, max(0.5 * ctx.peak_tau, 10 * s))]
 
     def probes(p, ctx):
-        return [{"actuator.coulomb": ctx.kp * a * DEG} for a in (0.1, 0.3, 0.9, 2.0)]
+        return [{"actuator.coulomb": ctx.kp * a * DEG} for a in (0.15, 0.6, 2.0)]
 
     return Candidate("coulomb_friction", "Coulomb (sliding) friction on the hub", "dynamics",
                      applies, lambda p, c: {}, free, probes,
@@ -128,7 +128,7 @@ def _stiction() -> Candidate:
 
     def probes(p, ctx):
         s = scale(p, ctx)
-        return [{"effects.stiction.excess": s * a} for a in (0.25, 0.6, 1.2, 2.5)]
+        return [{"effects.stiction.excess": s * a} for a in (0.3, 1.0, 2.5)]
 
     return Candidate("stiction", "static friction (breakaway) above the sliding level",
                      "dynamics", _absent("stiction"), fixed, free, probes,
@@ -142,7 +142,7 @@ def _backlash() -> Candidate:
         return [FreeParam("effects.backlash.width", 0.3 * DEG, 0.0, 5.0 * DEG)]
 
     def probes(p, ctx):
-        return [{"effects.backlash.width": a * DEG} for a in (0.03, 0.1, 0.3, 1.0)]
+        return [{"effects.backlash.width": a * DEG} for a in (0.02, 0.1, 0.5)]
 
     return Candidate("backlash", "a dead band between motor and hub", "dynamics",
                      _absent("backlash"), lambda p, c: {"effects.backlash.width": 0.0}, free,
@@ -174,7 +174,7 @@ def _delay() -> Candidate:
         return [FreeParam("effects.input_delay.delay", 0.01, 0.0, 0.1)]
 
     def probes(p, ctx):
-        return [{"effects.input_delay.delay": d} for d in (0.003, 0.008, 0.016, 0.03)]
+        return [{"effects.input_delay.delay": d} for d in (0.001, 0.005, 0.02)]
 
     return Candidate("input_delay", "a transport delay of the torque command", "dynamics",
                      _absent("input_delay"), lambda p, c: {"effects.input_delay.delay": 0.0},
@@ -219,7 +219,7 @@ def _cogging() -> Candidate:
 
     def probes(p, ctx):
         out = []
-        for n, a, ph in ctx.cogging_orders[:8]:  # pairs in quadrature, per order
+        for n, a, ph in ctx.cogging_orders[:6]:  # pairs in quadrature, per order
             for phase in (0.0, 0.5 * math.pi):
                 out.append({"effects.cogging.cycles_per_rev": n, "effects.cogging.amplitude": a,
                             "effects.cogging.phase": phase})
@@ -255,15 +255,11 @@ def _second_mode() -> Candidate:
 
     def probes(p, ctx):
         f = ctx.first_mode or 10.0
-        freqs = [w for w in ctx.residual_peaks if w > 1.3 * f][:2] or []
-        freqs += [3.5 * f, 6.0 * f]
-        out = []
-        for w in freqs[:3]:
-            for c in (0.15, 0.4):
-                out.append({"effects.second_mode.frequency": w,
-                            "effects.second_mode.coupling": min(c, cmax(p)),
-                            "effects.second_mode.damping": 0.02})
-        return out
+        freqs = [w for w in ctx.residual_peaks if w > 1.3 * f][:2] or [3.5 * f, 6.0 * f]
+        # the coupling is rescaled by the screening: one trial per frequency
+        return [{"effects.second_mode.frequency": w,
+                 "effects.second_mode.coupling": min(0.2, cmax(p)),
+                 "effects.second_mode.damping": 0.02} for w in freqs]
 
     return Candidate("second_mode", "a second flexible mode of the link", "dynamics",
                      _absent("second_mode"), fixed, free, probes,

@@ -446,7 +446,7 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
         nominal_full = final_fit
     else:
         budget.say("refit of the nominal model on all samples (for the comparison)")
-        nominal_full = full.fit(base.params, base.free, apply=C.apply_values, max_iter=3,
+        nominal_full = full.fit(base.params, base.free, apply=C.apply_values, max_iter=2,
                                 final_jacobian=True, label="nominal-all", theta0=base.fit.theta0)
         if nominal_full.failed:
             nominal_full = base.fit
@@ -596,7 +596,7 @@ def _bootstrap(full: Problem, current: Stage, final_fit: FitResult, names: list[
             reps.append(r)
         prob = Problem(reps, full.signals, full.sigma, full.train, full.held, budget)
         prob.theta0 = list(final_fit.theta0)
-        f = prob.fit(params, free, apply=C.apply_values, x0=x0, max_iter=3, fit_theta0=False,
+        f = prob.fit(params, free, apply=C.apply_values, x0=x0, max_iter=2, fit_theta0=False,
                      label="bootstrap")
         if not f.failed:
             samples.append([f.value(nm) for nm in names])

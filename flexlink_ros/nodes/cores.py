@@ -271,24 +271,22 @@ class ServoCore:
         """The PD law (flexlink_ros.simulation.pd_torque), N m."""
         return pd_torque(self.kp, self.kd, theta_c, theta, theta_dot)
 
-    def _time_check(self, stamp: int) -> None:
-        # A stamp far behind the last answered tick means the clock restarted (a new plant).
-        if stamp < self.last_ns - 2 * self.tick_ns:
-            self.reset()
-            self.resets += 1
-
     def reset(self) -> None:
-        """Forget every pending sample (time went backwards)."""
+        """Forget every pending sample and answered tick: a new plant started its clock again.
+
+        Never done on a stamp alone (a late duplicate must not make a tick be answered
+        twice); the node calls it when the joint_states writer itself started over.
+        """
         self._meas.clear()
         self._cmd.clear()
         self.last_ns = -1
+        self.resets += 1
 
     def add_measurement(self, stamp: int, theta: float, theta_dot: float) -> float | None:
         """A joint state; returns tau if it completes the pair of its tick."""
         self.latest_meas = (stamp, theta, theta_dot)
         if stamp % self.tick_ns:
             return None  # a sensor sub-step between servo ticks
-        self._time_check(stamp)
         if stamp <= self.last_ns:
             return None
         cmd = self._cmd.get(stamp)
@@ -302,7 +300,6 @@ class ServoCore:
         self.latest_cmd = (stamp, theta_c)
         if stamp % self.tick_ns:
             return None
-        self._time_check(stamp)
         if stamp <= self.last_ns:
             return None
         meas = self._meas.get(stamp)

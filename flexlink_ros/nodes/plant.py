@@ -44,8 +44,8 @@ PARAMETERS = [
              0.01, 3600.0),
     RosParam("duration", 0.0, "plant-time seconds after which the plant stops and exits "
              "(0: run until stopped)", 0.0, 1.0e6),
-    RosParam("wait_for_observers", 0, "lockstep: subscribers besides the servo (recorders) that "
-             "joint_states must have before t = 0", 0, 100),
+    RosParam("wait_for_observers", 0, "nodes besides the servo (recorders) that must subscribe "
+             "joint_states (and the loop's other topics) before t = 0", 0, 100),
     RosParam("initial_theta", 0.0, "hub angle at t = 0, rad", -100.0, 100.0, read_only=True),
 ]
 

@@ -12,6 +12,12 @@ player (:class:`flexlink_ros.nodes.cores.PlayerCore`).
 
 In lockstep the player answers /clock t_k with the command for the next tick t_(k+1) (and for
 t_k itself if it has not sent it), so the servo never waits for it.
+
+A player (re)started while the lockstep loop is already running (its first /clock is past
+t = 0) cannot see the last command of the player it replaces (that history died with it): it
+holds the hub's measured angle from the plant's latest joint_states, so the servo sees no
+error step, and plays its trajectory only if that starts within one sample step of it.
+It warns when /clock stops arriving (the plant died) and keeps running.
 """
 from __future__ import annotations
 
@@ -115,10 +121,6 @@ class PlayerNode(FlexlinkNode):
         if self.lockstep and not local:
             self.hot_subscriptions = [self.create_subscription(Clock, CLOCK, self.on_clock,
                                                                CLOCK_QOS)]
-            # a restarted player learns where the hub is (the plant's latest sample) so it
-            # can hold it instead of jumping to the trajectory's start
-            self._hub_sub = self.create_subscription(JointState, JOINT_STATES,
-                                                     self.on_joint_state, LATEST_QOS)
             self.inputs = InputMonitor(self, "no command is sent until the clock is back")
         elif not self.lockstep:
             self.create_timer(1.0 / self.rate, self._realtime_tick, clock=steady_clock())
@@ -205,7 +207,13 @@ class PlayerNode(FlexlinkNode):
         k = ns // self.tick_ns
         first = k if ns % self.tick_ns == 0 else k + 1
         if self.next_tick is None and ns > 0 and self._watch_hub and not self._rejoined():
-            self._rejoin_at = ns   # wait for the hub angle before the first command
+            # a restart: learn where the hub is (the plant's latest sample, transient local)
+            # to hold it instead of jumping to the trajectory's start. Subscribed only now:
+            # before t = 0 the plant would count this reader as an observer.
+            self._rejoin_at = ns
+            if self._hub_sub is None:
+                self._hub_sub = self.create_subscription(JointState, JOINT_STATES,
+                                                         self.on_joint_state, LATEST_QOS)
             return []
         if self.next_tick is None or first < self.next_tick - 2:
             if self.next_tick is not None:

@@ -185,6 +185,11 @@ class Recorder(Node):
         # The graph's own topics are subscribed at once, with the QoS its publishers offer, so
         # nothing published before the first graph poll is lost (real-time mode does not wait
         # for recorders); anything else matching is found by polling the graph.
+        # Load the typestore and the graph's schemas now: done at the first message instead,
+        # it stalls the executor for ~0.5 s just as the lockstep run starts.
+        for spec in T.TOPICS:
+            T.message_definition(spec.msgtype)
+            T.type_hash(spec.msgtype)
         graph_ns = ns if ns != "/" else "/flexlink"
         self._pending = None  # joint_states: subscribed last, see _check_ready
         self._js_name = None

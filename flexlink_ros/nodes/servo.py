@@ -60,6 +60,7 @@ class ServoNode(FlexlinkNode):
             use_sim_time(self)
         self.effort_pub = self.create_publisher(JointState, EFFORT_COMMAND, DATA_QOS)
         self.js_sub = self.cmd_sub = None
+        self._js_seq: int | None = None   # last joint_states publication sequence number
         if not local:
             self.js_sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
                                                    DATA_QOS)
@@ -125,9 +126,22 @@ class ServoNode(FlexlinkNode):
         if not self.lockstep:
             self.core.latest_meas = (stamp, v["position"], v["velocity"])
             return
+        self._follow_restarted_plant(stamp, info)
         tau = self.core.add_measurement(stamp, v["position"], v["velocity"])
         if tau is not None:
             self._publish(stamp, tau)
+
+    def _follow_restarted_plant(self, stamp: int, info: dict | None) -> None:
+        """A new plant process starts its clock at 0 again: its writer's sequence numbers
+        start over too. Only both together reset the pairing (not a late duplicate)."""
+        seq = info.get("publication_sequence_number") if info else None
+        if (seq is not None and self._js_seq is not None and seq < self._js_seq
+                and stamp < self.core.last_ns):
+            self.core.reset()
+            self.get_logger().info(f"joint_states started over at t = {stamp / 1e9:g} s "
+                                   "(a new plant): following its clock")
+        if seq is not None:
+            self._js_seq = seq
 
     def on_command(self, msg: JointState, info: dict) -> None:
         if self.is_history(info):

@@ -431,6 +431,8 @@ class _ExtendedPlant:
                 value=sm["coupling"] if sm is not None else Jm)
         self.backlash = self.gap > 0.0
         self.contact = 0 if self.backlash else _LOCKED
+        self._rk4_one_body, self._acc_one = self._make_one_body()
+        self._rk4_gap = self._make_one_body(gap=True)[0]
         self.mode = plant.mode
         self.x = (plant.theta, plant.q, plant.theta_dot, plant.q_dot, 0.0, 0.0, 0.0,
                   plant.theta_dot)
@@ -480,6 +482,10 @@ class _ExtendedPlant:
         return (w, v, a, b, v2, b2, wm - w, am)
 
     def rk4(self, x, tau, c, d, h):
+        if c != 0 and d != STUCK:
+            return self._rk4_one_body(x, tau, d, h)
+        if c == 0:
+            return self._rk4_gap(x, tau, d, h)
         f = self.deriv
         k1 = f(x, tau, c, d)
         k2 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1)), tau, c, d)
@@ -487,6 +493,91 @@ class _ExtendedPlant:
         k4 = f(tuple(xi + h * ki for xi, ki in zip(x, k3)), tau, c, d)
         h6 = h / 6.0
         return tuple(xi + h6 * (a + 2.0 * (b + e) + g) for xi, a, b, e, g in zip(x, k1, k2, k3, k4))
+
+    def _make_one_body(self, gap: bool = False):
+        """RK4 on plain floats (the hot paths): motor, hub and link sliding as one body, or
+        (``gap``) hub and link free in the dead band with the motor on its own."""
+        J, Mtq, Mqq, Kqq, Kc, cq = self.J, self.Mtq, self.Mqq, self.Kqq, self.Kc, self.cq
+        Jh, Jr = self.Jh, self.Jr
+        Mtq2, M2, K2, c2, bv, cd = self.Mtq2, self.M2, self.K2, self.c2, self.bv, self.cd
+        a2, a3 = Mtq / Mqq, Mtq2 / M2
+        schur = Mtq * a2 + Mtq2 * a3
+        lag = self.lag
+        ext = self.gp != 0.0 or self.cog_a != 0.0
+        external = self._external
+
+        def acc(th, q, w, v, q2, v2, tau, d, dl):
+            r1 = tau - bv * w - cd * d
+            r2 = -(cq * v + (Kqq + Kc * w * w) * q)
+            if ext:
+                gh, cg, gq = external(th, q, dl)
+                r1 -= gh + cg
+                r2 -= gq
+            r3 = -(c2 * v2 + K2 * q2)
+            m11 = J
+            if lag:
+                m11 -= Kc * q * q
+                r1 += 2.0 * Kc * q * v * w
+            a = (r1 - a2 * r2 - a3 * r3) / (m11 - schur)
+            return a, (r2 - Mtq * a) / Mqq, (r3 - Mtq2 * a) / M2
+
+        def acc_gap(th, q, w, v, q2, v2, tau, d, dl, wm):
+            r1 = 0.0
+            r2 = -(cq * v + (Kqq + Kc * w * w) * q)
+            cg = 0.0
+            if ext:
+                gh, cg, gq = external(th, q, dl)
+                r1 = -gh
+                r2 -= gq
+            r3 = -(c2 * v2 + K2 * q2)
+            am = 0.0 if d == STUCK else (tau - bv * wm - cd * d - cg) / Jr
+            m11 = Jh
+            if lag:
+                m11 -= Kc * q * q
+                r1 += 2.0 * Kc * q * v * w
+            a = (r1 - a2 * r2 - a3 * r3) / (m11 - schur)
+            return a, (r2 - Mtq * a) / Mqq, (r3 - Mtq2 * a) / M2, am
+
+        def rk4_gap(x, tau, d, h):
+            th, q, w, v, q2, v2, dl, wm = x
+            hh = 0.5 * h
+            A1, B1, C1, D1 = acc_gap(th, q, w, v, q2, v2, tau, d, dl, wm)
+            w2, v_2, u2, m2 = w + hh * A1, v + hh * B1, v2 + hh * C1, wm + hh * D1
+            A2, B2, C2, D2 = acc_gap(th + hh * w, q + hh * v, w2, v_2, q2 + hh * v2, u2, tau, d,
+                                     dl + hh * (wm - w), m2)
+            w3, v3, u3, m3 = w + hh * A2, v + hh * B2, v2 + hh * C2, wm + hh * D2
+            A3, B3, C3, D3 = acc_gap(th + hh * w2, q + hh * v_2, w3, v3, q2 + hh * u2, u3, tau, d,
+                                     dl + hh * (m2 - w2), m3)
+            w4, v4, u4, m4 = w + h * A3, v + h * B3, v2 + h * C3, wm + h * D3
+            A4, B4, C4, D4 = acc_gap(th + h * w3, q + h * v3, w4, v4, q2 + h * u3, u4, tau, d,
+                                     dl + h * (m3 - w3), m4)
+            h6 = h / 6.0
+            return (th + h6 * (w + 2.0 * (w2 + w3) + w4), q + h6 * (v + 2.0 * (v_2 + v3) + v4),
+                    w + h6 * (A1 + 2.0 * (A2 + A3) + A4), v + h6 * (B1 + 2.0 * (B2 + B3) + B4),
+                    q2 + h6 * (v2 + 2.0 * (u2 + u3) + u4), v2 + h6 * (C1 + 2.0 * (C2 + C3) + C4),
+                    dl + h6 * ((wm - w) + 2.0 * ((m2 - w2) + (m3 - w3)) + (m4 - w4)),
+                    wm + h6 * (D1 + 2.0 * (D2 + D3) + D4))
+
+        if gap:
+            return rk4_gap, acc
+
+        def rk4(x, tau, d, h):
+            th, q, w, v, q2, v2, dl, _ = x
+            hh = 0.5 * h
+            A1, B1, C1 = acc(th, q, w, v, q2, v2, tau, d, dl)
+            w2, v_2, u2 = w + hh * A1, v + hh * B1, v2 + hh * C1
+            A2, B2, C2 = acc(th + hh * w, q + hh * v, w2, v_2, q2 + hh * v2, u2, tau, d, dl)
+            w3, v3, u3 = w + hh * A2, v + hh * B2, v2 + hh * C2
+            A3, B3, C3 = acc(th + hh * w2, q + hh * v_2, w3, v3, q2 + hh * u2, u3, tau, d, dl)
+            w4, v4, u4 = w + h * A3, v + h * B3, v2 + h * C3
+            A4, B4, C4 = acc(th + h * w3, q + h * v3, w4, v4, q2 + h * u3, u4, tau, d, dl)
+            h6 = h / 6.0
+            wn = w + h6 * (A1 + 2.0 * (A2 + A3) + A4)
+            return (th + h6 * (w + 2.0 * (w2 + w3) + w4), q + h6 * (v + 2.0 * (v_2 + v3) + v4),
+                    wn, v + h6 * (B1 + 2.0 * (B2 + B3) + B4),
+                    q2 + h6 * (v2 + 2.0 * (u2 + u3) + u4), v2 + h6 * (C1 + 2.0 * (C2 + C3) + C4),
+                    dl, wn)
+        return rk4, acc
 
     def holding(self, x, tau, c):
         """(friction torque that holds the stuck body, contact torque on the hub, N m)."""
@@ -504,7 +595,8 @@ class _ExtendedPlant:
             return self.holding(x, tau, c)[1]
         th, q, w, v, q2, v2, dl, wm = x
         cg = self._external(th, q, dl)[1] if self.cog_a else 0.0
-        return tau - self.bv * w - self.cd * d - cg - self.Jr * self.deriv(x, tau, c, d)[2]
+        a = self._acc_one(th, q, w, v, q2, v2, tau, d, dl)[0]
+        return tau - self.bv * w - self.cd * d - cg - self.Jr * a
 
     def guards(self, x, tau, c, d):
         """[(value, event)]: each value stays > 0 until its event happens."""
