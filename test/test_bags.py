@@ -96,6 +96,13 @@ def test_layout_is_rosbag2_v9_mcap(step_bag):
     assert meta["custom_data"]["flexlink.command"] == "test step"
     scan = scan_mcap(mcap_of(step_bag))
     assert scan.complete and scan.profile == "ros2"
+    from mcap.reader import make_reader
+    with open(mcap_of(step_bag), "rb") as f:
+        reader = make_reader(f)
+        assert [a.name for a in reader.iter_attachments()] == ["params.yaml"]
+        assert reader.get_header().profile == "ros2"
+        assert reader.get_summary().statistics.message_count == 756
+        assert len(reader.get_summary().chunk_indexes) == scan.chunks
     assert {s.encoding for s in scan.schemas.values()} == {"ros2msg"}
     assert scan.metadata_dict("rosbag2")["ROS_DISTRO"] == "jazzy"
     run = scan.metadata_dict("flexlink_run")
@@ -117,14 +124,22 @@ def _rosbags_messages(bag: Path):
 
 def _mcap_ros2_messages(bag: Path):
     from mcap.reader import make_reader
+    from mcap.stream_reader import StreamReader
     from mcap_ros2.decoder import DecoderFactory
     out = {}
     with open(mcap_of(bag), "rb") as f:
-        reader = make_reader(f, decoder_factories=[DecoderFactory()])
+        reader = make_reader(f, decoder_factories=[DecoderFactory()], validate_crcs=True)
         for _schema, channel, message, decoded in reader.iter_decoded_messages(
                 log_time_order=True):
             out.setdefault(channel.topic, []).append((message.log_time, bytes(message.data),
                                                       decoded))
+        stats = reader.get_summary().statistics
+        assert stats.message_count == sum(len(v) for v in out.values())
+        names = [m.name for m in reader.iter_metadata()]
+        assert "rosbag2" in names and "flexlink_run" in names
+    with open(mcap_of(bag), "rb") as f:  # every record, chunk and data-section CRC checked
+        n = sum(1 for _ in StreamReader(f, validate_crcs=True).records)
+        assert n > 0
     return out
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 
 from ..errors import BagError
 from .mcapio import ScanResult, scan_mcap
+from .mcapwriter import McapWriter
 from .types import parse_qos_yaml, yaml_load, yaml_text
 from .writer import RUN_METADATA, bag_metadata, custom_data_from_run, write_metadata_yaml
 
@@ -102,28 +103,26 @@ def _metadata_for(scan: ScanResult, file_name: str, repaired: str | None) -> dic
 
 
 def _rewrite(scan: ScanResult, target: Path, info: dict, note: dict, fsync: bool) -> None:
-    """Write the recovered records into a fresh, fully indexed MCAP file."""
-    from mcap.writer import CompressionType, Writer
+    """Write the recovered records into a fresh, fully indexed MCAP file (same ids)."""
     with open(target, "xb") as f:
-        w = Writer(f, compression=CompressionType.ZSTD, enable_crcs=True, enable_data_crcs=True)
-        w.start(profile=scan.profile or "ros2", library=scan.library or "flexlink_ros repair")
+        w = McapWriter(f, compression="zstd")
+        w.start(scan.profile or "ros2", scan.library or "flexlink_ros repair")
         for name, values in scan.metadata:
             if name != "rosbag2":
                 w.add_metadata(name, dict(values))
         w.add_metadata("flexlink_repair", note)
         for att in scan.attachments:
-            w.add_attachment(create_time=att.create_time, log_time=att.log_time, name=att.name,
-                             media_type=att.media_type, data=att.data)
-        schema_ids = {sid: w.register_schema(s.name, s.encoding, s.data)
-                      for sid, s in sorted(scan.schemas.items())}
-        channel_ids = {cid: w.register_channel(ch.topic, ch.message_encoding,
-                                               schema_ids.get(ch.schema_id, 0), dict(ch.metadata))
-                       for cid, ch in sorted(scan.channels.items())}
+            w.add_attachment(att.name, att.media_type, att.data, log_time=att.log_time,
+                             create_time=att.create_time)
+        for sid, sch in sorted(scan.schemas.items()):
+            w.register_schema(sid, sch.name, sch.encoding, sch.data)
+        for cid, ch in sorted(scan.channels.items()):
+            w.register_channel(cid, ch.schema_id, ch.topic, ch.message_encoding,
+                               dict(ch.metadata))
         for m in scan.messages:
-            w.add_message(channel_id=channel_ids[m.channel_id], log_time=m.log_time,
-                          data=m.data, publish_time=m.publish_time, sequence=m.sequence)
-        inner = yaml_text(info)
-        w.add_metadata("rosbag2", {"serialized_metadata": inner, "ROS_DISTRO": "jazzy"})
+            w.add_message(m.channel_id, m.log_time, m.data, m.publish_time, m.sequence)
+        w.add_metadata("rosbag2", {"serialized_metadata": yaml_text(info),
+                                   "ROS_DISTRO": "jazzy"})
         w.finish()
         f.flush()
         if fsync:

@@ -7,6 +7,8 @@ PlotJuggler and Foxglove read it):
   channel per topic, encoding ``cdr``, channel metadata ``offered_qos_profiles`` (YAML) and
   ``topic_type_hash`` (RIHS01); zstd-compressed chunks with CRCs, a data-section CRC; the
   ``rosbag2`` metadata record (``serialized_metadata``, ``ROS_DISTRO``) written on close.
+  (Written by :class:`flexlink_ros.bags.mcapwriter.McapWriter`, read back in the tests by the
+  mcap library, mcap_ros2 and rosbags.)
 - ``BAG/metadata.yaml``: rosbag2 version 9 metadata, written on close (atomically).
 - Run metadata so a bag explains itself, written right after the header (it survives a
   crash): a ``flexlink_run`` metadata record (git revision, command, parameter file name, ...)
@@ -33,6 +35,7 @@ import numpy as np
 from .. import __version__
 from ..errors import BagError
 from . import types as T
+from .mcapwriter import McapWriter
 
 RUN_METADATA = "flexlink_run"     # name of the MCAP metadata record with the run description
 PARAMS_ATTACHMENT = "params.yaml"
@@ -206,22 +209,18 @@ class BagWriter:
             raise BagError(f"unknown compression {compression!r}: use zstd, lz4 or none")
         self.compression = compression
         self.fsync = fsync
-        self._writer = None
+        self._writer: McapWriter | None = None
         self._file = None
         self._schemas: dict[str, int] = {}
         self._topics: list[dict] = []
         self._channel_topic: dict[int, str] = {}
         self._by_topic: dict[str, int] = {}
-        self.counts: dict[str, int] = {}
-        self.start_ns: int | None = None
-        self.end_ns: int | None = None
         self._last_flush = time.monotonic()
         self.closed = False
 
     # -- lifecycle ----------------------------------------------------------------------------
     def open(self) -> "BagWriter":
         """Create the bag directory and the MCAP file; write header and run metadata."""
-        from mcap.writer import CompressionType, Writer
         if self._writer is not None:
             return self
         try:
@@ -232,17 +231,16 @@ class BagWriter:
             raise BagError(f"{self.path}: cannot create the bag directory: {exc.strerror}") \
                 from None
         self._file = open(self.mcap_path, "xb")
-        comp = {"zstd": CompressionType.ZSTD, "lz4": CompressionType.LZ4,
-                "none": CompressionType.NONE}[self.compression]
-        self._writer = Writer(self._file, chunk_size=self.chunk_size, compression=comp,
-                              enable_crcs=True, enable_data_crcs=True)
+        self._writer = McapWriter(self._file, chunk_size=self.chunk_size,
+                                  compression="" if self.compression == "none"
+                                  else self.compression)
         self._writer.start(profile="ros2", library=f"flexlink_ros {__version__}")
         now = time.time_ns()
         self._writer.add_metadata(RUN_METADATA, dict(self.run))
         if self.params_yaml is not None:
-            self._writer.add_attachment(create_time=now, log_time=now, name=PARAMS_ATTACHMENT,
-                                        media_type="application/yaml",
-                                        data=self.params_yaml.encode())
+            self._writer.add_attachment(PARAMS_ATTACHMENT, "application/yaml",
+                                        self.params_yaml.encode(), log_time=now,
+                                        create_time=now)
         self.flush()
         return self
 
@@ -268,49 +266,50 @@ class BagWriter:
                 raise BagError(f"{self.path}: topic {topic} is already recorded as {known}, "
                                f"not {msgtype}")
             return cid
+        definition = T.message_definition(msgtype).encode()
         if msgtype not in self._schemas:
-            self._schemas[msgtype] = self._writer.register_schema(
-                name=msgtype, encoding="ros2msg", data=T.message_definition(msgtype).encode())
+            sid = len(self._schemas) + 1
+            self._writer.register_schema(sid, msgtype, "ros2msg", definition)
+            self._schemas[msgtype] = sid
         digest = type_hash or T.type_hash(msgtype)
         qos = list(offered_qos or [])
-        cid = self._writer.register_channel(
-            topic=topic, message_encoding=T.SERIALIZATION, schema_id=self._schemas[msgtype],
-            metadata={"offered_qos_profiles": T.qos_yaml(qos), "topic_type_hash": digest})
+        cid = len(self._topics) + 1
+        self._writer.register_channel(cid, self._schemas[msgtype], topic, T.SERIALIZATION,
+                                      {"offered_qos_profiles": T.qos_yaml(qos),
+                                       "topic_type_hash": digest})
         self._topics.append({"name": topic, "type": msgtype, "offered_qos_profiles": qos,
                              "type_description_hash": digest})
         self._by_topic[topic] = cid
         self._channel_topic[cid] = topic
-        self.counts[topic] = 0
         return cid
 
     def write(self, channel_id: int, log_time: int, data: bytes,
               publish_time: int | None = None, sequence: int = 0) -> None:
-        """Append one serialized (CDR) message; ``log_time`` in ns on the recording clock."""
-        topic = self._channel_topic.get(channel_id)
-        if topic is None:
+        """Append one serialized (CDR) message; ``log_time`` in ns on the recording clock.
+
+        This is the recorder's hot path (~2 us): counts and times are kept by the MCAP writer.
+        """
+        writer = self._writer
+        if writer is None or self.closed:
             self._require_open()
+        if channel_id not in self._channel_topic:
             raise BagError(f"{self.path}: unknown channel id {channel_id}")
-        log_time = int(log_time)
-        self._writer.add_message(channel_id=channel_id, log_time=log_time, data=data,
-                                 publish_time=log_time if publish_time is None
-                                 else int(publish_time),
-                                 sequence=int(sequence) & 0xFFFFFFFF)
-        self.counts[topic] += 1
-        if self.start_ns is None or log_time < self.start_ns:
-            self.start_ns = log_time
-        if self.end_ns is None or log_time > self.end_ns:
-            self.end_ns = log_time
-        if self.flush_period is not None:
-            self.maybe_flush()
+        writer.add_message(channel_id, log_time, data,
+                           log_time if publish_time is None else publish_time,
+                           sequence & 0xFFFFFFFF)
+        if self.flush_period is not None and \
+                time.monotonic() - self._last_flush >= self.flush_period:
+            self.flush()
 
     def write_message(self, channel_id: int, log_time: int, msg, msgtype: str,
                       publish_time: int | None = None) -> None:
         """Serialize a typestore message object (rosbags serialize_cdr) and append it."""
-        self.write(channel_id, log_time, T.serialize(msg, msgtype), publish_time)
+        self.write(channel_id, int(log_time), T.serialize(msg, msgtype),
+                   None if publish_time is None else int(publish_time))
 
     def maybe_flush(self) -> bool:
         """Flush if more than ``flush_period`` wall seconds passed since the last flush."""
-        if self.flush_period is None or self._writer is None:
+        if self.flush_period is None or self._writer is None or self.closed:
             return False
         if time.monotonic() - self._last_flush >= self.flush_period:
             self.flush()
@@ -319,18 +318,34 @@ class BagWriter:
 
     def flush(self) -> None:
         """Write the open chunk (if it has messages) and flush the file to the OS."""
-        if self._writer is None:
+        if self._writer is None or self.closed:
             return
         self._writer.flush()
         if self.fsync:
             os.fsync(self._file.fileno())
         self._last_flush = time.monotonic()
 
+    @property
+    def counts(self) -> dict[str, int]:
+        """Messages written per topic."""
+        if self._writer is None:
+            return {}
+        per_channel = self._writer.counts()
+        return {topic: per_channel.get(cid, 0) for cid, topic in self._channel_topic.items()}
+
+    @property
+    def start_ns(self) -> int | None:
+        return self._writer.time_range()[0] if self._writer is not None else None
+
+    @property
+    def end_ns(self) -> int | None:
+        return self._writer.time_range()[1] if self._writer is not None else None
+
     def info(self) -> dict:
         """The rosbag2 metadata of what has been written so far."""
         custom = custom_data_from_run(self.run)
-        return bag_metadata(self.file_name, self._topics, self.counts, self.start_ns or 0,
-                            self.end_ns or 0, custom)
+        lo, hi = self._writer.time_range() if self._writer is not None else (None, None)
+        return bag_metadata(self.file_name, self._topics, self.counts, lo or 0, hi or 0, custom)
 
     def close(self) -> Path:
         """Finish the MCAP file (summary, indexes, footer) and write metadata.yaml."""

@@ -216,7 +216,8 @@ class PlantCore:
         """The sensor sample of the current state (one noise draw per call, as simulate())."""
         p = self.plant
         th, q, w, v = p.theta, p.q, p.theta_dot, p.q_dot
-        tip, tip_rate = self.phi_L * q, self.phi_L * v
+        # q2, q2_dot: the second_mode effect (zero without it); the tip sees both modes
+        tip, tip_rate = self.phi_L * (q + p.q2), self.phi_L * (v + p.q2_dot)
         if self._measure is not None:
             tm, wm, tipm, tip_rate_m = self._measure(th, w, tip, tip_rate)
         else:
@@ -380,6 +381,9 @@ class Trajectory:
         return (len(self) - 1) / self.rate
 
 
+MAX_THETA_C = 1e6  # rad: a hub command beyond this is a broken file, not a trajectory
+
+
 def trajectory_from_samples(t, theta_c, rate: float, theta_c_dot=None,
                             source: str = "<samples>") -> Trajectory:
     """A :class:`Trajectory` on the servo grid from (t, theta_c) samples.
@@ -416,6 +420,9 @@ def trajectory_from_samples(t, theta_c, rate: float, theta_c_dot=None,
     if t.size > 1 and not np.all(np.diff(t) > 0):
         k = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 1
         fail(f"times must increase (sample {k})", "t", float(t[k]))
+    if np.any(np.abs(theta_c) > MAX_THETA_C):  # absurd angles overflow the interpolation
+        k = int(np.nonzero(np.abs(theta_c) > MAX_THETA_C)[0][0])
+        fail(f"sample {k} is beyond +-{MAX_THETA_C:g} rad", "theta_c", float(theta_c[k]))
     dt = 1.0 / rate
     with np.errstate(over="ignore", invalid="ignore"):
         rel = t - t[0]

@@ -134,10 +134,17 @@ class PlayerNode(FlexlinkNode):
     def _load(self, traj) -> None:
         message = self.core.load(traj)
         log = self.get_logger()
-        (log.warning if self.core.blocked else log.info)(message)
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        if self.core.blocked:
+            log.warning(message)
+        else:
+            log.info(message)
         if self.autostart:
             ok, why = self.core.start()
-            (log.info if ok else log.warning)(f"autostart: {why}")
+            if ok:
+                log.info(f"autostart: {why}")
+            else:
+                log.warning(f"autostart: {why}")
         self._ensure_publisher()
 
     def _ensure_publisher(self) -> None:
@@ -178,7 +185,11 @@ class PlayerNode(FlexlinkNode):
     # -- services -----------------------------------------------------------------------------
     def _reply(self, response, ok: bool, message: str):
         response.success, response.message = ok, message
-        (self.get_logger().info if ok else self.get_logger().warning)(message)
+        # one call site per severity: rclpy refuses a call site whose severity changes
+        if ok:
+            self.get_logger().info(message)
+        else:
+            self.get_logger().warning(message)
         return response
 
     def _srv_start(self, request, response):
