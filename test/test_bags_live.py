@@ -85,6 +85,12 @@ def test_live_recorder(ros_context, spawn, tmp_path):
     clock_pub = node.create_publisher(Clock, "/clock", _qos(10))
     js_pub = node.create_publisher(JointState, "/flexlink/joint_states", _qos(10))
     other_pub = node.create_publisher(Float64, "/other/ignored", _qos(10))
+    # /clock makes this look like a lockstep graph: the recorder records joint_states only
+    # once a servo's and a player's publishers are matched too. The command publisher is
+    # volatile, unlike the graph's transient-local one: the recorder must re-subscribe with a
+    # QoS that matches it.
+    cmd_pub = node.create_publisher(JointState, "/flexlink/command", _qos(10))
+    effort_pub = node.create_publisher(JointState, "/flexlink/effort_command", _qos(10, True))
     params_file = default_params_path()
     bag = tmp_path / "live"
     proc = spawn(recorder_argv("--output", bag, "--params-file", params_file,
@@ -101,10 +107,8 @@ def test_live_recorder(ros_context, spawn, tmp_path):
     clock_pub.publish(first)
     time.sleep(0.3)
 
-    # volatile, unlike the graph's transient-local command: the recorder must re-subscribe
-    # with a QoS that matches this publisher
-    cmd_pub = node.create_publisher(JointState, "/flexlink/command", _qos(10))
-    wait_for(lambda: cmd_pub.get_subscription_count() > 0, 10.0, "a QoS-matched subscription",
+    wait_for(lambda: cmd_pub.get_subscription_count() > 0 and
+             effort_pub.get_subscription_count() > 0, 10.0, "QoS-matched subscriptions",
              proc, spawn)
     time.sleep(0.3)
     published = {"/flexlink/joint_states": [], "/flexlink/command": [], "/flexlink/late": []}

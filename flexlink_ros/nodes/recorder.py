@@ -226,8 +226,7 @@ class Recorder(Node):
 
     def _graph_state(self) -> tuple[list[str], list[str], bool]:
         """(topics with a discovered publisher not matched yet, topics with no matched
-        publisher, whether a lockstep loop is forming: a /clock publisher and a servo's or
-        player's publisher)."""
+        publisher, whether a lockstep loop is forming: a /clock publisher)."""
         unmatched, absent = [], []
         for t in self._ready_needs:
             matched = self._topics[t].sub.get_publisher_count()
@@ -235,10 +234,10 @@ class Recorder(Node):
                 unmatched.append(t)
             if matched == 0:
                 absent.append(t)
-        # a lockstep loop: the plant's /clock and a servo or player already there
+        # a lockstep loop: only a lockstep plant publishes /clock; it cannot run without a
+        # servo and a player, so with a /clock publisher in sight those are waited for
         clock = T.CLOCK_TOPIC.name
-        lockstep = clock in self._ready_needs and self.count_publishers(clock) > 0 and any(
-            self.count_publishers(t) > 0 for t in self._ready_needs if t != clock)
+        lockstep = clock in self._ready_needs and self.count_publishers(clock) > 0
         return unmatched, absent, lockstep
 
     def _check_ready(self) -> None:
@@ -246,8 +245,8 @@ class Recorder(Node):
 
         The lockstep plant starts t = 0 when joint_states has its observers, so subscribing
         to it last means the run cannot start before every other topic is being recorded.
-        A discovered publisher that is not matched yet, or a lockstep loop (/clock and a
-        servo or player publisher) still missing its servo or player, is waited for up to
+        A discovered publisher that is not matched yet, or a lockstep loop (a /clock
+        publisher) still missing its servo or player, is waited for up to
         READY_TIMEOUT_S (under CPU load discovery and matching take seconds); with no lockstep
         loop in sight (real time, or recording something else) it subscribes after
         IDLE_TIMEOUT_S. If a lockstep loop appears after that, before the first joint_states
