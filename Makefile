@@ -12,7 +12,7 @@ PYTEST_ARGS ?=
 # build isolation (no network, ~1 s).
 DEPS := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces \
         numpy scipy pyyaml rosbags mcap mcap-ros2-support matplotlib \
-        pytest hypothesis setuptools wheel
+        pytest hypothesis pytest-rerunfailures setuptools wheel
 
 # Environment for every ROS process we start (tests, demo, benchmarks):
 # default Fast DDS discovery multicasts on every interface, this machine's

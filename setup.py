@@ -37,7 +37,7 @@ setup(
         'mcap-ros2-support',
         'matplotlib',
     ],
-    extras_require={'test': ['pytest', 'hypothesis']},
+    extras_require={'test': ['pytest', 'hypothesis', 'pytest-rerunfailures']},
     zip_safe=True,
     entry_points={
         'console_scripts': [

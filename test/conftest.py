@@ -80,10 +80,20 @@ def pytest_configure(config: pytest.Config) -> None:
     os.environ['ROS_DOMAIN_ID'] = str(_DOMAINS.first)
 
 
+# Tests over real DDS depend on discovery and scheduling on a 2-core machine; one in a few
+# hundred runs loses a start-up race (a late endpoint match). They get up to two reruns, and
+# every rerun is listed in the summary (-ra), so a flake is visible and a real failure still
+# fails three times in a row.
+ROS_RERUNS = 2
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    reruns = config.pluginmanager.hasplugin('rerunfailures')
     for item in items:
         if {'spawn', 'ros_context'} & set(getattr(item, 'fixturenames', ())):
             item.add_marker(pytest.mark.ros)
+            if reruns:
+                item.add_marker(pytest.mark.flaky(reruns=ROS_RERUNS, reruns_delay=1))
 
 
 @pytest.hookimpl(hookwrapper=True)

@@ -301,7 +301,8 @@ def test_error_corrupted_byte(tmp_path, step_bag):
     data = bytearray(f.read_bytes())
     data[len(data) // 3] ^= 0x40
     f.write_bytes(bytes(data))
-    with pytest.raises(BagError, match=r"step_0.mcap: corrupted: .*CRC"):
+    with pytest.raises(BagError, match=r"step_0.mcap: corrupted: Chunk record at byte \d+: "
+                       r"(zstd data does not decompress|chunk fails its CRC check)"):
         read_recording(bag)
 
 
@@ -577,3 +578,27 @@ def test_cli_info_repair_export_replay_simulate(tmp_path, step_bag, capsys):
     assert "truncated" in capsys.readouterr().err
     assert flexlink(["bag", "repair", str(broken)]) == 0
     assert flexlink(["bag", "info", str(broken)]) == 0
+
+
+@pytest.mark.parametrize("new_opcode", [0x07, 0x86, 0x0E])
+def test_a_chunk_with_a_damaged_opcode_is_not_skipped_silently(tmp_path, sim_step, new_opcode):
+    """Found by hypothesis: a chunk whose opcode flips to MessageIndex (or to a user / summary
+    record) must stop the recovery there, not drop that chunk and keep the later ones."""
+    import struct
+    src = write_bag_from_sim(sim_step, tmp_path / "src", chunk_size=2000)
+    data = bytearray(mcap_of(src).read_bytes())
+    pos, chunks = 8, []
+    while True:
+        op = data[pos]
+        (length,) = struct.unpack_from("<Q", data, pos + 1)
+        if op == 0x06:
+            chunks.append(pos)
+        if op == 0x0F:
+            break
+        pos += 9 + length
+    data[chunks[2]] = new_opcode
+    mcap_of(src).write_bytes(bytes(data))
+    with pytest.raises(BagError, match="corrupted"):
+        read_topics(src)
+    scan = scan_mcap(mcap_of(src), strict=False)
+    assert scan.chunks == 2 and scan.problem_offset == chunks[2]

@@ -129,7 +129,7 @@ rosbag2_bagfile_information:
       nanoseconds: 6000000000
     message_count: 1505
   custom_data:
-    flexlink.git_revision: 833d891fdc7c1005947f8716b8da5a12dda30d01+dirty
+    flexlink.git_revision: 0bad71d8fdf8d038a1c3f36ad14b780b7c90441c+dirty
     flexlink.command: flexlink bag simulate --command min_jerk --target-deg 90 --tf
       2 --duration 6 --output bags/min_jerk_90deg_2s
     flexlink.params_file: /work/main/config/testbed.yaml

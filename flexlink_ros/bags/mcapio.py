@@ -336,13 +336,17 @@ class _Scanner:
                     crc = c.u32()
                     if crc and zlib.crc32(buf[:pos]) != crc:
                         raise _Bad("the data section fails its CRC check (DataEnd)")
-                elif op in (OP_MESSAGE_INDEX, OP_CHUNK_INDEX, OP_ATTACHMENT_INDEX,
-                            OP_STATISTICS, OP_METADATA_INDEX, OP_SUMMARY_OFFSET):
-                    pass  # indexes are rebuilt by repair; the data CRC covers them
+                elif op == OP_MESSAGE_INDEX:
+                    # rebuilt by repair, but checked: a damaged opcode must not turn a chunk
+                    # into a skipped "index" and silently drop its messages
+                    cid = c.u16()
+                    length = c.u32()
+                    if length % 16 or c.pos + length != stop or cid not in res.channels:
+                        raise _Bad("malformed MessageIndex record")
                 elif op == OP_FOOTER:
                     raise _Bad("Footer before DataEnd")
-                elif op < 0x80:
-                    raise _Bad(f"unknown record type 0x{op:02x}")
+                else:  # summary records, user records: not in a data section flexlink reads
+                    raise _Bad(f"unexpected record type {name} in the data section")
             except (_Bad, struct.error) as exc:
                 return self._fail("unsupported" if "unsupported" in str(exc) else "corrupted",
                                   pos, f"{name} record at byte {pos}: {exc}")

@@ -4,9 +4,9 @@ Why not ``mcap.writer.Writer``: it builds every message record through several P
 calls (~7.5 us per message); profiled in the recorder under a 1 kHz lockstep graph, that was
 two thirds of the recorder's CPU time, enough to fall behind on two shared cores. Here a
 message costs one ``struct.pack`` and two ``bytearray`` appends (~1.5 us). The file layout is
-what the mcap library writes (and rosbag2's MCAP plugin): a Header; Schema and Channel records
-(written to the data section at once, so they survive a crash); zstd (or lz4 / no) chunks with
-an uncompressed-data CRC, each followed by its MessageIndex records; Metadata and Attachment
+what the mcap library writes (and rosbag2's MCAP plugin): a Header; zstd (or lz4 / no) chunks
+with an uncompressed-data CRC holding the Schema and Channel records before the messages that
+use them, each chunk followed by its MessageIndex records; Metadata and Attachment
 records; DataEnd with the data-section CRC; a summary (schemas, channels, statistics, chunk,
 attachment and metadata indexes, summary offsets) and the Footer with the summary CRC.
 The tests read every file back with the mcap library, mcap_ros2 and rosbags.
@@ -101,7 +101,7 @@ class McapWriter:
         rec = _record(OP_SCHEMA, struct.pack("<H", schema_id) + _str(name) + _str(encoding)
                       + struct.pack("<I", len(data)) + data)
         self._schemas.append(rec)
-        self._write(rec)
+        self._chunk += rec  # inside the next chunk: CRC-protected, and before its messages
 
     def register_channel(self, channel_id: int, schema_id: int, topic: str, encoding: str,
                          metadata: dict) -> None:
@@ -112,7 +112,7 @@ class McapWriter:
         self._channels.append(rec)
         self._channel_ids.add(channel_id)
         self.channel_counts[channel_id] = 0
-        self._write(rec)
+        self._chunk += rec
 
     def add_metadata(self, name: str, values: dict) -> None:
         self._flush_chunk()
@@ -152,8 +152,9 @@ class McapWriter:
             self._flush_chunk()
 
     def _flush_chunk(self) -> None:
-        """Write the open chunk and its message indexes (nothing if it is empty)."""
-        if not self._chunk:
+        """Write the open chunk and its message indexes (nothing until it holds a message:
+        schemas and channels wait in it; the summary repeats them in any case)."""
+        if not self._index:
             return
         raw = bytes(self._chunk)
         self._chunk = bytearray()
