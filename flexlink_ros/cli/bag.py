@@ -111,14 +111,11 @@ def simulate_command_line(args) -> str:
 
 
 def run_simulate(args) -> int:
-    from ..simulation import min_jerk, playback_metrics, simulate, step
+    from ..simulation import playback_metrics, simulate
+    from ..simulation.commands import named_command
     params = params_from_args(args)
     target = math.radians(args.target_deg)
-    rate = params.servo.rate
-    if args.command == "step":
-        cmd, tf = step(target, args.duration, rate), 0.0
-    else:
-        cmd, tf = min_jerk(target, args.tf, args.duration, rate), args.tf
+    cmd, tf = named_command(args.command, target, args.tf, args.duration, params.servo.rate)
     res = simulate(params, cmd, args.duration)
     path = write_bag_from_sim(res, args.output, params, command=simulate_command_line(args),
                               description=args.description or None,

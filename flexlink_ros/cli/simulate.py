@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import math
 
-from ..simulation import min_jerk, playback_metrics, simulate, step
+from ..simulation import playback_metrics, simulate
+from ..simulation.commands import named_command
 from ._common import add_params_argument, params_from_args, write_json
 
 
@@ -24,11 +25,7 @@ def register(sub) -> None:
 def run(args) -> int:
     params = params_from_args(args)
     target = math.radians(args.target_deg)
-    rate = params.servo.rate
-    if args.command == "step":
-        cmd, tf = step(target, args.duration, rate), 0.0
-    else:
-        cmd, tf = min_jerk(target, args.tf, args.duration, rate), args.tf
+    cmd, tf = named_command(args.command, target, args.tf, args.duration, params.servo.rate)
     res = simulate(params, cmd, args.duration)
     m = playback_metrics(res, target, tf)
     print(f"model           {params.model.type} ({params.model.form}), {params.source}")

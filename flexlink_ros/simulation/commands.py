@@ -41,3 +41,14 @@ def from_rates(u, tf: float, duration: float | None = None, rate: float = 50.0,
     edges = np.linspace(0.0, tf, u.size + 1)
     knots = theta_c0 + np.concatenate([[0.0], np.cumsum(u * np.diff(edges))])
     return np.interp(t, edges, knots)
+
+
+def named_command(kind: str, target: float, tf: float, duration: float,
+                  rate: float = 50.0) -> tuple[np.ndarray, float]:
+    """(theta_c samples, move time) of the CLI's named commands: 'step' (move time 0) or
+    'min_jerk' (reaching target at tf)."""
+    if kind == "step":
+        return step(target, duration, rate), 0.0
+    if kind == "min_jerk":
+        return min_jerk(target, tf, duration, rate), tf
+    raise ParameterError("must be step or min_jerk", field="command", value=kind)
