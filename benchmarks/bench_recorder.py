@@ -1,7 +1,7 @@
 """Does the recorder keep up with a 1 kHz sensor? Prints one JSON document.
 
     python benchmarks/bench_recorder.py [--sim-seconds 60] [--speeds 1 5 20 0] [--no-graph]
-                                        [--domain 37]
+                                        [--domain 39]
 
 Graph run (default on): the real lockstep graph (plant with sensor_rate 1000 Hz, servo, player
 playing a 90 deg minimum-jerk move, as separate processes) recorded for ``--sim-seconds``;
@@ -51,6 +51,10 @@ def run_once(node, qos, workdir: Path, env: dict, sim_seconds: float, speed: flo
     # fresh publishers per run: a transient-local history must not leak into the next bag
     clock_pub = node.create_publisher(Clock, "/clock", qos)
     js_pub = node.create_publisher(JointState, "/flexlink/joint_states", qos)
+    # a servo's and a player's publishers: with /clock this is a lockstep graph, and the
+    # recorder records joint_states once it has matched them
+    others = [node.create_publisher(JointState, f"/flexlink/{name}", qos)
+              for name in ("effort_command", "command")]
     label = f"speed_{speed:g}"
     bag = workdir / label
     proc = subprocess.Popen(recorder_cmd(bag), env=env, start_new_session=True,
@@ -63,6 +67,11 @@ def run_once(node, qos, workdir: Path, env: dict, sim_seconds: float, speed: flo
                 raise RuntimeError(f"the recorder did not subscribe; see {workdir / label}.log")
             time.sleep(0.05)
         time.sleep(0.3)
+        foreign = {t: node.count_publishers(t) - 1 for t in ("/clock", "/flexlink/joint_states")}
+        if any(foreign.values()):
+            raise RuntimeError(f"another graph publishes on ROS_DOMAIN_ID "
+                               f"{os.environ['ROS_DOMAIN_ID']} ({foreign}); pick another "
+                               "--domain")
         n = int(round(sim_seconds * 1000)) + 1
         clock, js = Clock(), JointState()
         js.name = ["hub", "tip"]
@@ -89,8 +98,8 @@ def run_once(node, qos, workdir: Path, env: dict, sim_seconds: float, speed: flo
     finally:
         os.killpg(proc.pid, signal.SIGINT)
         _, status, usage = os.wait4(proc.pid, 0)
-        node.destroy_publisher(clock_pub)
-        node.destroy_publisher(js_pub)
+        for pub in (clock_pub, js_pub, *others):
+            node.destroy_publisher(pub)
     topics = read_topics(bag, ["/clock", "/flexlink/joint_states"])
     recorded = {t: topics[t].count for t in topics}
     info = bag_info(bag)
@@ -217,7 +226,7 @@ def main() -> int:
                     help="multiples of real time (0 = unpaced; 1 takes --sim-seconds of wall "
                     "time)")
     ap.add_argument("--no-graph", action="store_true", help="skip the real-graph run")
-    ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 37)))
+    ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 39)))
     args = ap.parse_args()
     os.environ["ROS_DOMAIN_ID"] = str(args.domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -75,7 +75,13 @@ def _bringup_command() -> list[str]:
 def replay_graph(rec, params, out: Path, *, realtime: bool, namespace: str,
                  timeout: float) -> Path:
     """Play ``rec.theta_c`` through flexlink-bringup (plant, servo, player, recorder)."""
-    work = Path(tempfile.mkdtemp(prefix="flexlink-replay-"))
+    with tempfile.TemporaryDirectory(prefix="flexlink-replay-") as tmp:
+        return _replay_graph(rec, params, out, Path(tmp), realtime=realtime,
+                             namespace=namespace, timeout=timeout)
+
+
+def _replay_graph(rec, params, out: Path, work: Path, *, realtime: bool, namespace: str,
+                  timeout: float) -> Path:
     params_path = work / "params.yaml"
     dump_params(params, params_path, header=f"parameters of the replay of {rec.name}")
     traj = work / "theta_c.json"
