@@ -8,7 +8,11 @@ import sys
 
 from ..bags import (bag_info, export_recording_csv, export_topic_csv, read_recording,
                     repair_bag, write_bag_from_sim)
+from ..errors import ParameterError
 from ._common import add_params_argument, params_from_args, write_json
+
+DEFAULT_TARGET_DEG = 90.0  # target of the named commands, degrees
+DEFAULT_TF = 2.0           # move time of min_jerk, s
 
 
 def register(sub) -> None:
@@ -47,16 +51,25 @@ def register(sub) -> None:
 
     q = bsub.add_parser("simulate", help="write the bag the recorder would record of an "
                         "offline simulated run",
-                        description="Play a step or minimum-jerk command on the offline testbed "
-                        "(the same Plant, Sensor and PD law as the ROS graph) and write the bag "
-                        "of it at the servo rate: /clock, joint_states, command, effort_command, "
-                        "plant/state (and optionally the trajectory).")
+                        description="Play a step or minimum-jerk command, or a trajectory file, "
+                        "on the offline testbed (the same Plant, Sensor and PD law as the ROS "
+                        "graph) and write the bag of it at the servo rate: /clock, joint_states, "
+                        "command, effort_command, plant/state (and optionally the trajectory).")
     add_params_argument(q)
     q.add_argument("--output", required=True, metavar="BAG",
                    help="bag directory to create (never overwritten; '{stamp}' allowed)")
-    q.add_argument("--command", choices=("step", "min_jerk"), default="step")
-    q.add_argument("--target-deg", type=float, default=90.0, help="target angle, degrees")
-    q.add_argument("--tf", type=float, default=2.0, help="move time of min_jerk, s")
+    q.add_argument("--command", choices=("step", "min_jerk"), default=None,
+                   help="named command (default step; not with --trajectory-file)")
+    q.add_argument("--trajectory-file", metavar="FILE", default=None,
+                   help="play this trajectory instead of a named command: JSON with lists "
+                   "\"t\" (s) and \"theta_c\" (rad), as `flexlink optimize --json` writes, or "
+                   "CSV t,theta_c; resampled at the servo rate, its last value held until "
+                   "--duration")
+    q.add_argument("--target-deg", type=float, default=None,
+                   help=f"target angle of the named command, degrees (default "
+                   f"{DEFAULT_TARGET_DEG:g}; a trajectory file brings its own)")
+    q.add_argument("--tf", type=float, default=None,
+                   help=f"move time of min_jerk, s (default {DEFAULT_TF:g})")
     q.add_argument("--duration", type=float, default=6.0, help="simulated time, s")
     q.add_argument("--trajectory", action="store_true",
                    help="also write the command as a latched JointTrajectory")
@@ -98,9 +111,14 @@ def simulate_command_line(args) -> str:
     parts = ["flexlink", "bag", "simulate"]
     if args.params:
         parts += ["--params", args.params]
-    parts += ["--command", args.command, "--target-deg", f"{args.target_deg:g}"]
-    if args.command == "min_jerk":
-        parts += ["--tf", f"{args.tf:g}"]
+    if args.trajectory_file is not None:
+        parts += ["--trajectory-file", args.trajectory_file]  # the path as given
+    else:
+        command = args.command or "step"
+        target = DEFAULT_TARGET_DEG if args.target_deg is None else args.target_deg
+        parts += ["--command", command, "--target-deg", f"{target:g}"]
+        if command == "min_jerk":
+            parts += ["--tf", f"{DEFAULT_TF if args.tf is None else args.tf:g}"]
     parts += ["--duration", f"{args.duration:g}"]
     if args.trajectory:
         parts.append("--trajectory")
@@ -110,13 +128,35 @@ def simulate_command_line(args) -> str:
     return shlex.join(parts)
 
 
+def _simulate_input(args, params):
+    """(theta_c samples at the servo rate, target rad, move time s) of `bag simulate`."""
+    from ..simulation.commands import named_command
+    if args.trajectory_file is None:
+        target = math.radians(DEFAULT_TARGET_DEG if args.target_deg is None else args.target_deg)
+        cmd, tf = named_command(args.command or "step", target,
+                                DEFAULT_TF if args.tf is None else args.tf, args.duration,
+                                params.servo.rate)
+        return cmd, target, tf
+    # a file fixes the whole command: options that shape a named command would be ignored
+    for flag, value in (("--command", args.command), ("--target-deg", args.target_deg),
+                        ("--tf", args.tf)):
+        if value is not None:
+            raise ParameterError(f"{flag} cannot be combined with --trajectory-file (the file "
+                                 "is the command: its final theta_c is the target, its length "
+                                 "the move time)", file=args.trajectory_file)
+    from ..nodes.cores import load_trajectory_file  # ROS-free
+    traj = load_trajectory_file(args.trajectory_file, params.servo.rate)
+    if args.duration < traj.duration - 1e-9:
+        raise ParameterError(f"the trajectory lasts {traj.duration:g} s, longer than --duration "
+                             f"{args.duration:g} s", file=args.trajectory_file)
+    return traj.theta_c, float(traj.theta_c[-1]), traj.duration
+
+
 def run_simulate(args) -> int:
     from ..simulation import playback_metrics, simulate
-    from ..simulation.commands import named_command
     params = params_from_args(args)
-    target = math.radians(args.target_deg)
-    cmd, tf = named_command(args.command, target, args.tf, args.duration, params.servo.rate)
-    res = simulate(params, cmd, args.duration)
+    cmd, target, tf = _simulate_input(args, params)
+    res = simulate(params, cmd, args.duration)  # holds the last sample until duration
     path = write_bag_from_sim(res, args.output, params, command=simulate_command_line(args),
                               description=args.description or None,
                               trajectory=args.trajectory)

@@ -2,10 +2,13 @@
 from __future__ import annotations
 
 import math
+import shlex
 
 from ..errors import OptimizationError
 from ..optimization import MODELS, SlewProblem, optimize
 from ._common import add_params_argument, params_from_args, write_json
+
+WINDOW_S = 4.0  # default residual-vibration window after tf, s
 
 
 def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
@@ -46,7 +49,7 @@ def add_problem_arguments(p) -> None:
                    help="RK4 steps per servo period in the design model (default %(default)d)")
     p.add_argument("--max-iterations", type=int, default=d.max_iterations,
                    help="SLSQP iteration limit per stage (default %(default)d)")
-    p.add_argument("--window", type=float, default=4.0,
+    p.add_argument("--window", type=float, default=WINDOW_S,
                    help="residual-vibration window after tf, s (default %(default)g)")
 
 
@@ -85,6 +88,45 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
+def _number(v: float) -> str:
+    text = f"{v:g}"
+    return text if float(text) == v else repr(v)  # short, unless that would round
+
+
+def optimize_command_line(args) -> str:
+    """The canonical command that reproduces a `flexlink optimize` answer (stored in --json).
+
+    The problem's size and target always appear; the tuning options only when they differ
+    from their defaults, so the usual command stays short.
+    """
+    d = SlewProblem()
+    parts = ["flexlink", "optimize"]
+    if args.params:
+        parts += ["--params", args.params]
+    parts += ["--model", args.model, "--target-deg", _number(args.target_deg),
+              "--tf", _number(args.tf), "--intervals", str(args.intervals)]
+    for flag, value, default in (
+            ("--terminal-weight", args.terminal_weight, d.terminal_weight),
+            ("--effort-weight", args.effort_weight, d.effort_weight),
+            ("--stage2-terminal-weight", args.stage2_terminal_weight, d.stage2_terminal_weight),
+            ("--torque-limit", args.torque_limit, None),
+            ("--friction-smoothing", args.friction_smoothing, d.friction_smoothing),
+            ("--substeps", args.substeps, d.substeps),
+            ("--max-iterations", args.max_iterations, d.max_iterations),
+            ("--window", args.window, WINDOW_S)):
+        if value is not None and value != default:
+            parts += [flag, str(value) if isinstance(value, int) else _number(value)]
+    if _floats(args.stage1_weights, 3, "--stage1-weights") != tuple(d.stage1_weights):
+        parts += ["--stage1-weights", args.stage1_weights]
+    if args.finite_differences:
+        parts.append("--finite-differences")
+    if args.json:
+        parts += ["--json", args.json]
+    if args.series:
+        parts.append("--series")
+    return shlex.join(parts)
+
+
 def run(args) -> int:
     params = params_from_args(args)
     problem = problem_from_args(args)
@@ -105,5 +147,6 @@ def run(args) -> int:
     if args.json:
         d = result.to_dict(series=args.series)
         d["params"] = params.source
+        d["command"] = optimize_command_line(args)
         write_json(args.json, d)
     return 0
