@@ -7,7 +7,8 @@ no ROS still collect and run without the ROS wheels.
 
 At configure time the session gets ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST,
 no RMW_IMPLEMENTATION / ROS_STATIC_PEERS / ROS_DISCOVERY_SERVER, a ROS_LOG_DIR
-(kept if already set, as `make test` does, else a fresh temp dir),
+(kept if already set, as `make test` does, else a fresh temp dir), the nodes' Fast DDS
+profile (FASTRTPS_DEFAULT_PROFILES_FILE, unless a profile is named already),
 AMENT_PREFIX_PATH=sys.prefix if unset, and a non-zero default ROS_DOMAIN_ID.
 
 Fixtures
@@ -78,6 +79,10 @@ def pytest_configure(config: pytest.Config) -> None:
         os.environ['AMENT_PREFIX_PATH'] = sys.prefix
     # Tests that take no domain fixture still stay off the default domain 0.
     os.environ['ROS_DOMAIN_ID'] = str(_DOMAINS.first)
+    # The nodes' Fast DDS profile (more initial announcements, see flexlink_ros.nodes.dds) for
+    # the test process's own participants and every child, unless one is named already.
+    from flexlink_ros.nodes.dds import dds_profile_env
+    os.environ.update(dds_profile_env(os.environ))
 
 
 # Tests over real DDS depend on discovery and scheduling on a 2-core machine; one in a few

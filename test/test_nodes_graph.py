@@ -44,18 +44,55 @@ def bringup_cmd(*args: str) -> list[str]:
     return [sys.executable, "-m", "flexlink_ros.nodes.bringup", *args]
 
 
-class Collector:
-    """A test-process node that records the graph's topics as raw CDR bytes."""
+#: The loop's topics besides joint_states: a lockstep graph publishes all of them.
+LOOP = ("effort_command", "command", "/clock")
+LOOP_WITH_STATE = LOOP + ("plant/state",)
 
-    def __init__(self, namespace: str = "/flexlink", name: str = "observer"):
+
+class Collector:
+    """A test-process node that records the graph's topics as raw CDR bytes.
+
+    With ``expect`` (topics whose publishers the graph will have) it joins like the recorder:
+    joint_states is subscribed only once every expected topic has a matched publisher. A
+    lockstep plant waiting for observers starts t = 0 when joint_states is observed, so the
+    run cannot begin before this node hears the servo and the player (discovery between two
+    processes can take a whole 3 s announcement period here; the plant seeing this node says
+    nothing about the servo's writer having matched it).
+    """
+
+    def __init__(self, namespace: str = "/flexlink", name: str = "observer",
+                 expect: tuple[str, ...] = (), ready_timeout: float = 30.0):
         self.node = Node(name, namespace=namespace)
         self.raw: dict[str, list[bytes]] = {t: [] for t in TOPICS}
         self.subs = {}
-        for topic, cls in TOPICS.items():
-            self.subs[topic] = self.node.create_subscription(cls, topic, self._drainer(topic),
-                                                             DATA_QOS, raw=True)
+        unknown = set(expect) - set(TOPICS) | ({"joint_states"} & set(expect))
+        assert not unknown, f"cannot wait for publishers on {sorted(unknown)}"
+        self.expect = tuple(expect)
+        self._ready_by = time.monotonic() + ready_timeout
+        for topic in TOPICS:
+            if topic != "joint_states" or not self.expect:
+                self._subscribe(topic)
         self.executor = SingleThreadedExecutor()
         self.executor.add_node(self.node)
+
+    def _subscribe(self, topic: str) -> None:
+        self.subs[topic] = self.node.create_subscription(TOPICS[topic], topic,
+                                                         self._drainer(topic), DATA_QOS,
+                                                         raw=True)
+
+    def unmatched(self) -> list[str]:
+        """Expected topics with no matched publisher yet."""
+        return [t for t in self.expect if self.subs[t].get_publisher_count() < 1]
+
+    def _join(self) -> None:
+        if "joint_states" in self.subs:
+            return
+        if not self.unmatched() or time.monotonic() > self._ready_by:
+            self._subscribe("joint_states")
+
+    def _spin_once(self, timeout: float = 0.01) -> None:
+        self._join()
+        self.executor.spin_once(timeout_sec=timeout)
 
     def _drainer(self, topic: str):
         # take everything queued per callback: the executor's per-callback overhead would let
@@ -75,12 +112,12 @@ class Collector:
     def spin(self, seconds: float) -> None:
         end = time.monotonic() + seconds
         while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
+            self._spin_once()
 
     def spin_until_exit(self, proc, timeout: float = 60.0, drain: float = 0.3) -> int:
         end = time.monotonic() + timeout
         while proc.poll() is None and time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
+            self._spin_once()
         self.spin(drain)
         return proc.poll()
 
@@ -89,7 +126,7 @@ class Collector:
         while time.monotonic() < end:
             if condition():
                 return True
-            self.executor.spin_once(timeout_sec=0.01)
+            self._spin_once()
         return condition()
 
     def messages(self, topic: str) -> list:
@@ -154,7 +191,7 @@ def assert_matches_simulator(col: Collector, res, ticks: int) -> None:
 
 
 def run_bringup(spawn, ros_context, *args, namespace="/flexlink", timeout=90.0):
-    col = Collector(namespace)
+    col = Collector(namespace, expect=LOOP_WITH_STATE)
     proc = spawn(bringup_cmd(*args, "--namespace", namespace, "--wait-for-observers", "1"))
     rc = col.spin_until_exit(proc, timeout)
     col.close()
@@ -214,7 +251,7 @@ def test_step_with_faster_sensor_substeps_matches_reference(spawn, ros_context):
 def test_bad_messages_are_dropped_and_the_run_is_unchanged(spawn, ros_context):
     params = testbed_params()
     res = simulate(params, min_jerk(math.pi / 2, 2.0, 6.0), 6.0)
-    col = Collector()
+    col = Collector(expect=LOOP_WITH_STATE)
     pubs = {}
 
     def bad(names, pos=(), vel=(), eff=(), sec=0, nanosec=0):
@@ -286,7 +323,7 @@ def test_watchdog_zeroes_torque_within_100ms_after_servo_is_killed(spawn, ros_co
     traj = tmp_path / "slow.json"
     traj.write_text(json.dumps({"t": [k / 50 for k in range(theta.size)],
                                 "theta_c": theta.tolist()}))
-    col = Collector()
+    col = Collector(expect=LOOP)
     plant = spawn(node_cmd("plant", "-p", "lockstep_timeout:=0.3", "-p", "wait_for_observers:=1",
                            "-p", "publish_state:=false"))
     servo = spawn(node_cmd("servo"))
@@ -470,7 +507,7 @@ def test_bringup_ctrl_c_stops_every_node_and_finalizes_the_bag(spawn, ros_contex
 
 
 def test_with_optimizer_plays_its_trajectory_deterministically(spawn, ros_context):
-    col = Collector()
+    col = Collector(expect=LOOP_WITH_STATE)
     proc = spawn(bringup_cmd("--with-optimizer", "--tf", "2", "--target-deg", "90",
                              "--duration", "5", "--wait-for-observers", "1"))
     rc = col.spin_until_exit(proc, 120)

@@ -17,7 +17,7 @@ from flexlink_ros.simulation import min_jerk
 pytestmark = pytest.mark.ros
 pytest.importorskip("rclpy")
 
-from test_nodes_graph import Collector, node_cmd, stamp  # noqa: E402
+from test_nodes_graph import LOOP_WITH_STATE, Collector, node_cmd, stamp  # noqa: E402
 
 FAULTS_SURVIVED: list[str] = []
 
@@ -38,7 +38,7 @@ def kill(proc) -> None:
 def test_plant_killed_servo_and_player_keep_running_and_report_it(spawn, ros_context,
                                                                   tmp_path):
     traj, _ = slow_trajectory(tmp_path)
-    col = Collector()
+    col = Collector(expect=LOOP_WITH_STATE)
     plant = spawn(node_cmd("plant", "-p", "wait_for_observers:=1"))
     servo = spawn(node_cmd("servo"))
     player = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
@@ -55,51 +55,82 @@ def test_plant_killed_servo_and_player_keep_running_and_report_it(spawn, ros_con
     FAULTS_SURVIVED.append("plant SIGKILLed: servo and player up, loss reported")
 
 
-@pytest.mark.xfail(strict=False, reason="known race (issue #9, open): a restarted player whose "
-                   "first /clock arrives before any joint_states sample holds 0 rad instead of "
-                   "the hub angle; seen in about 1 of 3 loaded fresh-clone runs")
-def test_player_restarted_mid_trajectory_holds_the_hub_angle(spawn, ros_context, tmp_path):
+def test_player_restarted_mid_trajectory_continues_without_a_jump(spawn, ros_context,
+                                                                   tmp_path):
     """The restarted player cannot see the dead player's last command (its transient-local
-    history died with it), so it holds the hub's measured angle: theta_c then equals the hub
-    angle (no torque kick) and, from there, never moves by more than one sample step."""
+    history died with it), so it holds the servo's last setpoint (servo/setpoint): theta_c
+    moves by at most one sample step across the restart, and not at all from there (the
+    trajectory, which starts at 0 rad, would jump: it is refused)."""
     traj, max_step = slow_trajectory(tmp_path)
-    col = Collector()
+    col = Collector(expect=LOOP_WITH_STATE)
     plant = spawn(node_cmd("plant", "-p", "wait_for_observers:=1", "-p", "lockstep_timeout:=0.3"))
     servo = spawn(node_cmd("servo"))
     player = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
     assert col.spin_until(lambda: len(col.raw["command"]) > 500, 60), spawn.output(plant)
     kill(player)
     n_before = len(col.raw["command"])
+    n_efforts = len(col.raw["effort_command"])
     col.spin(0.8)
     again = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
     assert col.spin_until(lambda: len(col.raw["command"]) > n_before + 200, 60), \
         spawn.output(again)
     cmds = col.messages("command")
-    js = col.messages("joint_states")
     col.close()
     spawn.clean_shared_memory()
     old, new = cmds[:n_before], cmds[n_before:]
     assert new, "the restarted player sent nothing"
-    first = new[0]
-    hub = {stamp(m): m.position[0] for m in js}
-    # the first command held is the hub angle the plant measured just before it
-    earlier = [t for t in hub if t <= stamp(first)]
-    assert earlier, "no joint_states before the restarted player's first command"
-    assert first.position[0] == pytest.approx(hub[max(earlier)], abs=1e-12)
     values = np.array([m.position[0] for m in new])
-    assert np.all(np.abs(np.diff(values)) <= max_step + 1e-12)
-    jump = abs(first.position[0] - old[-1].position[0])
+    jump = abs(values[0] - old[-1].position[0])
+    # the servo's last setpoint is the old player's last or last-but-one command
+    assert jump <= max_step + 1e-12, (jump, max_step)
+    assert np.all(values == values[0])
+    assert len(col.raw["effort_command"]) > n_efforts, "the lockstep did not resume"
     log = Path(again.stderr_path).read_text()
-    assert "joined a running loop" in log, log
+    assert "joined a running loop: holding the servo's last setpoint" in log, log
+    assert "would jump" in log, log
     assert plant.poll() is None and servo.poll() is None
-    print(f"\nplayer restart: theta_c moved {jump:.3g} rad across the restart (old last -> hub "
-          f"angle held), one sample step is {max_step:.3g} rad")
-    FAULTS_SURVIVED.append(f"player restarted: held hub angle, restart offset {jump:.2g} rad")
+    print(f"\nplayer restart: theta_c moved {jump:.3g} rad across the restart, one sample "
+          f"step is {max_step:.3g} rad")
+    FAULTS_SURVIVED.append(f"player restarted: servo setpoint held, jump {jump:.2g} rad "
+                           f"(one step {max_step:.2g} rad)")
+
+
+def test_restarted_player_without_a_servo_holds_the_hub_angle(spawn, ros_context, tmp_path):
+    """No servo setpoint to continue from (the servo died too): after REJOIN_PATIENCE_S the
+    restarted player holds the hub's measured angle, the latest the plant published."""
+    from flexlink_ros.nodes.player import REJOIN_PATIENCE_S
+    traj, _ = slow_trajectory(tmp_path)
+    col = Collector(expect=LOOP_WITH_STATE)
+    plant = spawn(node_cmd("plant", "-p", "wait_for_observers:=1", "-p", "lockstep_timeout:=0.3"))
+    servo = spawn(node_cmd("servo"))
+    player = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
+    assert col.spin_until(lambda: len(col.raw["command"]) > 300, 60), spawn.output(plant)
+    kill(player)
+    kill(servo)
+    col.spin(1.0)   # the plant runs on in real time, the watchdog zeroes the torque
+    n_before = len(col.raw["command"])
+    again = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
+    assert col.spin_until(lambda: len(col.raw["command"]) > n_before + 20,
+                          REJOIN_PATIENCE_S + 30), spawn.output(again)
+    cmds = col.messages("command")[n_before:]
+    js = col.messages("joint_states")
+    col.close()
+    spawn.clean_shared_memory()
+    hub = {stamp(m): m.position[0] for m in js}
+    log = Path(again.stderr_path).read_text()
+    assert "joined a running loop: holding the hub's measured angle" in log, log
+    held = cmds[0].position[0]
+    # the hub at rest under zero torque: the held angle is one the plant measured after the
+    # restart, and every later command holds it
+    assert any(abs(held - v) <= 1e-12 for t, v in hub.items() if t <= stamp(cmds[0])), held
+    assert all(m.position[0] == held for m in cmds)
+    assert plant.poll() is None
+    FAULTS_SURVIVED.append("player and servo killed, player restarted: hub angle held")
 
 
 def test_servo_restarted_rejoins_and_the_lockstep_resumes(spawn, ros_context, tmp_path):
     traj, _ = slow_trajectory(tmp_path)
-    col = Collector()
+    col = Collector(expect=LOOP_WITH_STATE)
     plant = spawn(node_cmd("plant", "-p", "wait_for_observers:=1", "-p", "lockstep_timeout:=0.3"))
     servo = spawn(node_cmd("servo"))
     player = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))

@@ -24,11 +24,11 @@ TESTBED = (REPO / "config" / "testbed.yaml").read_text()
 def test_plant_stops_cleanly_when_the_tip_leaves_the_validity_range(spawn, ros_context,
                                                                     tmp_path):
     pytest.importorskip("rclpy")
-    from test_nodes_graph import Collector, node_cmd, stamp
+    from test_nodes_graph import LOOP_WITH_STATE, Collector, node_cmd, stamp
     params = testbed_params().replace({"model.max_tip_fraction": 0.05})
     path = tmp_path / "tight.yaml"
     dump_params(params, path)
-    col = Collector()
+    col = Collector(expect=LOOP_WITH_STATE)
     pf = f"params_file:={path}"
     plant = spawn(node_cmd("plant", "-p", pf, "-p", "wait_for_observers:=1",
                            "-p", "duration:=6.0"))

@@ -26,8 +26,8 @@ import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
-import numpy as np
 
+from ..jsonsafe import plain as _plain
 from ..params import Params
 from ..recording import Recording
 
@@ -56,23 +56,6 @@ class CandidateResult:
                 "delta_bic": self.delta_bic, "heldout_improvement": self.heldout_improvement,
                 "explained_share": self.explained_share, "parameters": self.parameters,
                 "accepted": self.accepted}
-
-
-def _plain(obj):
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (np.bool_,)):
-        return bool(obj)
-    return obj
 
 
 @dataclass

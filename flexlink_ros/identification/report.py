@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..jsonsafe import plain as _plain
 from ..params import Params, dump_params
 from .grey_box import GreyBoxFit
 from .second_order import SecondOrderFit
@@ -155,21 +156,3 @@ def write_params(fit: GreyBoxFit | SecondOrderFit, path: str | os.PathLike,
               f"free: {', '.join(g.names)}; see meta.identification for standard errors")
     dump_params(params, Path(path), header=header)
     return params
-
-
-def _plain(obj):
-    """Only YAML/JSON-safe plain types (floats, not numpy; None for non-finite)."""
-    if isinstance(obj, np.ndarray):
-        return _plain(obj.tolist())
-    if isinstance(obj, dict):
-        return {str(k): _plain(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_plain(v) for v in obj]
-    if isinstance(obj, (np.bool_, bool)):
-        return bool(obj)
-    if isinstance(obj, (np.integer,)):
-        return int(obj)
-    if isinstance(obj, (float, np.floating)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    return obj

@@ -266,10 +266,12 @@ class ServoCore:
         self.last_ns = -1          # stamp of the last tick answered
         self.latest_meas: tuple[int, float, float] | None = None
         self.latest_cmd: tuple[int, float] | None = None
+        self.setpoint: float | None = None   # theta_c of the last torque computed
         self.resets = 0
 
     def torque(self, theta_c: float, theta: float, theta_dot: float) -> float:
-        """The PD law (flexlink_ros.simulation.pd_torque), N m."""
+        """The PD law (flexlink_ros.simulation.pd_torque), N m; remembers theta_c."""
+        self.setpoint = float(theta_c)
         return pd_torque(self.kp, self.kd, theta_c, theta, theta_dot)
 
     def reset(self) -> None:
@@ -563,21 +565,22 @@ class PlayerCore:
         self.index, self.state = 0, "playing"
         return True, f"playing {len(self.traj)} samples"
 
-    def rejoin(self, value: float) -> str:
-        """A restarted player joins a running loop whose last command it cannot see: hold
-        ``value`` (the hub's measured angle) and play a loaded trajectory only if it starts
-        within one sample step of it (else ``start`` is refused with the reason)."""
+    def rejoin(self, value: float, what: str = "the hub's measured angle") -> str:
+        """A restarted player joins a running loop whose own last command it cannot see: hold
+        ``value`` (the servo's last setpoint, else the hub's measured angle; ``what`` says
+        which) and play a loaded trajectory only if it starts within one sample step of it
+        (else ``start`` is refused with the reason)."""
         self.state, self.index = "holding", 0
         self.held = self.last = float(value)
         self.blocked = ""
         if self.traj is not None:
             first = float(self.traj.theta_c[0])
             if abs(first - self.held) > self._tolerance(self.traj):
-                self.blocked = (f"joined a running loop with the hub at {self.held:.6g} rad; "
+                self.blocked = (f"joined a running loop at {self.held:.6g} rad; "
                                 f"the trajectory from {self.traj.source} starts at "
                                 f"{first:.6g} rad: playing it would jump; holding "
                                 f"{self.held:.6g} rad")
-        return f"holding the hub's measured angle {self.held:.6g} rad" + (
+        return f"holding {what} {self.held:.6g} rad" + (
             f" ({self.blocked})" if self.blocked else "")
 
     def stop(self) -> tuple[bool, str]:

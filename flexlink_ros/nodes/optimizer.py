@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import sys
 import threading
 import time
@@ -30,11 +31,12 @@ from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-from ..cli._common import plain as _plain, write_json
+from ..jsonsafe import plain as _plain, write_json
 from ..errors import FlexlinkError
 from ..optimization import MODELS, DesignResult, SlewProblem, optimize
 from ..params import default_params_path, load_params
 from .common import HUB, NAMESPACE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode
+from .dds import dds_profile_env
 
 _D = SlewProblem()
 
@@ -258,6 +260,7 @@ def main(args=None) -> int:
         print(f"usage: flexlink-optimizer [--ros-args -p NAME:=VALUE ... -r __ns:=/NAMESPACE]"
               f"\n\n{__doc__.strip()}\n\nROS parameters:\n{parameter_help()}")
         return 0
+    os.environ.update(dds_profile_env(os.environ))
     rclpy.init(args=["flexlink-optimizer", *argv])
     node = None
     code = 0

@@ -20,6 +20,7 @@ from __future__ import annotations
 import sys
 import time
 
+from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
@@ -45,7 +46,8 @@ PARAMETERS = [
     RosParam("duration", 0.0, "plant-time seconds after which the plant stops and exits "
              "(0: run until stopped)", 0.0, 1.0e6),
     RosParam("wait_for_observers", 0, "nodes besides the servo (recorders) that must subscribe "
-             "joint_states (and the loop's other topics) before t = 0", 0, 100),
+             "joint_states (and the loop's other topics) before t = 0; in lockstep they also get to "
+             "acknowledge every sample", 0, 100),
     RosParam("initial_theta", 0.0, "hub angle at t = 0, rad", -100.0, 100.0, read_only=True),
 ]
 
@@ -53,6 +55,8 @@ UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # an endpoint discovered before its node's
 OBSERVER_PATIENCE_S = 3.0  # an observer that records only some loop topics is not waited for
 STARTUP_GRACE_S = 0.1    # wall time between "graph complete" and t = 0
 FIRST_ANSWER_WARN_S = 5.0  # no answer to t = 0 for this long: say what may be wrong
+ACK_EVERY = 250          # lockstep samples between waits for observers: 1/4 of the history
+ACK_WAIT = Duration(seconds=1)  # per publisher and wait
 
 
 class PlantNode(FlexlinkNode):
@@ -86,6 +90,8 @@ class PlantNode(FlexlinkNode):
             if self.lockstep:
                 self.hot_subscriptions = [self.effort_sub]
         self._watchdog_warn = Throttle(1.0)
+        self._ack_warn = Throttle(5.0)
+        self._since_ack = 0
         self._wait_log = Throttle(2.0)
         self.started = False
         self.awaiting: int | None = None   # stamp (ns) whose effort the lockstep waits for
@@ -145,7 +151,24 @@ class PlantNode(FlexlinkNode):
         if self.publish_state:
             self.state_pub.publish(joint_state(ns, ["hub", "mode_1"], [s.true_theta, s.true_q],
                                                [s.true_theta_dot, s.true_q_dot], []))
+        if self.lockstep and self.wait_for_observers and not self.local:
+            self._since_ack += 1
+            if self._since_ack >= ACK_EVERY:
+                self._since_ack = 0
+                self._await_observers()
         return s
+
+    def _await_observers(self) -> None:
+        """Let observers (recorders) acknowledge what they have: a lockstep plant runs far
+        ahead of a loaded recorder, and a sample that falls out of the writer's history
+        before a reader has it is lost to that reader (seen at 1 kHz on 2 busy cores)."""
+        for pub in (self.js_pub, self.clock_pub, self.state_pub if self.publish_state else None):
+            if pub is not None and pub.get_subscription_count() and \
+                    not pub.wait_for_all_acked(ACK_WAIT):
+                if self._ack_warn():
+                    self.get_logger().warning(
+                        f"a subscriber of {pub.topic_name} has not acknowledged samples for "
+                        f"{ACK_WAIT.nanoseconds / NS_PER_S:g} s: it may miss some")
 
     def _step(self) -> Sample | None:
         """One servo period of N sensor sub-steps, publishing every sample; returns the last

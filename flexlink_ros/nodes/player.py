@@ -15,15 +15,16 @@ t_k itself if it has not sent it), so the servo never waits for it.
 
 A player (re)started while the lockstep loop is already running (its first /clock is past
 t = 0) cannot see the last command of the player it replaces (that history died with it): it
-holds the hub's measured angle from the plant's latest joint_states, so the servo sees no
-error step, and plays its trajectory only if that starts within one sample step of it.
-It warns when /clock stops arriving (the plant died) and keeps running.
+holds the servo's last setpoint (``servo/setpoint``, the theta_c of the servo's last torque),
+so theta_c goes on where it was, or, with no servo setpoint within REJOIN_PATIENCE_S, the
+hub's measured angle; it plays its trajectory only if that starts within one sample step of
+the held value. It warns when /clock stops arriving (the plant died) and keeps running.
 """
 from __future__ import annotations
 
 import sys
+import time
 
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -31,9 +32,9 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..errors import ParameterError
 from .common import (CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, HUB, JOINT_STATES, MODE,
-                     PARAMS_FILE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode, InputMonitor,
-                     RosParam, check_parameter_update,
-                     declare_parameters, joint_state, load_node_params, node_main, steady_clock,
+                     PARAMS_FILE, SETPOINT, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode,
+                     InputMonitor, RosParam, check_parameter_update, declare_parameters,
+                     joint_state, load_node_params, msg_stamp_ns, node_main, steady_clock,
                      use_sim_time)
 from .cores import (BadMessage, PlayerCore, joint_values, load_trajectory_file, period_ns,
                     stamp_ns,
@@ -54,11 +55,14 @@ PARAMETERS = [
              default_text="params file servo.rate"),
 ]
 
-#: The plant's latest sample only (transient local: the last one published before we joined).
-LATEST_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                        reliability=ReliabilityPolicy.RELIABLE,
-                        durability=DurabilityPolicy.TRANSIENT_LOCAL)
 MAX_CATCH_UP = 1000  # ticks published at once after a clock jump; more are skipped
+#: Rejoining: the servo's transient-local setpoint history arrives oldest first, in a burst;
+#: the newest is taken once none has arrived for REJOIN_SETTLE_S. With no setpoint within
+#: REJOIN_PATIENCE_S (no servo, or discovery slow: a whole 3 s announcement period seen) the
+#: hub's measured angle is held instead. Meanwhile nothing is sent: the servo, lacking
+#: commands, sends no torque either and the plant's watchdog holds the hub.
+REJOIN_SETTLE_S = 0.25
+REJOIN_PATIENCE_S = 4.0
 
 
 def trajectory_message_samples(msg: JointTrajectory):
@@ -84,6 +88,20 @@ def trajectory_message_samples(msg: JointTrajectory):
         if with_vel:
             vel.append(p.velocities[i])
     return t, pos, (vel if with_vel else None)
+
+
+class _Rejoin:
+    """What a player joining a running loop has learnt so far."""
+
+    def __init__(self, since: float, from_ns: int, clock_ns: int):
+        self.since = since                 # wall time the running loop was seen
+        self.from_ns = from_ns             # its first /clock: hub samples from here on
+        self.clock_ns = clock_ns           # the latest /clock
+        self.setpoint: tuple[int, float] | None = None   # newest (stamp, theta_c) of the servo
+        self.last_arrival = since          # wall time of the last setpoint sample
+        self.hub: tuple[int, float] | None = None        # newest (stamp, theta) of the plant
+        self.subs: list = []
+        self.timer = None
 
 
 class PlayerNode(FlexlinkNode):
@@ -114,10 +132,8 @@ class PlayerNode(FlexlinkNode):
             use_sim_time(self)
         self._ensure_publisher()
         self.next_tick: int | None = None   # lockstep: first tick not yet published
-        self.hub_theta: float | None = None  # the plant's latest hub angle (restart: hold it)
-        self._rejoin_at: int | None = None
-        self._watch_hub = self.lockstep and not local
-        self._hub_sub = None
+        self._rejoin: _Rejoin | None = None  # joining a running loop: what to hold, pending
+        self._can_rejoin = self.lockstep and not local
         if self.lockstep and not local:
             self.hot_subscriptions = [self.create_subscription(Clock, CLOCK, self.on_clock,
                                                                CLOCK_QOS)]
@@ -217,15 +233,13 @@ class PlayerNode(FlexlinkNode):
             return []
         k = ns // self.tick_ns
         first = k if ns % self.tick_ns == 0 else k + 1
-        if self.next_tick is None and ns > 0 and self._watch_hub and not self._rejoined():
-            # a restart: learn where the hub is (the plant's latest sample, transient local)
-            # to hold it instead of jumping to the trajectory's start. Subscribed only now:
-            # before t = 0 the plant would count this reader as an observer.
-            self._rejoin_at = ns
-            if self._hub_sub is None:
-                self._hub_sub = self.create_subscription(JointState, JOINT_STATES,
-                                                         self.on_joint_state, LATEST_QOS)
-            return []
+        if self.next_tick is None and ns > 0 and self._can_rejoin:
+            # a restart: the loop ran before this player; hold what the servo last used
+            if self._rejoin is None:
+                self._start_rejoin(ns)
+            self._rejoin.clock_ns = ns
+            if not self._decide_rejoin():
+                return []
         if self.next_tick is None or first < self.next_tick - 2:
             if self.next_tick is not None:
                 self.get_logger().info("the clock went back (a new plant?): following it")
@@ -233,9 +247,6 @@ class PlayerNode(FlexlinkNode):
         last = k + 1   # one tick ahead: the servo has the command before the measurement
         if last - self.next_tick >= MAX_CATCH_UP:
             self.next_tick = last - 1
-        if self._hub_sub is not None:   # the first command is out: rejoining is decided
-            self.destroy_subscription(self._hub_sub)
-            self._hub_sub = None
         sent = []
         while self.next_tick <= last:
             stamp = self.next_tick * self.tick_ns
@@ -243,24 +254,60 @@ class PlayerNode(FlexlinkNode):
             self.next_tick += 1
         return sent
 
-    def _rejoined(self) -> bool:
-        """The loop ran before this player's first /clock (a restart): hold the hub's
-        measured angle; False while that angle is not known yet."""
-        if self.hub_theta is None:
-            return False
-        self._rejoin_at = None
-        self.get_logger().warning(f"joined a running loop: {self.core.rejoin(self.hub_theta)}")
-        return True
+    # -- joining a running loop ---------------------------------------------------------------
+    def _start_rejoin(self, ns: int) -> None:
+        # Subscribed only now: before t = 0 the plant would count these readers as observers.
+        r = self._rejoin = _Rejoin(since=time.monotonic(), from_ns=ns, clock_ns=ns)
+        r.subs = [self.create_subscription(JointState, SETPOINT, self._on_setpoint, DATA_QOS),
+                  self.create_subscription(JointState, JOINT_STATES, self._on_hub, DATA_QOS)]
+        r.timer = self.create_timer(0.05, self._rejoin_tick, clock=steady_clock())
+        self.get_logger().info(f"the loop is running (t = {ns / 1e9:.3f} s): waiting for the "
+                               f"servo's last setpoint on {r.subs[0].topic_name}")
 
-    def on_joint_state(self, msg: JointState, info: dict) -> None:
+    def _sample(self, msg: JointState) -> tuple[int, float] | None:
         try:
             theta = joint_values(msg.name, {"position": msg.position}, HUB,
                                  ("position",))["position"]
+            return msg_stamp_ns(msg.header), theta
         except BadMessage:
-            return   # the servo counts and reports bad samples
-        self.hub_theta = theta
-        if self._rejoin_at is not None:
-            self.advance_to(self._rejoin_at)
+            return None   # the servo and the plant count and report bad samples
+
+    def _on_setpoint(self, msg: JointState) -> None:
+        r, got = self._rejoin, self._sample(msg)
+        if r is None or got is None:
+            return
+        r.last_arrival = time.monotonic()
+        if r.setpoint is None or got[0] >= r.setpoint[0]:
+            r.setpoint = got
+
+    def _on_hub(self, msg: JointState) -> None:
+        r, got = self._rejoin, self._sample(msg)
+        # transient-local history arrives oldest first: only samples of the running tick on
+        # tell where the hub is now
+        if r is None or got is None or got[0] < r.from_ns:
+            return
+        if r.hub is None or got[0] >= r.hub[0]:
+            r.hub = got
+
+    def _rejoin_tick(self) -> None:
+        if self._rejoin is not None:
+            self.advance_to(self._rejoin.clock_ns)
+
+    def _decide_rejoin(self) -> bool:
+        """True once the value to hold is known (and held); False while still waiting."""
+        r, now = self._rejoin, time.monotonic()
+        if r.setpoint is not None and now - r.last_arrival >= REJOIN_SETTLE_S:
+            value, what = r.setpoint[1], "the servo's last setpoint"
+        elif r.setpoint is None and r.hub is not None and now - r.since >= REJOIN_PATIENCE_S:
+            value, what = r.hub[1], "the hub's measured angle"
+        else:
+            return False
+        for sub in r.subs:
+            self.destroy_subscription(sub)
+        self.destroy_timer(r.timer)
+        self._rejoin, self._can_rejoin = None, False
+        self.get_logger().warning(f"joined a running loop: {self.core.rejoin(value, what)}")
+        return True
 
     def on_clock(self, msg: Clock, info: dict) -> None:
         if self.is_history(info):

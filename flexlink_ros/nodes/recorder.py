@@ -26,6 +26,7 @@ from __future__ import annotations
 import argparse
 import fnmatch
 import importlib
+import os
 import shlex
 import signal
 import struct
@@ -45,6 +46,7 @@ from rclpy.signals import SignalHandlerOptions
 from ..bags import BagWriter
 from ..bags import types as T
 from ..errors import FlexlinkError
+from .dds import dds_profile_env
 
 DEFAULT_OUTPUT = "flexlink_{stamp}"
 READY_TIMEOUT_S = 30.0  # wall seconds a discovered lockstep graph may take to be matched
@@ -461,6 +463,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(rclpy.utilities.remove_ros_args(argv)[1:])
     # Own signal handling: SIGINT/SIGTERM only set a flag and wake the executor, so a signal
     # never lands in the middle of writing a record; the bag is then finalized.
+    os.environ.update(dds_profile_env(os.environ))
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop: dict = {"signal": None}
     node = None

@@ -1,7 +1,9 @@
 """The servo node: the PD law tau = Kp (theta_c - theta) - Kd theta_dot at 50 Hz with ZOH.
 
 Subscribes ``joint_states`` (the hub's measured angle and rate) and ``command`` (theta_c),
-publishes ``effort_command`` (JointState ["hub"], effort [tau]). The law is
+publishes ``effort_command`` (JointState ["hub"], effort [tau]) and, stamped alike,
+``servo/setpoint`` (JointState ["hub"], position [the theta_c that torque was computed for]):
+a player restarted mid-run continues from it without a jump. The law is
 :func:`flexlink_ros.simulation.pd_torque` behind :class:`flexlink_ros.nodes.cores.ServoCore`.
 
 In lockstep the servo answers each servo tick t_k exactly once, when it holds both the
@@ -17,7 +19,7 @@ import time
 from sensor_msgs.msg import JointState
 
 from .common import (COMMAND, DATA_QOS, EFFORT_COMMAND, HUB, JOINT_STATES, MODE, PARAMS_FILE,
-                     FlexlinkNode, InputMonitor, RosParam, check_parameter_update,
+                     SETPOINT, FlexlinkNode, InputMonitor, RosParam, check_parameter_update,
                      declare_parameters, joint_state, load_node_params, msg_stamp_ns, node_main,
                      steady_clock, use_sim_time)
 from .cores import BadMessage, PeriodStats, ServoCore, joint_values, period_ns
@@ -59,6 +61,7 @@ class ServoNode(FlexlinkNode):
         if self.lockstep:
             use_sim_time(self)
         self.effort_pub = self.create_publisher(JointState, EFFORT_COMMAND, DATA_QOS)
+        self.setpoint_pub = self.create_publisher(JointState, SETPOINT, DATA_QOS)
         self.js_sub = self.cmd_sub = None
         self._js_seq: int | None = None   # last joint_states publication sequence number
         if not local:
@@ -110,6 +113,7 @@ class ServoNode(FlexlinkNode):
     # -- messages ---------------------------------------------------------------------------
     def _publish(self, stamp: int, tau: float) -> None:
         self.effort_pub.publish(joint_state(stamp, ["hub"], [], [], [tau]))
+        self.setpoint_pub.publish(joint_state(stamp, ["hub"], [self.core.setpoint], [], []))
 
     def on_joint_state(self, msg: JointState, info: dict) -> None:
         if self.is_history(info):

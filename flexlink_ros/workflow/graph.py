@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 from ..errors import FlexlinkError
+from ..nodes.dds import PROFILE_VARS, dds_profile_env
 
 
 class GraphError(FlexlinkError):
@@ -42,6 +43,7 @@ def graph_environment(out_dir: Path, domain_id: int) -> dict:
     env["ROS_LOG_DIR"] = str(log_dir)
     env.setdefault("AMENT_PREFIX_PATH", sys.prefix)
     env["PYTHONUNBUFFERED"] = "1"
+    env.update(dds_profile_env(env))
     return env
 
 
@@ -116,7 +118,8 @@ class Graph:
         import rclpy
         from rclpy.context import Context
         os.environ.update({k: self.env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE",
-                                                     "ROS_DOMAIN_ID", "ROS_LOG_DIR")})
+                                                     "ROS_DOMAIN_ID", "ROS_LOG_DIR",
+                                                     *PROFILE_VARS) if k in self.env})
         self._context = Context()
         rclpy.init(context=self._context, domain_id=self.domain_id,
                    signal_handler_options=rclpy.signals.SignalHandlerOptions.NO)

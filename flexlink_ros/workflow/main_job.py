@@ -23,6 +23,7 @@ import numpy as np
 
 from ..errors import FlexlinkError
 from ..params import Params, dump_params, load_params, default_params_path
+from ..recording import Recording
 
 PAPER = {"wn": 4.147, "zeta": 0.145}
 
@@ -112,7 +113,7 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
         step.ok = True
         log(f"      {line}  ({step.seconds:.1f} s)")
 
-    def record(name: str, **run) -> "Recording":
+    def record(name: str, **run) -> Recording:
         bag = graph.run(name, bag=out / "bags" / name, **run)
         summary["bags"].append(str(bag))
         return read_recording(bag)
