@@ -30,6 +30,18 @@ def slow_trajectory(tmp_path: Path, seconds: float = 60.0) -> tuple[Path, float]
     return path, float(np.max(np.abs(np.diff(theta))))
 
 
+def start_loop(spawn, traj: Path, topic: str, count: int, *plant_args: str):
+    """A lockstep plant, servo and player (playing ``traj``) observed by a Collector, run
+    until the Collector has ``count`` messages on ``topic``; returns (col, plant, servo,
+    player)."""
+    col = Collector(expect=LOOP_WITH_STATE)
+    plant = spawn(node_cmd("plant", "-p", "wait_for_observers:=1", *plant_args))
+    servo = spawn(node_cmd("servo"))
+    player = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
+    assert col.spin_until(lambda: len(col.raw[topic]) > count, 60), spawn.output(plant)
+    return col, plant, servo, player
+
+
 def kill(proc) -> None:
     proc.send_signal(signal.SIGKILL)
     proc.wait()
@@ -38,11 +50,7 @@ def kill(proc) -> None:
 def test_plant_killed_servo_and_player_keep_running_and_report_it(spawn, ros_context,
                                                                   tmp_path):
     traj, _ = slow_trajectory(tmp_path)
-    col = Collector(expect=LOOP_WITH_STATE)
-    plant = spawn(node_cmd("plant", "-p", "wait_for_observers:=1"))
-    servo = spawn(node_cmd("servo"))
-    player = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
-    assert col.spin_until(lambda: len(col.raw["effort_command"]) > 100, 60), spawn.output(plant)
+    col, plant, servo, player = start_loop(spawn, traj, "effort_command", 100)
     kill(plant)
     col.spin(2.0)
     col.close()
@@ -62,11 +70,8 @@ def test_player_restarted_mid_trajectory_continues_without_a_jump(spawn, ros_con
     moves by at most one sample step across the restart, and not at all from there (the
     trajectory, which starts at 0 rad, would jump: it is refused)."""
     traj, max_step = slow_trajectory(tmp_path)
-    col = Collector(expect=LOOP_WITH_STATE)
-    plant = spawn(node_cmd("plant", "-p", "wait_for_observers:=1", "-p", "lockstep_timeout:=0.3"))
-    servo = spawn(node_cmd("servo"))
-    player = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
-    assert col.spin_until(lambda: len(col.raw["command"]) > 500, 60), spawn.output(plant)
+    col, plant, servo, player = start_loop(spawn, traj, "command", 500,
+                                           "-p", "lockstep_timeout:=0.3")
     kill(player)
     n_before = len(col.raw["command"])
     n_efforts = len(col.raw["effort_command"])
@@ -100,11 +105,8 @@ def test_restarted_player_without_a_servo_holds_the_hub_angle(spawn, ros_context
     restarted player holds the hub's measured angle, the latest the plant published."""
     from flexlink_ros.nodes.player import REJOIN_PATIENCE_S
     traj, _ = slow_trajectory(tmp_path)
-    col = Collector(expect=LOOP_WITH_STATE)
-    plant = spawn(node_cmd("plant", "-p", "wait_for_observers:=1", "-p", "lockstep_timeout:=0.3"))
-    servo = spawn(node_cmd("servo"))
-    player = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
-    assert col.spin_until(lambda: len(col.raw["command"]) > 300, 60), spawn.output(plant)
+    col, plant, servo, player = start_loop(spawn, traj, "command", 300,
+                                           "-p", "lockstep_timeout:=0.3")
     kill(player)
     kill(servo)
     col.spin(1.0)   # the plant runs on in real time, the watchdog zeroes the torque
@@ -130,11 +132,8 @@ def test_restarted_player_without_a_servo_holds_the_hub_angle(spawn, ros_context
 
 def test_servo_restarted_rejoins_and_the_lockstep_resumes(spawn, ros_context, tmp_path):
     traj, _ = slow_trajectory(tmp_path)
-    col = Collector(expect=LOOP_WITH_STATE)
-    plant = spawn(node_cmd("plant", "-p", "wait_for_observers:=1", "-p", "lockstep_timeout:=0.3"))
-    servo = spawn(node_cmd("servo"))
-    player = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
-    assert col.spin_until(lambda: len(col.raw["effort_command"]) > 200, 60), spawn.output(plant)
+    col, plant, servo, player = start_loop(spawn, traj, "effort_command", 200,
+                                           "-p", "lockstep_timeout:=0.3")
     kill(servo)
     col.spin(1.0)
     n_efforts = len(col.raw["effort_command"])
