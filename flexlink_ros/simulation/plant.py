@@ -187,15 +187,10 @@ class Plant:
             return d * x[2], x
         lo, glo = 0.0, d * self.theta_dot
         if glo <= 0.0:  # just broke loose: find a point where it is moving
-            s = h
-            for _ in range(60):
-                s *= 0.5
-                gs, _ = g(s)
-                if gs > 0.0:
-                    lo, glo = s, gs
-                    break
-            else:
+            inside = _first_inside(g, h)
+            if inside is None:
                 return h, g(h)[1]
+            lo, glo = inside
         hi = h
         ghi, xhi = g(h)
         return _illinois(g, lo, glo, hi, ghi, xhi)
@@ -227,6 +222,21 @@ class Plant:
                 f"tip deflection {tip * 1000:.1f} mm exceeds the one-mode model's validity bound "
                 f"{self.tip_limit * 1000:.1f} mm (model.max_tip_fraction = "
                 f"{self.params.model.max_tip_fraction} of L)", time=self.t, state=self._state_dict())
+
+
+def _first_inside(g, h):
+    """(s, g(s)) for the first s = h/2, h/4, ... with g(s) > 0, or None after 60 halvings.
+
+    Right after an event a guard starts on its boundary (g(0) <= 0); the root search needs a
+    bracket that starts inside.
+    """
+    s = h
+    for _ in range(60):
+        s *= 0.5
+        gs, _ = g(s)
+        if gs > 0.0:
+            return s, gs
+    return None
 
 
 def _illinois(g, lo, glo, hi, ghi, xhi, tol=1e-13):
@@ -666,17 +676,12 @@ class _ExtendedPlant:
             return self.guards(self.rk4(x0, tau, c, d, s), tau, c, d)[i][0], None
         lo, glo = 0.0, g_start
         if glo <= 0.0:  # on the boundary right after an event: find where it is inside
-            s = h
-            for _ in range(60):
-                s *= 0.5
-                gs, _ = g(s)
-                if gs > 0.0:
-                    lo, glo = s, gs
-                    break
-            else:
+            inside = _first_inside(g, h)
+            if inside is None:
                 # a stop that never started to move ends the step; a gap that never opened
                 # closes again at once
                 return h if self.guards(x0, tau, c, d)[i][1] == "stop" else 0.0
+            lo, glo = inside
         ghi, _ = g(h)
         return _illinois(g, lo, glo, h, ghi, None)[0]
 
