@@ -49,6 +49,12 @@ def add_problem_arguments(p) -> None:
                    help="RK4 steps per servo period in the design model (default %(default)d)")
     p.add_argument("--max-iterations", type=int, default=d.max_iterations,
                    help="SLSQP iteration limit per stage (default %(default)d)")
+    p.add_argument("--robust-frequency", type=float, default=d.robust_frequency, metavar="R",
+                   help="robust high-fidelity stage 2: also penalise the residual vibration of "
+                   "the command on design models with the flexible frequency off by -R and +R "
+                   "(e.g. 0.1; default %(default)g = off, the paper's design)")
+    p.add_argument("--robust-weight", type=float, default=d.robust_weight, metavar="W",
+                   help="weight of that penalty (default %(default)g)")
     p.add_argument("--window", type=float, default=WINDOW_S,
                    help="residual-vibration window after tf, s (default %(default)g)")
 
@@ -58,6 +64,15 @@ def problem_from_args(args) -> SlewProblem:
         raise OptimizationError(f"--target-deg {args.target_deg!r}: must be finite")
     if not (math.isfinite(args.window) and args.window > 0):
         raise OptimizationError(f"--window {args.window!r}: must be > 0 s")
+    r, w = args.robust_frequency, args.robust_weight
+    if not (math.isfinite(r) and 0.0 <= r < 1.0):
+        raise OptimizationError(f"--robust-frequency {r!r}: the relative flexible-frequency "
+                                "error must be >= 0 and < 1 (0 = off; e.g. 0.1 for -+10 %)")
+    if not (math.isfinite(w) and w >= 0.0):
+        raise OptimizationError(f"--robust-weight {w!r}: must be a number >= 0")
+    if r == 0.0 and w != SlewProblem().robust_weight:
+        raise OptimizationError(f"--robust-weight {w!r}: has no effect without "
+                                "--robust-frequency R > 0")
     return SlewProblem(target=math.radians(args.target_deg), tf=args.tf, intervals=args.intervals,
                        terminal_weight=args.terminal_weight,
                        stage1_weights=_floats(args.stage1_weights, 3, "--stage1-weights"),
@@ -65,7 +80,7 @@ def problem_from_args(args) -> SlewProblem:
                        stage2_terminal_weight=args.stage2_terminal_weight,
                        torque_limit=args.torque_limit,
                        friction_smoothing=args.friction_smoothing, substeps=args.substeps,
-                       max_iterations=args.max_iterations)
+                       max_iterations=args.max_iterations, robust_frequency=r, robust_weight=w)
 
 
 def register(sub) -> None:
@@ -113,6 +128,8 @@ def optimize_command_line(args) -> str:
             ("--friction-smoothing", args.friction_smoothing, d.friction_smoothing),
             ("--substeps", args.substeps, d.substeps),
             ("--max-iterations", args.max_iterations, d.max_iterations),
+            ("--robust-frequency", args.robust_frequency, d.robust_frequency),
+            ("--robust-weight", args.robust_weight, d.robust_weight),
             ("--window", args.window, WINDOW_S)):
         if value is not None and value != default:
             parts += [flag, str(value) if isinstance(value, int) else _number(value)]

@@ -1,12 +1,14 @@
 """Every design and baseline played on the same plant: the table and curves of the README."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..errors import OptimizationError
 from ..params import Params
 from .baselines import baseline
 from .insensitivity import InsensitivityCurve, insensitivity_curve
@@ -15,6 +17,9 @@ from .results import DesignResult
 from .solver import optimize
 
 DEFAULT_ROWS = ("step", "min_jerk", "zv", "zvd", "ei", "second_order", "high_fidelity")
+# the robust high-fidelity design (problem.robust_frequency > 0): added after the rows, labelled
+# so (its DesignResult.model is this label; the optimized rows use the problem without it)
+ROBUST_ROW = "high_fidelity_robust"
 
 
 @dataclass
@@ -50,10 +55,13 @@ class Comparison:
         return rows
 
     def markdown(self) -> str:
-        """The table as GitHub markdown."""
+        """The table as GitHub markdown, then residual tip vs frequency error (if computed)."""
+        errs = [c.errors for c in self.curves.values()]
+        span = (f"freq. {100 * errs[0][0]:+.0f}..{100 * errs[0][-1]:+.0f} %" if errs
+                else "freq. errors")
         head = ("| design | move time s | final error deg | overshoot deg | peak torque N m | "
-                "peak tip mm | residual tip mm | residual hub deg | worst residual tip mm, "
-                "freq. +-30 % | design time ms |")
+                f"peak tip mm | residual tip mm | residual hub deg | worst residual tip mm, "
+                f"{span} | design time ms |")
         lines = [head, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in self.table():
             worst = r.get("worst_residual_tip_mm_pm30", float("nan"))
@@ -62,6 +70,15 @@ class Comparison:
                          f"{r['peak_tip_mm']:.2f} | {r['residual_tip_mm']:.3f} | "
                          f"{r['residual_hub_deg']:.3f} | {worst:.2f} | "
                          f"{1000 * r['solve_time_s']:.1f} |")
+        if errs and all(np.array_equal(e, errs[0]) for e in errs):
+            lines += ["", "| residual tip mm at flexible-frequency error | "
+                      + " | ".join(f"{100 * e:+.0f} %" for e in errs[0]) + " |",
+                      "|---|" + "---:|" * len(errs[0])]
+            for d in self.designs:
+                c = self.curves.get(d.model)
+                if c is not None:
+                    lines.append(f"| {d.model} | " + " | ".join(
+                        f"{1000 * x:.2f}" for x in c.residual_tip_max_m) + " |")
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
@@ -83,16 +100,28 @@ def compare(params: Params, problem: SlewProblem | None = None, rows=DEFAULT_ROW
     ----------
     rows : iterable of str
         Baseline kinds ('step', 'min_jerk', 'zv', 'zvd', 'ei') and optimized models
-        ('second_order', 'high_fidelity').
+        ('second_order', 'high_fidelity'); the robust high-fidelity design
+        ('high_fidelity_robust') is added when ``problem.robust_frequency`` > 0 (the other
+        optimized rows are then designed without it).
     errors : array-like, optional
         Flexible-frequency errors of the insensitivity curves (default -30 %..+30 %).
     """
     problem = problem or SlewProblem()
     start = time.perf_counter()
     designs = []
+    rows = tuple(rows)
+    if problem.robust_frequency > 0 and ROBUST_ROW not in rows:
+        rows = rows + (ROBUST_ROW,)
+    standard = problem.with_(robust_frequency=0.0, robust_weight=SlewProblem().robust_weight)
     for kind in rows:
         if kind in ("second_order", "high_fidelity"):
-            designs.append(optimize(params, problem, kind, window=window))
+            designs.append(optimize(params, standard, kind, window=window))
+        elif kind == ROBUST_ROW:
+            if not problem.robust_frequency > 0:
+                raise OptimizationError(f"row {ROBUST_ROW!r} needs a problem with "
+                                        "robust_frequency > 0")
+            d = optimize(params, problem, "high_fidelity", window=window)
+            designs.append(dataclasses.replace(d, model=ROBUST_ROW))
         else:
             designs.append(baseline(params, kind, problem.target, problem.tf, modes=modes,
                                     base=base, play=True, window=window))

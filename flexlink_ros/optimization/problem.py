@@ -59,6 +59,16 @@ class SlewProblem:
         Largest admissible equality-constraint residual on the design model (rad, m, m/s).
     max_target : float
         Largest |target| accepted, rad (the testbed sweeps at most half a turn).
+    robust_frequency : float
+        High-fidelity stage 2, robust variant (0 = off, the paper's design): r such that the
+        same command is also run on design models whose flexible frequency is scaled by
+        1 - r and 1 + r (link stiffness EI by (1 -+ r)^2) and their residual vibration at tf
+        is penalised (see :class:`~flexlink_ros.optimization.formulations.RobustStage2Formulation`).
+        0 <= r < 1.
+    robust_weight : float
+        Weight of that penalty (>= 0; used only when robust_frequency > 0). The default 10
+        brought the testbed's residual tip at +-10 % frequency error from 8.1 / 3.8 mm to
+        0.9 / 0.8 mm for r = 0.1, at 0.44 instead of 0.24 mm nominal (README).
     """
 
     target: float = math.pi / 2
@@ -75,6 +85,8 @@ class SlewProblem:
     ftol: float = 1e-12
     constraint_tolerance: float = 1e-8
     max_target: float = math.pi
+    robust_frequency: float = 0.0
+    robust_weight: float = 10.0
 
     def with_(self, **changes) -> "SlewProblem":
         """A copy with some fields changed (unknown names raise OptimizationError)."""
@@ -170,6 +182,18 @@ class SlewProblem:
             finite(name, value)
             if not value > 0:
                 bad(name, value, "must be > 0")
+        finite("robust_frequency", self.robust_frequency)
+        if not 0.0 <= self.robust_frequency < 1.0:
+            bad("robust_frequency", self.robust_frequency,
+                "the relative flexible-frequency error r of the robust design must be in [0, 1) "
+                "(0 = off; the perturbed models have frequencies 1 - r and 1 + r times nominal)")
+        finite("robust_weight", self.robust_weight)
+        if self.robust_weight < 0:
+            bad("robust_weight", self.robust_weight, "weights must be >= 0")
+        if self.robust_frequency > 0 and model != "high_fidelity":
+            bad("robust_frequency", self.robust_frequency,
+                "the robust variant is a high_fidelity stage-2 design; the second-order model "
+                "has no flexible mode to be robust for")
 
     def design_torque_limit(self, params: Params) -> float | None:
         """The torque bound the design respects (N m), or None."""

@@ -100,6 +100,12 @@ class DesignResult:
             lines.append(f"  cost {self.cost:.6g}; residuals {res}")
             lines.append(f"  {self.iterations} SLSQP iterations, {self.solve_time_s * 1000:.1f} ms"
                          f" ({self.gradient} gradients)")
+        rob = self.info.get("robust")
+        if rob:
+            res = ", ".join(f"{(f - 1):+.0%}: {a * 1000:.3f} mm" for f, a in
+                            zip(rob["frequency_factors"], rob["design_residual_tip_m"]))
+            lines.append(f"  robust stage 2 (weight {rob['weight']:g}): residual tip on the "
+                         f"design models with the flexible frequency off by {res}")
         if self.info.get("warning"):
             lines.append(f"  warning: {self.info['warning']}")
         m = self.playback

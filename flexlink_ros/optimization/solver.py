@@ -19,8 +19,8 @@ from ..errors import OptimizationError, SimulationError
 from ..params import Params
 from ..blas import single_blas_thread
 from .design_models import HighFidelityDesignModel, SecondOrderDesignModel
-from .formulations import (Formulation, SecondOrderFormulation, Stage1Formulation,
-                           Stage2Formulation)
+from .formulations import (Formulation, RobustStage2Formulation, SecondOrderFormulation,
+                           Stage1Formulation, Stage2Formulation)
 from .problem import MODELS, SlewProblem, rate_at_ticks, rate_to_samples
 from .results import DesignResult, StageReport, playback
 
@@ -193,8 +193,10 @@ def _optimize(params, problem, model, gradient, play, window, raise_on_failure, 
                          precondition=precondition)
         stages.append(s1)
         if s1.success:
-            s2 = solve_stage(Stage2Formulation(dm, problem, limit), s1.u, gradient=gradient,
-                             precondition=precondition)
+            form2 = (Stage2Formulation(dm, problem, limit) if problem.robust_frequency == 0
+                     else RobustStage2Formulation(dm, problem, limit,
+                                                  robust_models(params, problem)))
+            s2 = solve_stage(form2, s1.u, gradient=gradient, precondition=precondition)
             stages.append(s2)
     total = time.perf_counter() - start
     last = stages[-1]
@@ -206,6 +208,14 @@ def _optimize(params, problem, model, gradient, play, window, raise_on_failure, 
         peak_tip = float(np.max(np.abs(dm.tip(tr.state[:, dm.Q]))))
         info = {"design_peak_tip_m": peak_tip,
                 "design_peak_torque_nm": float(np.max(np.abs(tr.tau)))}
+        if problem.robust_frequency > 0:
+            extra = last.evaluation.extra
+            info["robust"] = {
+                "frequency": float(problem.robust_frequency),
+                "weight": float(problem.robust_weight),
+                "frequency_factors": [f for f, _ in robust_models(params, problem, build=False)],
+                "penalty": extra["robust_penalty"],
+                "design_residual_tip_m": extra["perturbed_residual_tip_m"]}
         bound = params.model.max_tip_fraction * params.link.length
         if peak_tip > ACCURATE_TIP_FRACTION * params.link.length and peak_tip <= bound:
             info["warning"] = (f"the design bends the tip {peak_tip * 1000:.0f} mm (> "
@@ -248,6 +258,22 @@ def _optimize(params, problem, model, gradient, play, window, raise_on_failure, 
             err.result = result
             raise err from None
     return result
+
+
+def robust_models(params: Params, problem: SlewProblem, build: bool = True):
+    """[(f, design model)] for the robust stage 2: f = 1 - r and 1 + r, EI scaled by f^2.
+
+    link.stiffness_scale multiplies EI, and Kqq ~ EI, so the flexible frequency scales by f
+    (as in :func:`~flexlink_ros.optimization.insensitivity.insensitivity_curve`).
+    """
+    r = float(problem.robust_frequency)
+    s0 = params.link.stiffness_scale
+    out = []
+    for f in (1.0 - r, 1.0 + r):
+        m = HighFidelityDesignModel(params.replace({"link.stiffness_scale": s0 * f * f}),
+                                    problem) if build else None
+        out.append((f, m))
+    return out
 
 
 def _failure_text(model: str, problem: SlewProblem, params: Params, stage: StageReport) -> str:
