@@ -204,7 +204,8 @@ def test_optimize_command_line_reproduces_every_option():
             "--terminal-weight", "6", "--stage1-weights", "1,2,3", "--effort-weight", "0.25",
             "--stage2-terminal-weight", "11", "--torque-limit", "0.3",
             "--friction-smoothing", "0.004", "--substeps", "3", "--max-iterations", "77",
-            "--window", "3.5", "--finite-differences", "--json", "o.json", "--series"]
+            "--window", "3.5", "--robust-frequency", "0.1", "--robust-weight", "3",
+            "--finite-differences", "--json", "o.json", "--series"]
     given = _parse(argv)
     # the argv above sets every option away from its default (a new option must be added)
     assert [k for k in given if given[k] == defaults[k]] == ["subcommand"]
