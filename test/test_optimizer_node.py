@@ -180,3 +180,19 @@ def test_in_process_node_on_its_own_executor_thread(ros_context):
         executor.shutdown()
         node.destroy_node()
         thread.join(timeout=5)
+
+
+def test_robust_design_parameters_reach_the_problem():
+    """robust_frequency / robust_weight as node parameters give the library's robust design;
+    a robust second-order request is refused with the reason (no DDS needed)."""
+    from flexlink_ros.errors import FlexlinkError
+    from flexlink_ros.nodes.optimizer import PARAMETERS, problem_from_values
+    values = {name: default for name, (default, _) in PARAMETERS.items()}
+    _, problem, model, _ = problem_from_values({**values, "robust_frequency": 0.1,
+                                                "robust_weight": 3.0})
+    assert model == "high_fidelity"
+    assert (problem.robust_frequency, problem.robust_weight) == (0.1, 3.0)
+    _, plain, _, _ = problem_from_values(values)
+    assert plain.robust_frequency == 0.0   # off by default: the paper's design
+    with pytest.raises(FlexlinkError, match="robust_frequency"):
+        problem_from_values({**values, "model": "second_order", "robust_frequency": 0.1})

@@ -68,6 +68,10 @@ PARAMETERS = {
     "effort_weight": (_D.effort_weight, _float("stage 2: weight on int u^2 dt", 0.0, 1e6)),
     "stage2_terminal_weight": (_D.stage2_terminal_weight,
                                _float("stage 2: weight on theta_dot(tf)^2", 0.0, 1e6)),
+    "robust_frequency": (_D.robust_frequency, _float(
+        "high-fidelity stage 2: also keep residual vibration small with the flexible "
+        "frequency off by -+r (0: off, the paper's design)", 0.0, 0.95)),
+    "robust_weight": (_D.robust_weight, _float("weight of that robustness penalty", 0.0, 1e6)),
     "torque_limit": (0.0, _float("|tau| bound of the high-fidelity design, N m (0: the "
                                  "parameter file's torque_saturation, else none)", 0.0, 100.0)),
     "friction_smoothing": (_D.friction_smoothing,
@@ -102,7 +106,9 @@ def problem_from_values(values: dict):
         stage2_terminal_weight=float(values["stage2_terminal_weight"]),
         torque_limit=float(values["torque_limit"]) or None,
         friction_smoothing=float(values["friction_smoothing"]),
-        substeps=int(values["substeps"]), max_iterations=int(values["max_iterations"]))
+        substeps=int(values["substeps"]), max_iterations=int(values["max_iterations"]),
+        robust_frequency=float(values["robust_frequency"]),
+        robust_weight=float(values["robust_weight"]))
     problem.validate(params, model)
     if model == "second_order":
         if params.second_order is None:
