@@ -336,7 +336,12 @@ def test_watchdog_zeroes_torque_within_100ms_after_servo_is_killed(spawn, ros_co
         spawn.output(plant)
     servo.send_signal(signal.SIGKILL)
     servo.wait()
-    col.spin(1.0)   # 0.3 s until the plant gives up on the servo, then real time
+    # 0.3 s wall until the plant gives up on the servo, then real time at 50 Hz: wait for 25
+    # samples past the watchdog (a loaded machine delays all of it)
+    n_killed = len(col.raw["joint_states"])
+    assert col.spin_until(lambda: "running on in real time" in Path(plant.stderr_path).read_text()
+                          and len(col.raw["joint_states"]) > n_killed + 40, 30), \
+        spawn.output(plant)
     spawn.clean_shared_memory()
     js = [(stamp(m), m.effort[0]) for m in col.messages("joint_states")]
     col.close()
