@@ -18,6 +18,8 @@ from flexlink_ros.optimization.formulations import RobustStage2Formulation, Stag
 from flexlink_ros.optimization.solver import robust_models
 from flexlink_ros.params import testbed_params
 
+from test_optimization import _central
+
 TARGET = math.pi / 2
 STICTION_BAND = 0.020 / 1.2579  # cd / Kp, rad (0.91 deg)
 
@@ -25,15 +27,6 @@ STICTION_BAND = 0.020 / 1.2579  # cd / Kp, rad (0.91 deg)
 @pytest.fixture(scope="module")
 def params():
     return testbed_params()
-
-
-def _central(f, u, d=1e-6):
-    cols = []
-    for j in range(u.size):
-        e = np.zeros_like(u)
-        e[j] = d
-        cols.append((np.asarray(f(u + e)) - np.asarray(f(u - e))) / (2 * d))
-    return np.stack(cols, axis=-1)
 
 
 def test_robust_models_scale_the_flexible_frequency_by_one_minus_and_plus_r(params):
