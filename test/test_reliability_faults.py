@@ -148,5 +148,32 @@ def test_servo_restarted_rejoins_and_the_lockstep_resumes(spawn, ros_context, tm
     FAULTS_SURVIVED.append("servo SIGKILLed and restarted: lockstep resumed")
 
 
+def test_plant_restarted_servo_and_player_follow_its_new_clock(spawn, ros_context, tmp_path):
+    """A new plant process starts its clock at 0 again: the servo (by the writer's sequence
+    numbers starting over) and the player (the clock went back) follow it, and the lockstep
+    runs again from t = 0 with every tick answered."""
+    traj, _ = slow_trajectory(tmp_path)
+    col, plant, servo, player = start_loop(spawn, traj, "effort_command", 100,
+                                           "-p", "lockstep_timeout:=0.3")
+    kill(plant)
+    col.spin(1.0)
+    n_js, n_eff = len(col.raw["joint_states"]), len(col.raw["effort_command"])
+    plant2 = spawn(node_cmd("plant", "-p", "wait_for_observers:=1", "-p", "lockstep_timeout:=5.0"))
+    assert col.spin_until(lambda: len(col.raw["effort_command"]) > n_eff + 200, 60), \
+        spawn.output(plant2)
+    js = [stamp(m) for m in col.messages("joint_states")[n_js:]]
+    eff = [stamp(m) for m in col.messages("effort_command")[n_eff:]]
+    col.close()
+    spawn.clean_shared_memory()
+    # the new plant's run from t = 0, tick by tick, each tick answered by the old servo
+    assert js[:200] == [k * 20_000_000 for k in range(200)]
+    assert eff[:200] == js[:200]
+    log = Path(servo.stderr_path).read_text()
+    assert "started over" in log, log
+    assert "running on in real time" not in Path(plant2.stderr_path).read_text()
+    assert servo.poll() is None and player.poll() is None and plant2.poll() is None
+    FAULTS_SURVIVED.append("plant SIGKILLed and restarted: servo and player followed its clock")
+
+
 def test_zz_report_faults_survived():
     print(f"\nfaults survived: {len(FAULTS_SURVIVED)}: " + "; ".join(FAULTS_SURVIVED))
