@@ -33,7 +33,7 @@ from flexlink_ros.nodes.common import DATA_QOS  # noqa: E402
 
 TICK_NS = 20_000_000
 TOPICS = {"joint_states": JointState, "effort_command": JointState, "command": JointState,
-          "plant/state": JointState, "/clock": Clock, "servo/setpoint": JointState}
+          "plant/state": JointState, "/clock": Clock}
 
 
 def node_cmd(name: str, *ros_args: str) -> list[str]:
@@ -45,7 +45,7 @@ def bringup_cmd(*args: str) -> list[str]:
 
 
 #: The loop's topics besides joint_states: a lockstep graph publishes all of them.
-LOOP = ("effort_command", "command", "/clock", "servo/setpoint")
+LOOP = ("effort_command", "command", "/clock")
 LOOP_WITH_STATE = LOOP + ("plant/state",)
 
 
@@ -171,10 +171,6 @@ def assert_matches_simulator(col: Collector, res, ticks: int) -> None:
     assert [stamp(m) for m in cmd] == [k * TICK_NS for k in range(n + 1)]
     assert [c.clock.sec * 10**9 + c.clock.nanosec for c in clock] == [k * TICK_NS
                                                                       for k in range(n)]
-    # the servo's setpoint is the command of each tick it answered
-    setpoint = valid(col.messages("servo/setpoint"), ("position",))
-    assert [stamp(m) for m in setpoint] == [k * TICK_NS for k in range(n)]
-    assert [m.position[0] for m in setpoint] == [m.position[0] for m in cmd[:n]]
     assert all(list(m.name) == ["hub", "tip"] for m in js)
     theta = np.array([m.position[0] for m in js])
     tip = np.array([m.position[1] for m in js])

@@ -66,7 +66,7 @@ def test_plant_killed_servo_and_player_keep_running_and_report_it(spawn, ros_con
 def test_player_restarted_mid_trajectory_continues_without_a_jump(spawn, ros_context,
                                                                    tmp_path):
     """The restarted player cannot see the dead player's last command (its transient-local
-    history died with it), so it holds the servo's last setpoint (servo/setpoint): theta_c
+    history died with it), so it asks the servo for its last setpoint and holds it: theta_c
     moves by at most one sample step across the restart, and not at all from there (the
     trajectory, which starts at 0 rad, would jump: it is refused)."""
     traj, max_step = slow_trajectory(tmp_path)
@@ -98,6 +98,39 @@ def test_player_restarted_mid_trajectory_continues_without_a_jump(spawn, ros_con
           f"step is {max_step:.3g} rad")
     FAULTS_SURVIVED.append(f"player restarted: servo setpoint held, jump {jump:.2g} rad "
                            f"(one step {max_step:.2g} rad)")
+
+
+def test_player_restarted_in_real_time_continues_without_a_jump(spawn, ros_context, tmp_path):
+    """Real time, like hardware: the restarted player hears the running servo's setpoints
+    before its first command and holds the newest, so theta_c does not jump back to the
+    trajectory's start."""
+    traj, max_step = slow_trajectory(tmp_path, 10.0)
+    rt = ("-p", "mode:=realtime")
+    col = Collector()
+    spawn(node_cmd("plant", *rt))
+    servo = spawn(node_cmd("servo", *rt))
+    player = spawn(node_cmd("player", *rt, "-p", f"trajectory_file:={traj}",
+                            "-p", "autostart:=true"))
+    assert col.spin_until(lambda: len(col.raw["command"]) > 150, 60), spawn.output(player)
+    kill(player)
+    n_before = len(col.raw["command"])
+    col.spin(0.5)
+    again = spawn(node_cmd("player", *rt, "-p", f"trajectory_file:={traj}",
+                           "-p", "autostart:=true"))
+    assert col.spin_until(lambda: len(col.raw["command"]) > n_before + 50, 60), \
+        spawn.output(again)
+    cmds = col.messages("command")
+    col.close()
+    spawn.clean_shared_memory()
+    old, new = cmds[:n_before], cmds[n_before:]
+    jump = abs(new[0].position[0] - old[-1].position[0])
+    # the servo's setpoint is the newest command it had when it last ran: at most one step old
+    assert jump <= max_step + 1e-12, (jump, max_step, old[-1].position[0])
+    assert old[-1].position[0] > 10 * max_step   # mid-move: a jump back would show
+    log = Path(again.stderr_path).read_text()
+    assert "joined a running loop: holding the servo's last setpoint" in log, log
+    assert servo.poll() is None
+    FAULTS_SURVIVED.append(f"player restarted in real time: jump {jump:.2g} rad")
 
 
 def test_restarted_player_without_a_servo_holds_the_hub_angle(spawn, ros_context, tmp_path):

@@ -87,8 +87,11 @@ def test_late_player_under_load_is_recorded_from_t0(spawn, tmp_path, late):
                  "/clock"):
         assert name in topics, (name, sorted(topics), spawn.output(rec))
     log = Path(rec.stderr_path).read_text()
-    if late == "recorder_first_alone":  # it had given up waiting, then saw the graph
-        assert "a lockstep graph appeared" in log, log
+    if late == "recorder_first_alone":
+        # it had given up waiting and subscribed joint_states with no graph in sight; when the
+        # graph appeared it withdrew that subscription unless every loop publisher was matched
+        # already (discovery is often that quick): either way the bag must be whole from t = 0
+        assert "recording /flexlink/joint_states anyway" in log, log
     recording = read_recording(bag)
     n = int(round(duration * 50)) + 1
     assert len(recording) == n, spawn.output(rec)

@@ -435,8 +435,7 @@ def write_bag_from_sim(res, path: str | os.PathLike, params=None, *,
                        trajectory: bool = False, t0: float = 0.0,
                        params_file: str | None = None, chunk_size: int = 1 << 20,
                        compression: str = "zstd") -> Path:
-    """Write the bag the live recorder would record of this run, at the servo rate (all but
-    the servo's ``servo/setpoint``, a copy of ``command`` kept for restarted players).
+    """Write the bag the live recorder would record of this run, at the servo rate.
 
     Per servo tick t_k (ns on the simulation clock, ``t0 + k / rate``), in the order a lockstep
     tick of the graph publishes them (flexlink_ros.nodes): /clock; ``joint_states``

@@ -183,6 +183,8 @@ def make_plan(args, environ: dict | None = None) -> Plan:
     if args.sensor_rate:
         plant["sensor_rate"] = float(args.sensor_rate)
     player = {**common, "autostart": not args.no_autostart}
+    if mode == "realtime":
+        player["join_wait"] = 0.0   # a fresh graph: no running loop to join
     if trajectory_file:
         player["trajectory_file"] = trajectory_file
     if args.with_optimizer:

@@ -43,7 +43,7 @@ EFFORT_COMMAND = "effort_command"    # servo -> plant: motor torque
 COMMAND = "command"                  # player -> servo: theta_c
 TRAJECTORY = "trajectory"            # optimizer -> player: JointTrajectory
 PLANT_STATE = "plant/state"          # plant: true state [theta, q1]
-SETPOINT = "servo/setpoint"          # servo: the theta_c its last torque was computed for
+LAST_SETPOINT = "servo/last_setpoint"  # servo service: the theta_c of its last torque
 CLOCK = "/clock"                     # plant: simulation time (lockstep)
 
 HUB = "hub"

@@ -15,13 +15,17 @@ t_k itself if it has not sent it), so the servo never waits for it.
 
 A player (re)started while the lockstep loop is already running (its first /clock is past
 t = 0) cannot see the last command of the player it replaces (that history died with it): it
-holds the servo's last setpoint (``servo/setpoint``, the theta_c of the servo's last torque),
-so theta_c goes on where it was, or, with no servo setpoint within REJOIN_PATIENCE_S, the
-hub's measured angle; it plays its trajectory only if that starts within one sample step of
-the held value. It warns when /clock stops arriving (the plant died) and keeps running.
+asks the servo for the theta_c of its last torque (service ``servo/last_setpoint``,
+std_srvs/Trigger, answered as JSON) and holds it, so theta_c goes on where it was, or, with no
+answer within REJOIN_PATIENCE_S, the hub's measured angle; it plays its trajectory only if that
+starts within one sample step of the held value. In real time a player asks the same before
+its first command (waiting up to ``join_wait`` for an answer; 0 for a fresh graph).
+It warns when /clock stops arriving (the plant died) and keeps running.
 """
 from __future__ import annotations
 
+import json
+import math
 import sys
 import time
 
@@ -32,13 +36,20 @@ from trajectory_msgs.msg import JointTrajectory
 
 from ..errors import ParameterError
 from .common import (CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, HUB, JOINT_STATES, MODE,
-                     PARAMS_FILE, SETPOINT, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode,
+                     LAST_SETPOINT, PARAMS_FILE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode,
                      InputMonitor, RosParam, check_parameter_update, declare_parameters,
                      joint_state, load_node_params, msg_stamp_ns, node_main, steady_clock,
                      use_sim_time)
 from .cores import (BadMessage, PlayerCore, joint_values, load_trajectory_file, period_ns,
                     stamp_ns,
                     trajectory_from_samples)
+
+MAX_CATCH_UP = 1000  # ticks published at once after a clock jump; more are skipped
+#: Rejoining: with no answer from the servo within REJOIN_PATIENCE_S (no servo, or discovery
+#: slow: after a SIGKILL it was seen to take over a second here) the hub's measured angle is
+#: held instead. Meanwhile nothing is sent: the servo, lacking commands, sends no torque either
+#: and the plant's watchdog holds the hub.
+REJOIN_PATIENCE_S = 5.0
 
 PARAMETERS = [
     PARAMS_FILE,
@@ -50,19 +61,15 @@ PARAMETERS = [
              -100.0, 100.0),
     RosParam("wait_for_trajectory", False, "publish nothing until a trajectory is loaded (a "
              "lockstep graph then waits at t = 0 for it: deterministic with the optimizer)"),
+    RosParam("join_wait", REJOIN_PATIENCE_S, "real time: before the first command, wait up "
+             "to this long for the servo's answer to last_setpoint (a restarted player holds it "
+             "instead of jumping); 0: start at once (a graph started fresh, as flexlink-bringup "
+             "does)", 0.0, 60.0, read_only=True),
     RosParam("rate", lambda p: float(p.servo.rate), "command rate, Hz (real time; in lockstep "
              "it must equal the params file's servo.rate)", 1.0, 1000.0, read_only=True,
              default_text="params file servo.rate"),
 ]
 
-MAX_CATCH_UP = 1000  # ticks published at once after a clock jump; more are skipped
-#: Rejoining: the servo's transient-local setpoint history arrives oldest first, in a burst;
-#: the newest is taken once none has arrived for REJOIN_SETTLE_S. With no setpoint within
-#: REJOIN_PATIENCE_S (no servo, or discovery slow: a whole 3 s announcement period seen) the
-#: hub's measured angle is held instead. Meanwhile nothing is sent: the servo, lacking
-#: commands, sends no torque either and the plant's watchdog holds the hub.
-REJOIN_SETTLE_S = 0.25
-REJOIN_PATIENCE_S = 4.0
 
 
 def trajectory_message_samples(msg: JointTrajectory):
@@ -91,16 +98,16 @@ def trajectory_message_samples(msg: JointTrajectory):
 
 
 class _Rejoin:
-    """What a player joining a running loop has learnt so far."""
+    """What a player joining a running loop has asked and learnt so far."""
 
     def __init__(self, since: float, from_ns: int, clock_ns: int):
         self.since = since                 # wall time the running loop was seen
         self.from_ns = from_ns             # its first /clock: hub samples from here on
         self.clock_ns = clock_ns           # the latest /clock
-        self.setpoint: tuple[int, float] | None = None   # newest (stamp, theta_c) of the servo
-        self.last_arrival = since          # wall time of the last setpoint sample
-        self.hub: tuple[int, float] | None = None        # newest (stamp, theta) of the plant
-        self.subs: list = []
+        self.client = None                 # servo/last_setpoint
+        self.future = None                 # its pending answer
+        self.hub: tuple[int, float] | None = None   # newest (stamp, theta) of the plant
+        self.hub_sub = None
         self.timer = None
 
 
@@ -140,6 +147,9 @@ class PlayerNode(FlexlinkNode):
             self.inputs = InputMonitor(self, "no command is sent until the clock is back")
         elif not self.lockstep:
             self.create_timer(1.0 / self.rate, self._realtime_tick, clock=steady_clock())
+            self.join_wait = v["join_wait"]
+            if not local and self.join_wait > 0:
+                self._start_rejoin(None)
         self.traj_sub = self.create_subscription(JointTrajectory, TRAJECTORY, self.on_trajectory,
                                                  TRAJECTORY_QOS)
         self.create_service(Trigger, "~/start", self._srv_start)
@@ -255,59 +265,100 @@ class PlayerNode(FlexlinkNode):
         return sent
 
     # -- joining a running loop ---------------------------------------------------------------
-    def _start_rejoin(self, ns: int) -> None:
-        # Subscribed only now: before t = 0 the plant would count these readers as observers.
-        r = self._rejoin = _Rejoin(since=time.monotonic(), from_ns=ns, clock_ns=ns)
-        r.subs = [self.create_subscription(JointState, SETPOINT, self._on_setpoint, DATA_QOS),
-                  self.create_subscription(JointState, JOINT_STATES, self._on_hub, DATA_QOS)]
+    def _start_rejoin(self, ns: int | None) -> None:
+        """Ask the servo for its last setpoint (service ``servo/last_setpoint``): in lockstep
+        once the first /clock is past t = 0 (``ns``), in real time (``ns`` None) before the
+        first command (a servo of a fresh graph answers that it has none)."""
+        r = self._rejoin = _Rejoin(since=time.monotonic(), from_ns=ns or 0, clock_ns=ns or 0)
+        r.client = self.create_client(Trigger, LAST_SETPOINT)
+        if ns is None:
+            return   # _realtime_tick decides
+        # Subscribed only now: before t = 0 the plant would count this reader as an observer.
+        r.hub_sub = self.create_subscription(JointState, JOINT_STATES, self._on_hub, DATA_QOS)
         r.timer = self.create_timer(0.05, self._rejoin_tick, clock=steady_clock())
-        self.get_logger().info(f"the loop is running (t = {ns / 1e9:.3f} s): waiting for the "
-                               f"servo's last setpoint on {r.subs[0].topic_name}")
+        self.get_logger().info(f"the loop is running (t = {ns / 1e9:.3f} s): asking "
+                               f"{r.client.srv_name} for the servo's last setpoint")
 
-    def _sample(self, msg: JointState) -> tuple[int, float] | None:
+    def _on_hub(self, msg: JointState) -> None:
+        r = self._rejoin
         try:
             theta = joint_values(msg.name, {"position": msg.position}, HUB,
                                  ("position",))["position"]
-            return msg_stamp_ns(msg.header), theta
+            stamp = msg_stamp_ns(msg.header)
         except BadMessage:
-            return None   # the servo and the plant count and report bad samples
-
-    def _on_setpoint(self, msg: JointState) -> None:
-        r, got = self._rejoin, self._sample(msg)
-        if r is None or got is None:
-            return
-        r.last_arrival = time.monotonic()
-        if r.setpoint is None or got[0] >= r.setpoint[0]:
-            r.setpoint = got
-
-    def _on_hub(self, msg: JointState) -> None:
-        r, got = self._rejoin, self._sample(msg)
+            return   # the servo counts and reports bad samples
         # transient-local history arrives oldest first: only samples of the running tick on
         # tell where the hub is now
-        if r is None or got is None or got[0] < r.from_ns:
-            return
-        if r.hub is None or got[0] >= r.hub[0]:
-            r.hub = got
+        if r is not None and stamp >= r.from_ns and (r.hub is None or stamp >= r.hub[0]):
+            r.hub = (stamp, theta)
 
     def _rejoin_tick(self) -> None:
         if self._rejoin is not None:
             self.advance_to(self._rejoin.clock_ns)
 
+    def _servo_answer(self) -> tuple[str, float | None]:
+        """("setpoint", value), ("none", None) when the servo has none, ("wait", None)."""
+        r = self._rejoin
+        if r.future is None:
+            if r.client.service_is_ready():
+                r.future = r.client.call_async(Trigger.Request())
+            return "wait", None
+        if not r.future.done():
+            return "wait", None
+        response = r.future.result()
+        if response is not None and response.success:
+            try:
+                value = float(json.loads(response.message)["theta_c"])
+                if math.isfinite(value):
+                    return "setpoint", value
+            except (ValueError, KeyError, TypeError):
+                pass
+            self.get_logger().warning(f"{r.client.srv_name}: unreadable answer "
+                                      f"{response.message!r}")
+        return "none", None
+
     def _decide_rejoin(self) -> bool:
-        """True once the value to hold is known (and held); False while still waiting."""
-        r, now = self._rejoin, time.monotonic()
-        if r.setpoint is not None and now - r.last_arrival >= REJOIN_SETTLE_S:
-            value, what = r.setpoint[1], "the servo's last setpoint"
-        elif r.setpoint is None and r.hub is not None and now - r.since >= REJOIN_PATIENCE_S:
-            value, what = r.hub[1], "the hub's measured angle"
-        else:
-            return False
-        for sub in r.subs:
-            self.destroy_subscription(sub)
-        self.destroy_timer(r.timer)
+        """Lockstep: True once the value to hold is known (and held); False while waiting."""
+        r = self._rejoin
+        answer, value = self._servo_answer()
+        if answer == "setpoint":
+            self._end_rejoin(value, "the servo's last setpoint")
+            return True
+        if (answer == "none" or time.monotonic() - r.since >= REJOIN_PATIENCE_S) and \
+                r.hub is not None:
+            self._end_rejoin(r.hub[1], "the hub's measured angle")
+            return True
+        return False
+
+    def _decide_realtime_join(self) -> bool:
+        """Real time: True once it is known whether a loop is running (its setpoint is held)
+        or not (a fresh start: play as usual); False while still asking."""
+        r = self._rejoin
+        answer, value = self._servo_answer()
+        if answer == "setpoint":
+            self._end_rejoin(value, "the servo's last setpoint")
+            return True
+        # Even a servo not in sight yet may be running: after a node was SIGKILLed, discovery
+        # between the survivors and a new process was seen to take over a second here.
+        waited = time.monotonic() - r.since
+        if answer == "none" or waited >= self.join_wait:
+            self._end_rejoin(None, "")
+            why = "the servo has no setpoint" if answer == "none" else \
+                f"no servo answered in {waited:.1f} s"
+            self.get_logger().info(f"no running loop to join ({why}): starting")
+            return True
+        return False
+
+    def _end_rejoin(self, value: float | None, what: str) -> None:
+        r = self._rejoin
+        if r.hub_sub is not None:
+            self.destroy_subscription(r.hub_sub)
+        if r.timer is not None:
+            self.destroy_timer(r.timer)
+        self.destroy_client(r.client)
         self._rejoin, self._can_rejoin = None, False
-        self.get_logger().warning(f"joined a running loop: {self.core.rejoin(value, what)}")
-        return True
+        if value is not None:
+            self.get_logger().warning(f"joined a running loop: {self.core.rejoin(value, what)}")
 
     def on_clock(self, msg: Clock, info: dict) -> None:
         if self.is_history(info):
@@ -321,8 +372,11 @@ class PlayerNode(FlexlinkNode):
         self.advance_to(ns)
 
     def _realtime_tick(self) -> None:
-        if self.cmd_pub is not None:
-            self._send(self.get_clock().now().nanoseconds)
+        if self.cmd_pub is None:
+            return
+        if self._rejoin is not None and not self._decide_realtime_join():
+            return
+        self._send(self.get_clock().now().nanoseconds)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -1,9 +1,10 @@
 """The servo node: the PD law tau = Kp (theta_c - theta) - Kd theta_dot at 50 Hz with ZOH.
 
 Subscribes ``joint_states`` (the hub's measured angle and rate) and ``command`` (theta_c),
-publishes ``effort_command`` (JointState ["hub"], effort [tau]) and, stamped alike,
-``servo/setpoint`` (JointState ["hub"], position [the theta_c that torque was computed for]):
-a player restarted mid-run continues from it without a jump. The law is
+publishes ``effort_command`` (JointState ["hub"], effort [tau]). Its service
+``~/last_setpoint`` (std_srvs/Trigger) answers the theta_c its last torque was computed for, as
+JSON ``{"theta_c": rad, "stamp_ns": int}`` (success false before the first torque): a player
+restarted mid-run continues from it without a jump. The law is
 :func:`flexlink_ros.simulation.pd_torque` behind :class:`flexlink_ros.nodes.cores.ServoCore`.
 
 In lockstep the servo answers each servo tick t_k exactly once, when it holds both the
@@ -13,13 +14,15 @@ timer jitter are then part of the loop, as on hardware).
 """
 from __future__ import annotations
 
+import json
 import sys
 import time
 
 from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
 
 from .common import (COMMAND, DATA_QOS, EFFORT_COMMAND, HUB, JOINT_STATES, MODE, PARAMS_FILE,
-                     SETPOINT, FlexlinkNode, InputMonitor, RosParam, check_parameter_update,
+                     FlexlinkNode, InputMonitor, RosParam, check_parameter_update,
                      declare_parameters, joint_state, load_node_params, msg_stamp_ns, node_main,
                      steady_clock, use_sim_time)
 from .cores import BadMessage, PeriodStats, ServoCore, joint_values, period_ns
@@ -61,7 +64,8 @@ class ServoNode(FlexlinkNode):
         if self.lockstep:
             use_sim_time(self)
         self.effort_pub = self.create_publisher(JointState, EFFORT_COMMAND, DATA_QOS)
-        self.setpoint_pub = self.create_publisher(JointState, SETPOINT, DATA_QOS)
+        self._setpoint_stamp: int | None = None
+        self.create_service(Trigger, "~/last_setpoint", self._srv_last_setpoint)
         self.js_sub = self.cmd_sub = None
         self._js_seq: int | None = None   # last joint_states publication sequence number
         if not local:
@@ -113,7 +117,17 @@ class ServoNode(FlexlinkNode):
     # -- messages ---------------------------------------------------------------------------
     def _publish(self, stamp: int, tau: float) -> None:
         self.effort_pub.publish(joint_state(stamp, ["hub"], [], [], [tau]))
-        self.setpoint_pub.publish(joint_state(stamp, ["hub"], [self.core.setpoint], [], []))
+        self._setpoint_stamp = stamp
+
+    def _srv_last_setpoint(self, request, response):
+        if self._setpoint_stamp is None or self.core.setpoint is None:
+            response.success = False
+            response.message = "no setpoint yet: the servo has not computed a torque"
+        else:
+            response.success = True
+            response.message = json.dumps({"theta_c": self.core.setpoint,
+                                           "stamp_ns": self._setpoint_stamp})
+        return response
 
     def on_joint_state(self, msg: JointState, info: dict) -> None:
         if self.is_history(info):
