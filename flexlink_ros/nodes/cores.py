@@ -419,8 +419,10 @@ def trajectory_from_samples(t, theta_c, rate: float, theta_c_dot=None,
         if a is not None and not np.all(np.isfinite(a)):
             k = int(np.nonzero(~np.isfinite(a))[0][0])
             fail(f"sample {k} is not finite", name, float(a[k]))
-    if t.size > 1 and not np.all(np.diff(t) > 0):
-        k = int(np.nonzero(np.diff(t) <= 0)[0][0]) + 1
+    with np.errstate(over="ignore"):   # +-1e308 apart: an overflow to +-inf keeps the sign
+        steps = np.diff(t)
+    if t.size > 1 and not np.all(steps > 0):
+        k = int(np.nonzero(steps <= 0)[0][0]) + 1
         fail(f"times must increase (sample {k})", "t", float(t[k]))
     if np.any(np.abs(theta_c) > MAX_THETA_C):  # absurd angles overflow the interpolation
         k = int(np.nonzero(np.abs(theta_c) > MAX_THETA_C)[0][0])
