@@ -40,7 +40,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 from flexlink_ros.diagnosis import CANDIDATE_NAMES, diagnose  # noqa: E402
 from flexlink_ros.params import testbed_params  # noqa: E402
 from flexlink_ros.recording import Recording  # noqa: E402
-from flexlink_ros.simulation import Plant, Sensor, min_jerk, simulate, step  # noqa: E402
+from flexlink_ros.simulation import min_jerk, simulate, step  # noqa: E402
 from flexlink_ros.simulation.closed_loop import SimResult  # noqa: E402
 
 NOISE = {"sensor.noise_theta": 2e-4, "sensor.noise_theta_dot": 2e-3, "sensor.noise_tip": 3e-4}
@@ -56,36 +56,12 @@ def manoeuvres(rate: float = 50.0) -> list[tuple[str, np.ndarray]]:
 
 # -- effects outside the library (the plant cannot hide them: the suite adds them) ------------
 
-def simulate_with_ripple(params, theta_c, amplitude: float, freq_hz: float, phase: float,
-                         sub: int = 4) -> SimResult:
-    """The closed loop with a torque ripple a sin(2 pi f t + phase) added to the motor torque.
-
-    A drive ripple in time (not in position), outside the candidate library. The ripple is
-    applied piecewise constant over ``sub`` sub-intervals of each servo period.
-    """
-    dt = params.servo.period
-    n = theta_c.size - 1
-    plant, sensor = Plant(params), Sensor(params)
-    kp, kd = params.servo.kp, params.servo.kd
-    phi_L = plant.model.integrals.phi_L
-    rows = []
-    for k in range(n + 1):
-        th, q, w, v = plant.theta, plant.q, plant.theta_dot, plant.q_dot
-        tip = phi_L * (q + plant.q2)
-        tm, wm, tipm, _ = sensor.measure(th, w, tip, phi_L * v)
-        tau = kp * (theta_c[k] - tm) - kd * wm
-        rows.append((th, w, q, v, tip, phi_L * v, tau, tm, wm, tipm, plant.mode == 0))
-        if k < n:
-            for j in range(sub):
-                t_mid = (k + (j + 0.5) / sub) * dt
-                plant.advance(tau + amplitude * math.sin(2 * math.pi * freq_hz * t_mid + phase),
-                              dt / sub)
-    c = np.array(rows).T
-    return SimResult(t=np.arange(n + 1) * dt, theta_c=theta_c.copy(), theta=c[0], theta_dot=c[1],
-                     q=c[2], q_dot=c[3], tip=c[4], tip_rate=c[5], tau=c[6], theta_meas=c[7],
-                     theta_dot_meas=c[8], tip_meas=c[9], stuck=c[10].astype(bool),
-                     stick_events=plant.stick_events, slip_events=plant.slip_events,
-                     reversals=plant.reversals)
+def simulate_with_ripple(params, theta_c, amplitude: float, freq_hz: float,
+                         phase: float) -> SimResult:
+    """The closed loop with a torque ripple a sin(2 pi f t + phase) added to the motor torque:
+    a drive ripple in time (not in position), outside the candidate library."""
+    return simulate(params, theta_c, torque_disturbance=lambda t: amplitude * math.sin(
+        2 * math.pi * freq_hz * t + phase))
 
 
 # -- the cases ----------------------------------------------------------------------------------

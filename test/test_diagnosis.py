@@ -12,8 +12,7 @@ from flexlink_ros.diagnosis.data import difference_noise, fold_masks
 from flexlink_ros.diagnosis.localisation import significant_intervals
 from flexlink_ros.params import load_params, testbed_params
 from flexlink_ros.recording import Recording
-from flexlink_ros.simulation import Plant, Sensor, min_jerk, simulate, step
-from flexlink_ros.simulation.closed_loop import SimResult
+from flexlink_ros.simulation import min_jerk, simulate, step
 
 P = testbed_params()
 NOISE = {"sensor.noise_theta": 2e-4, "sensor.noise_theta_dot": 2e-3, "sensor.noise_tip": 3e-4}
@@ -36,27 +35,10 @@ def recordings(truth, seed=1, with_tip=True, sim=simulate):
     return out
 
 
-def _ripple_sim(params, theta_c, amplitude=0.015, freq=4.3, sub=4):
+def _ripple_sim(params, theta_c, amplitude=0.015, freq=4.3):
     """The closed loop with a torque ripple in time (outside the candidate library)."""
-    dt = params.servo.period
-    n = theta_c.size - 1
-    plant, sensor = Plant(params), Sensor(params)
-    kp, kd = params.servo.kp, params.servo.kd
-    phi_L = plant.model.integrals.phi_L
-    rows = []
-    for k in range(n + 1):
-        th, q, w, v = plant.theta, plant.q, plant.theta_dot, plant.q_dot
-        tm, wm, tipm, _ = sensor.measure(th, w, phi_L * q, phi_L * v)
-        tau = kp * (theta_c[k] - tm) - kd * wm
-        rows.append((th, w, q, v, phi_L * q, phi_L * v, tau, tm, wm, tipm, plant.mode == 0))
-        if k < n:
-            for j in range(sub):
-                t = (k + (j + 0.5) / sub) * dt
-                plant.advance(tau + amplitude * math.sin(2 * math.pi * freq * t), dt / sub)
-    c = np.array(rows).T
-    return SimResult(t=np.arange(n + 1) * dt, theta_c=theta_c, theta=c[0], theta_dot=c[1], q=c[2],
-                     q_dot=c[3], tip=c[4], tip_rate=c[5], tau=c[6], theta_meas=c[7],
-                     theta_dot_meas=c[8], tip_meas=c[9], stuck=c[10].astype(bool))
+    return simulate(params, theta_c,
+                    torque_disturbance=lambda t: amplitude * math.sin(2 * math.pi * freq * t))
 
 
 @pytest.fixture(scope="module")

@@ -203,3 +203,25 @@ def test_batch_fallback_and_second_order():
     b = simulate_batch(so, step(1.0, 2.0), values={"second_order.wn": [4.0, 5.0]})
     r = simulate(so.replace({"second_order.wn": 5.0}), step(1.0, 2.0))
     assert np.allclose(b.theta[1], r.theta, atol=1e-12)
+
+
+def test_torque_disturbance_is_added_over_substeps_and_refused_for_second_order():
+    """simulate(torque_disturbance=...) adds d(t) to the motor torque: a zero disturbance is
+    the loop with quarter-period plant steps, a constant push moves the hub; bad uses are
+    refused by name."""
+    p = testbed_params()
+    cmd = step(math.pi / 2, 2.0)
+    plain = simulate(p, cmd)
+    # the disturbance is held over quarter periods: the plant then steps by dt/4, as it does
+    # with model.substeps 4
+    zero = simulate(p, cmd, torque_disturbance=lambda t: 0.0)
+    fine = simulate(p.replace({"model.substeps": 4}), cmd)
+    assert np.allclose(zero.theta, fine.theta, rtol=0, atol=1e-12)
+    assert np.allclose(zero.tau, fine.tau, rtol=0, atol=1e-12)
+    pushed = simulate(p, cmd, torque_disturbance=lambda t: 0.05)
+    assert np.max(np.abs(pushed.theta - plain.theta)) > 1e-3
+    with pytest.raises(ParameterError, match="disturbance_substeps"):
+        simulate(p, cmd, torque_disturbance=lambda t: 0.0, disturbance_substeps=0)
+    so = p.replace({"model.type": "second_order"})
+    with pytest.raises(ParameterError, match="flexible model"):
+        simulate(so, cmd, torque_disturbance=lambda t: 0.0)

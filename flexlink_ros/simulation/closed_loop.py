@@ -92,11 +92,15 @@ def command_samples(theta_c, n_ticks: int) -> np.ndarray:
 
 
 def simulate(params: Params, theta_c, duration: float | None = None, *,
-             theta0: float = 0.0) -> SimResult:
+             theta0: float = 0.0, torque_disturbance=None,
+             disturbance_substeps: int = 4) -> SimResult:
     """Play the sampled command ``theta_c`` (rad, one sample per servo tick) through the loop.
 
     ``duration`` defaults to the command's length. The model is chosen by ``model.type``:
     the flexible plant under the 50 Hz ZOH PD servo, or the second-order closed loop.
+    ``torque_disturbance(t)`` (N m, flexible model only), if given, is added to the motor
+    torque, held over ``disturbance_substeps`` equal parts of each servo period and evaluated
+    at their midpoints: physics the plant's options lack, e.g. a drive ripple in time.
     """
     dt = params.servo.period
     theta_c = np.atleast_1d(np.asarray(theta_c, dtype=float))
@@ -107,7 +111,14 @@ def simulate(params: Params, theta_c, duration: float | None = None, *,
     n = int(round(duration / dt))
     cmd = command_samples(theta_c, n)
     if params.model.type == "second_order":
+        if torque_disturbance is not None:
+            raise ParameterError("a torque disturbance needs the flexible model (the "
+                                 "second-order closed loop has no motor torque)",
+                                 field="model.type", value="second_order")
         return _simulate_second_order(params, cmd, n, theta0)
+    sub = int(disturbance_substeps)
+    if sub < 1:
+        raise ParameterError("must be >= 1", field="disturbance_substeps", value=sub)
     start = time.perf_counter()
     plant = Plant(params, theta=theta0)
     sensor = Sensor(params)
@@ -125,7 +136,11 @@ def simulate(params: Params, theta_c, duration: float | None = None, *,
         tau = max(-limit, min(limit, tau))
         append((th, w, q, v, tip, tip_rate, tau, tm, wm, tipm, plant.mode == 0))
         if k < n:
-            plant.advance(tau, dt)
+            if torque_disturbance is None:
+                plant.advance(tau, dt)
+            else:
+                for j in range(sub):
+                    plant.advance(tau + torque_disturbance((k + (j + 0.5) / sub) * dt), dt / sub)
     cols = np.array(rows).T
     wall = time.perf_counter() - start
     t = np.arange(n + 1) * dt
