@@ -275,6 +275,18 @@ class InputMonitor:
                     f"stopped or died); {self.consequence}")
 
 
+#: How long a lockstep plant waits, per publisher, for observers to acknowledge its samples.
+ACK_WAIT = Duration(seconds=1)
+
+
+def await_acks(publishers, timeout: Duration = ACK_WAIT) -> list[str]:
+    """Wait until every subscriber of each publisher (None skipped) acknowledged all of its
+    samples; the topics still not acknowledged after ``timeout`` each."""
+    return [pub.topic_name for pub in publishers
+            if pub is not None and pub.get_subscription_count()
+            and not pub.wait_for_all_acked(timeout)]
+
+
 def flush(node: Node, timeout_s: float = 2.0) -> None:
     """Wait (at most ``timeout_s`` in all) until the subscribers acknowledged every sample.
 

@@ -20,13 +20,12 @@ from __future__ import annotations
 import sys
 import time
 
-from rclpy.duration import Duration
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, EFFORT_COMMAND, HUB, JOINT_STATES, MODE,
-                     PARAMS_FILE, PLANT_STATE, FlexlinkNode, RosParam, Throttle,
-                     check_parameter_update, declare_parameters, joint_state, load_node_params,
+from .common import (ACK_WAIT, CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, EFFORT_COMMAND, HUB,
+                     JOINT_STATES, MODE, PARAMS_FILE, PLANT_STATE, FlexlinkNode, RosParam,
+                     Throttle, await_acks, check_parameter_update, declare_parameters, joint_state, load_node_params,
                      msg_stamp_ns, node_main, steady_clock, use_sim_time)
 from ..errors import SimulationError
 from .cores import NS_PER_S, BadMessage, PlantCore, Sample, joint_values
@@ -56,7 +55,6 @@ OBSERVER_PATIENCE_S = 3.0  # an observer that records only some loop topics is n
 STARTUP_GRACE_S = 0.1    # wall time between "graph complete" and t = 0
 FIRST_ANSWER_WARN_S = 5.0  # no answer to t = 0 for this long: say what may be wrong
 ACK_EVERY = 250          # lockstep samples between waits for observers: 1/4 of the history
-ACK_WAIT = Duration(seconds=1)  # per publisher and wait
 
 
 class PlantNode(FlexlinkNode):
@@ -162,13 +160,12 @@ class PlantNode(FlexlinkNode):
         """Let observers (recorders) acknowledge what they have: a lockstep plant runs far
         ahead of a loaded recorder, and a sample that falls out of the writer's history
         before a reader has it is lost to that reader (seen at 1 kHz on 2 busy cores)."""
-        for pub in (self.js_pub, self.clock_pub, self.state_pub if self.publish_state else None):
-            if pub is not None and pub.get_subscription_count() and \
-                    not pub.wait_for_all_acked(ACK_WAIT):
-                if self._ack_warn():
-                    self.get_logger().warning(
-                        f"a subscriber of {pub.topic_name} has not acknowledged samples for "
-                        f"{ACK_WAIT.nanoseconds / NS_PER_S:g} s: it may miss some")
+        for topic in await_acks((self.js_pub, self.clock_pub,
+                                 self.state_pub if self.publish_state else None)):
+            if self._ack_warn():
+                self.get_logger().warning(
+                    f"a subscriber of {topic} has not acknowledged samples for "
+                    f"{ACK_WAIT.nanoseconds / NS_PER_S:g} s: it may miss some")
 
     def _step(self) -> Sample | None:
         """One servo period of N sensor sub-steps, publishing every sample; returns the last

@@ -23,9 +23,7 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
-from rclpy.duration import Duration
-
-from .common import NAMESPACE, flush, shutdown_rclpy, steady_clock
+from .common import NAMESPACE, await_acks, flush, shutdown_rclpy, steady_clock
 from .dds import dds_profile_env
 from .player import PlayerNode
 from .plant import STARTUP_GRACE_S, PlantNode
@@ -33,7 +31,6 @@ from .servo import ServoNode
 
 BATCH_S = 0.02       # wall time of one batch of lockstep ticks
 POLL_PERIOD_S = 0.05
-ACK_WAIT = Duration(seconds=1)  # per publisher and batch, when observers are expected
 
 
 def _overrides(values: dict) -> list[Parameter]:
@@ -87,9 +84,7 @@ class LocalLoop:
             # observers (recorders) are far slower than this loop: let them acknowledge each
             # batch, so no sample falls out of the writers' history before they have it
             for node in (plant, servo, player):
-                for pub in node.publishers:
-                    if pub.get_subscription_count():
-                        pub.wait_for_all_acked(ACK_WAIT)
+                await_acks(node.publishers)
         self.loop_wall_s += clock() - start
 
 
