@@ -26,7 +26,7 @@ export ROS_LOG_DIR := $(abspath .ros_log)
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 unexport RMW_IMPLEMENTATION
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test demo bench figures clean
 
 # Dependencies are slow to install, so they sit behind a stamp; the package
 # itself is reinstalled on every run (cheap) so the venv never runs stale code.
@@ -53,6 +53,18 @@ demo: venv
 bench: venv
 	@set -e; for f in benchmarks/*.py; do \
 	    [ -e "$$f" ] || continue; \
+	    echo "== $$f"; $(PY) "$$f"; \
+	done
+
+# Every figure of docs/ comes from one script in scripts/figures/ (each writes
+# docs/figures/<name>*.png); files starting with _ are helpers, not figures.
+# FIGURES=compare,iterate runs only those scripts.
+FIGURES ?=
+figures: venv
+	@set -e; for f in scripts/figures/*.py; do \
+	    n=$$(basename "$$f" .py); \
+	    case "$$n" in _*) continue;; esac; \
+	    if [ -n "$(FIGURES)" ]; then case ",$(FIGURES)," in *",$$n,"*) ;; *) continue;; esac; fi; \
 	    echo "== $$f"; $(PY) "$$f"; \
 	done
 

@@ -111,53 +111,75 @@ def _run_compare(args, params, problem, errors, modes) -> int:
                 design.pop("playback_series", None)
         write_json(args.json, d)
     if args.png:
-        plot_comparison(comp, args.png)
+        plot_comparison(comp, args.png, params)
         print(f"figure: {args.png}")
     return 0
 
 
-def plot_comparison(comp, path: str) -> None:
-    """Four panels: hub angle, hub error near the target (stiction band), tip, insensitivity."""
+def plot_comparison(comp, path: str, params=None) -> None:
+    """Four panels: hub angle, hub error near the target (stiction band), tip, insensitivity.
+
+    Every design is drawn over the same time span: a design whose playback ended earlier
+    (a shorter move time, so a shorter residual window) is played on ``params`` (the plant of
+    the comparison) up to the longest one. One legend above the panels, one colour per design.
+    """
     try:
         import matplotlib
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError as exc:  # pragma: no cover - matplotlib is a dependency
         raise FlexlinkError(f"--png needs matplotlib: {exc}") from None
-    fig, axes = plt.subplots(4, 1, figsize=(8.0, 13.0))
+    from pathlib import Path
+
+    from ..optimization.results import plant_params
+    from ..simulation import simulate
+
+    # the step's 190 mm tip swamps the other traces
+    designs = [d for d in comp.designs if d.playback_series is not None and d.model != "step"]
+    t_end = max((d.playback_series.t[-1] for d in designs), default=0.0)
+    colours = {d.model: f"C{k}" for k, d in enumerate(designs)}
+    fig, axes = plt.subplots(4, 1, figsize=(8.0, 13.5))
     ax_th, ax_err, ax_tip, ax_ins = axes
     target = math.degrees(comp.problem.target)
-    for d in comp.designs:
+    for d in designs:
         r = d.playback_series
-        if r is None or d.model == "step":  # the step's 190 mm tip swamps the other traces
-            continue
-        ax_th.plot(r.t, np.degrees(r.theta), label=d.model)
-        ax_err.plot(r.t, target - np.degrees(r.theta), label=d.model)
-        ax_tip.plot(r.t, 1000 * r.tip, label=d.model)
+        if params is not None and r.t[-1] < t_end - 1e-9:
+            r = simulate(plant_params(params), d.theta_c, t_end)
+        c = colours[d.model]
+        ax_th.plot(r.t, np.degrees(r.theta), color=c, label=d.model)
+        ax_err.plot(r.t, target - np.degrees(r.theta), color=c)
+        ax_tip.plot(r.t, 1000 * r.tip, color=c)
     ax_th.axhline(target, color="k", lw=0.5)
     ax_th.set_ylabel("hub angle theta, deg")
-    ax_th.set_title(f"{target:g} deg slews on the stick-slip plant ({comp.params_source})",
-                    fontsize=9)
-    ax_th.legend(fontsize=8)
+    ax_th.set_xlabel("t, s")
+    source = Path(comp.params_source).name if comp.params_source else "parameters"
+    ax_th.set_title(f"{target:g} deg slews in {comp.problem.tf:g} s on the stick-slip plant "
+                    f"({source})", fontsize=10)
     if comp.stiction_band_rad:
         b = math.degrees(comp.stiction_band_rad)
-        ax_err.axhspan(-b, b, color="0.9", label=f"stiction band +-{b:.2f} deg")
-    ax_err.set_xlim(comp.problem.tf - 0.5, None)
+        ax_err.axhspan(-b, b, color="0.9")
+        ax_err.text(0.99, 0.97, f"grey: stiction band +-{b:.2f} deg", ha="right", va="top",
+                    fontsize=8, transform=ax_err.transAxes)
+    ax_err.set_xlim(comp.problem.tf - 0.5, t_end)
     ax_err.set_ylim(-1.5, 1.5)
     ax_err.axhline(0.0, color="k", lw=0.5)
     ax_err.set_ylabel("target - theta, deg")
-    ax_err.legend(fontsize=7, ncol=2)
+    ax_err.set_xlabel("t, s")
     ax_tip.set_ylabel("tip deflection, mm")
     ax_tip.set_xlabel("t, s")
-    for name, c in comp.curves.items():
-        if name == "step":
+    for name, curve in comp.curves.items():
+        if name not in colours:
             continue
-        ax_ins.semilogy(100 * c.errors, 1000 * np.maximum(c.residual_tip_max_m, 1e-4), "o-",
-                        ms=3, label=name)
+        ax_ins.semilogy(100 * curve.errors, 1000 * np.maximum(curve.residual_tip_max_m, 1e-4),
+                        "o-", ms=3, color=colours[name])
     ax_ins.set_xlabel("flexible-frequency error of the plant, %")
     ax_ins.set_ylabel("residual tip after tf, mm")
     ax_ins.grid(True, which="both", lw=0.3)
-    ax_ins.legend(fontsize=8)
-    fig.tight_layout()
+    for ax in axes:
+        ax.tick_params(labelsize=9)
+    handles, labels = ax_th.get_legend_handles_labels()
+    fig.legend(handles, labels, loc="upper center", ncol=min(4, len(labels)), fontsize=9,
+               frameon=False)
+    fig.tight_layout(rect=(0, 0, 1, 0.96))
     fig.savefig(path, dpi=110)
     plt.close(fig)

@@ -124,15 +124,28 @@ def plot_iteration(result, path: str | Path) -> Path:
     axes[0].set_ylabel("residual tip vibration (mm)")
     axes[0].legend(fontsize=8)
     axes[0].grid(alpha=0.3, which="both")
-    for name in result.rounds[0].values:
-        err = [abs(r.values[name] / result.truth[name] - 1) * 100 if result.truth else np.nan
-               for r in result.rounds]
-        if result.truth:
-            axes[1].semilogy(rounds, np.maximum(err, 1e-6), "o-", label=name)
-    axes[1].set_xlabel("round")
-    axes[1].set_ylabel("model error vs the plant (%)" if result.truth else "")
+    exact = False
     if result.truth:
+        # a log axis has no zero: an exactly right value (e.g. a free parameter that started at
+        # the truth) is drawn as a triangle on the bottom edge, not as a tiny error
+        bottom = axes[1].get_xaxis_transform()
+        for name in result.rounds[0].values:
+            err = np.array([abs(r.values[name] / result.truth[name] - 1) * 100
+                            for r in result.rounds])
+            line, = axes[1].semilogy(rounds, np.where(err > 0, err, np.nan), "o-", label=name)
+            zero = [k for k, e in zip(rounds, err) if e == 0]
+            if zero:
+                exact = True
+                axes[1].plot(zero, [0.0] * len(zero), "v", color=line.get_color(), ms=7,
+                             transform=bottom, clip_on=False)
+        axes[1].set_ylabel("model error vs the plant (%)")
         axes[1].legend(fontsize=7)
+        if exact:
+            axes[1].set_title("triangles on the axis: exactly the plant's value (0 %)", fontsize=8)
+    else:
+        axes[1].text(0.5, 0.5, "no true parameters known:\nmodel error not shown",
+                     ha="center", va="center", transform=axes[1].transAxes)
+    axes[1].set_xlabel("round")
     axes[1].grid(alpha=0.3, which="both")
     for ax in axes:
         ax.set_xticks(rounds)
