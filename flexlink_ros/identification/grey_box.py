@@ -44,17 +44,12 @@ from ..errors import IdentificationError, ParameterError, SimulationError
 from ..params import EFFECT_SCHEMA, SCHEMA, Params, Spec
 from ..recording import Recording
 from ..simulation import SimResult, simulate
+from ..simulation.batch import BATCH_EFFECTS, VECTOR_FIELDS, simulate_batch
 from . import statistics as st
 from .data import check_recordings, measured, reader_warnings, window_mask
 from .residuals import ResidualAnalysis, residual_analysis
 
 from ..blas import single_blas_thread  # small dense algebra: one BLAS thread is faster
-
-try:  # the vectorised simulator; identification works (slower) without it
-    from ..simulation.batch import BATCH_EFFECTS, VECTOR_FIELDS, simulate_batch
-except ImportError:  # pragma: no cover - depends on the simulation package's version
-    simulate_batch = None
-    BATCH_EFFECTS, VECTOR_FIELDS = (), ()
 
 #: The six physical parameters a step and a smooth move determine on this testbed.
 DEFAULT_FREE = ("actuator.inertia", "actuator.viscous", "actuator.coulomb", "link.tip_mass",
@@ -270,7 +265,7 @@ class _Player:
         p = self.params
         # the batch simulator starts at theta = 0: a recording starting elsewhere is played shifted,
         # which is exact only while nothing in the model depends on the absolute angle
-        self.batch_ok = (simulate_batch is not None and sim_mode != "loop"
+        self.batch_ok = (sim_mode != "loop"
                          and all(n in VECTOR_FIELDS for n in names)
                          and all(e in BATCH_EFFECTS for e in p.effects)
                          and not {"gravity", "cogging"} & set(p.effects)
