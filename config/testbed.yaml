@@ -23,7 +23,7 @@ model:
   type: flexible
   form: lagrangian          # energy-consistent M(q); 'paper' is eq. 3 with constant M
   centrifugal_stiffening: true
-  substeps: 2               # RK4 steps per servo period (10 ms; see README for the error)
+  substeps: 2               # RK4 steps per servo period (10 ms; docs/model.md gives the error)
   max_tip_fraction: 0.5     # stop when |tip| > 0.5 L (a 90 deg step bends ~0.4 L)
 second_order:               # the paper's identified second-order model (hardware)
   wn: 4.147                 # rad/s
@@ -35,4 +35,4 @@ sensor:
   noise_theta_dot: 0.0      # rad/s
   noise_tip: 0.0            # m
   seed: 0
-effects: {}                 # hardware effects the nominal model lacks (see README)
+effects: {}                 # hardware effects the nominal model lacks (docs/model.md)
