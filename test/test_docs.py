@@ -37,6 +37,14 @@ def test_every_figure_shown_exists_and_has_a_script_that_makes_it():
                         f"{img.name} = <name>*.png makes it")
 
 
+def test_every_png_in_docs_figures_comes_from_a_script():
+    scripts = [p.stem for p in (REPO / "scripts" / "figures").glob("*.py")
+               if not p.stem.startswith("_")]
+    orphans = [f.name for f in (DOCS / "figures").glob("*.png")
+               if not any(f.name.startswith(s) for s in scripts)]
+    assert not orphans, f"no scripts/figures/<name>.py makes {orphans}"
+
+
 def test_every_figure_script_says_how_to_run_it_and_names_its_output():
     for script in (REPO / "scripts" / "figures").glob("*.py"):
         if script.stem.startswith("_"):
