@@ -180,12 +180,6 @@ def test_console_script_exists_in_venv_bin(script):
 
 @needs_install
 def test_flexlink_help_runs():
-    try:
-        written = importlib.util.find_spec('flexlink_ros.cli.main') is not None
-    except ImportError:
-        written = False
-    if not written:
-        pytest.skip('flexlink_ros.cli.main is not written yet')
     result = subprocess.run([str(SCRIPTS_DIR / 'flexlink'), '--help'], capture_output=True,
                             text=True, timeout=60, stdin=subprocess.DEVNULL)
     assert result.returncode == 0, result.stdout + result.stderr
