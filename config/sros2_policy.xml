@@ -19,7 +19,7 @@
           <topics publish="ALLOW">
             <topic>/flexlink/joint_states</topic>
             <topic>/flexlink/plant/state</topic>
-            <topic>/flexlink/link_marker</topic>
+            <topic>/flexlink/plant/link_shape</topic>
             <topic>/clock</topic>
             <topic>/rosout</topic>
             <topic>/parameter_events</topic>

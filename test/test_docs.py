@@ -113,7 +113,7 @@ def topics():
     return {"effort": f"{ns}/{common.EFFORT_COMMAND}", "joint_states": f"{ns}/{common.JOINT_STATES}",
             "command": f"{ns}/{common.COMMAND}", "state": f"{ns}/{common.PLANT_STATE}",
             "trajectory": f"{ns}/{common.TRAJECTORY}", "clock": common.CLOCK,
-            "marker": f"{ns}/link_marker"}
+            "marker": f"{ns}/plant/link_shape"}
 
 
 def _policy():
