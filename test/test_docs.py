@@ -172,3 +172,32 @@ def test_viewer_layouts_show_theta_theta_c_tip_torque_and_the_link(topics):
     for want in (f"{topics['joint_states']}/hub/position", f"{topics['command']}/hub/position",
                  f"{topics['joint_states']}/tip/position", f"{topics['joint_states']}/hub/effort"):
         assert want in curves, want
+
+
+def test_comparison_figure_draws_every_design_over_the_whole_run(tmp_path, monkeypatch):
+    """compare.png: no machine path in the title, time on every time axis, the short-move ZV
+    design drawn to the end like the others, one legend outside the panels."""
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from flexlink_ros.cli.shape import plot_comparison
+    from flexlink_ros.optimization.compare import compare
+    from flexlink_ros.params import load_params
+
+    params = load_params(REPO / "config" / "testbed.yaml")
+    comp = compare(params, rows=("zv", "high_fidelity"), errors=[-0.1, 0.0, 0.1])
+    assert comp.designs[0].playback_series.t[-1] < comp.designs[1].playback_series.t[-1]
+    kept = []
+    monkeypatch.setattr(plt, "close", lambda fig=None: kept.append(fig))
+    plot_comparison(comp, str(tmp_path / "compare.png"), params)
+    fig = kept[0]
+    ax_th, ax_err, ax_tip, ax_ins = fig.axes
+    assert "/" not in ax_th.get_title()
+    for ax in (ax_th, ax_err, ax_tip):
+        assert ax.get_xlabel() == "t, s"
+        ends = {round(float(line.get_xdata()[-1]), 6) for line in ax.get_lines()
+                if len(line.get_xdata()) > 2}
+        assert len(ends) == 1, f"traces end at different times: {ends}"
+    assert not any(ax.get_legend() for ax in fig.axes) and fig.legends
+    assert (tmp_path / "compare.png").read_bytes()[:4] == b"\x89PNG"
