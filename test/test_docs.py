@@ -201,3 +201,36 @@ def test_comparison_figure_draws_every_design_over_the_whole_run(tmp_path, monke
         assert len(ends) == 1, f"traces end at different times: {ends}"
     assert not any(ax.get_legend() for ax in fig.axes) and fig.legends
     assert (tmp_path / "compare.png").read_bytes()[:4] == b"\x89PNG"
+
+
+def test_iteration_figure_draws_no_fake_floor_for_exact_values(tmp_path, monkeypatch):
+    """iterate.png: a free parameter that starts at the plant's value has 0 % error, which a log
+    axis cannot show; it must not appear as a tiny error (the old 1e-6 % floor)."""
+    matplotlib = pytest.importorskip("matplotlib")
+    matplotlib.use("Agg")
+    import math
+
+    import matplotlib.pyplot as plt
+    import numpy as np
+
+    from flexlink_ros.identification.iteration import SimulatedTestbed, iterate
+    from flexlink_ros.identification.plots import plot_iteration
+    from flexlink_ros.params import testbed_params
+
+    truth = testbed_params().replace({"sensor.noise_theta": 2e-4, "sensor.noise_tip": 2e-4})
+    start = truth.replace({"link.tip_mass": 0.0625})      # coulomb starts exactly right
+    result = iterate(start, SimulatedTestbed(truth), free=["link.tip_mass", "actuator.coulomb"],
+                     rounds=1, truth=truth)
+    kept = []
+    monkeypatch.setattr(plt, "close", lambda fig=None: kept.append(fig))
+    plot_iteration(result, tmp_path / "iterate.png")
+    ax = kept[0].axes[1]
+    lines = {line.get_label(): line for line in ax.get_lines()
+             if not line.get_label().startswith("_")}
+    coulomb = np.asarray(lines["actuator.coulomb"].get_ydata(), dtype=float)
+    assert math.isnan(coulomb[0]), "an exact value is drawn as a number on the log axis"
+    assert np.all(coulomb[1:] > 0)
+    finite = np.concatenate([np.asarray(line.get_ydata(), dtype=float) for line in lines.values()])
+    assert np.nanmin(finite) > 1e-5, "a floor value is drawn as data"
+    marks = [line for line in ax.get_lines() if line.get_marker() == "v"]
+    assert marks and list(marks[0].get_xdata()) == [0]
