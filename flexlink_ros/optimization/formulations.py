@@ -11,15 +11,13 @@ names and the scale back to SI units are in ``eq_names`` / ``eq_units_per_scaled
   s.t. theta(tf) = theta_c(tf) = target.
 * :class:`Stage2Formulation`: min we int u^2 dt + wt theta_dot(tf)^2 s.t. theta(tf) = target,
   q(tf) = 0, q_dot(tf) = 0, theta_c(tf) = target (paper: we = 0.5, wt = 20).
-* :class:`RobustStage2Formulation` (opt-in, ``robust_frequency`` > 0): stage 2 plus a penalty
-  on the residual vibration at tf of the same command on design models whose flexible
-  frequency is off by -+ r.
+* The robust variant (opt-in, any ``robust_*`` range > 0) is
+  :class:`~flexlink_ros.optimization.robust.RobustSlewFormulation`.
 
 With a torque bound, the high-fidelity stages add |tau_k| <= limit at every servo tick of [0, tf).
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -206,73 +204,3 @@ class Stage2Formulation(_HighFidelityFormulation):
         dw = ev.extra["trajectory"].dstate[-1, m.W]
         return (2.0 * pr.effort_weight * self.h * np.eye(self.N)
                 + 2.0 * pr.stage2_terminal_weight * np.outer(dw, dw))
-
-
-class RobustStage2Formulation(Stage2Formulation):
-    """Stage 2 made robust to the flexible frequency by sampled (multi-model) design.
-
-    The nominal model keeps every constraint of :class:`Stage2Formulation` (theta(tf) =
-    target, q(tf) = q_dot(tf) = 0, theta_c(tf) = target) and its cost; the same command is
-    also run on ``perturbed`` design models, the nominal one with the link stiffness EI scaled
-    by f_j^2 (flexible frequency by f_j = 1 -+ r), and the cost gains
-
-        R = w_r / (n r^2) sum_j kappa_j^2 (q_j(tf)^2 + q_dot_j(tf)^2 / omega_j^2)
-
-    with omega_j the clamped flexible frequency sqrt(Kqq / Mqq) of model j and kappa_j its
-    q -> tip / L factor. Why this form: kappa^2 (q^2 + q_dot^2 / omega^2) is the squared
-    amplitude (as the tip angle tip / L, rad^2) of the free vibration that holds the mode's
-    terminal energy 0.5 (Kqq q^2 + Mqq q_dot^2) = 0.5 Kqq (q^2 + q_dot^2 / omega^2): exactly
-    the residual tip vibration after tf when the hub has stuck (Coulomb friction clamps it,
-    which is what the plant does at the end of a slew), independent of how phi is
-    normalised, and in the same units as the nominal constraints. Dividing by r^2 makes it
-    the squared sensitivity of the residual amplitude to the relative frequency error
-    (residual ~ r times a slope for small r), so one weight means about the same for every
-    r; averaging over the n models keeps it independent of their number.
-
-    The gradient is exact as everywhere else: each perturbed model's forward sensitivities.
-    Costs one sensitivity run per perturbed model on top of the nominal one.
-    """
-
-    name = "high_fidelity_stage2_robust"
-
-    def __init__(self, model, problem, torque_limit, perturbed):
-        super().__init__(model, problem, torque_limit)
-        self.perturbed = list(perturbed)   # [(frequency factor f_j, HighFidelityDesignModel)]
-        r = float(problem.robust_frequency)
-        self.penalty_scale = float(problem.robust_weight) / (len(self.perturbed) * r * r)
-        self.omegas = [m.link.clamped_frequency for _, m in self.perturbed]
-
-    def _evaluate(self, u, gradients):
-        ev = super()._evaluate(u, gradients)
-        c = self.penalty_scale
-        runs, amps = [], []
-        penalty, grad = 0.0, np.zeros(self.N)
-        for (f, m), om in zip(self.perturbed, self.omegas):
-            tr = m.simulate(u, sensitivities=gradients)
-            q, v = tr.state[-1, m.Q], tr.state[-1, m.V]
-            k2 = m.kappa ** 2
-            a2 = k2 * (q * q + v * v / (om * om))
-            penalty += c * a2
-            amps.append(float(m.phi_L * math.sqrt(q * q + v * v / (om * om))))
-            runs.append(tr)
-            if gradients:
-                d = tr.dstate[-1]
-                grad += 2.0 * c * k2 * (q * d[m.Q] + v / (om * om) * d[m.V])
-        ev.cost = float(ev.cost + penalty)
-        ev.extra.update({"robust_penalty": float(penalty), "perturbed_trajectories": runs,
-                         "perturbed_residual_tip_m": amps})
-        if gradients:
-            ev.cost_grad = ev.cost_grad + grad
-        return ev
-
-    def curvature(self, ev: Evaluation) -> np.ndarray:
-        """Nominal Gauss-Newton Hessian plus 2 c kappa_j^2 (dQ^T dQ + dV^T dV / omega_j^2)."""
-        H = super().curvature(ev)
-        c = self.penalty_scale
-        for (f, m), om, tr in zip(self.perturbed, self.omegas,
-                                  ev.extra["perturbed_trajectories"]):
-            d = tr.dstate[-1]
-            k2 = m.kappa ** 2
-            H = H + 2.0 * c * k2 * (np.outer(d[m.Q], d[m.Q])
-                                    + np.outer(d[m.V], d[m.V]) / (om * om))
-        return H

@@ -60,15 +60,21 @@ class SlewProblem:
     max_target : float
         Largest |target| accepted, rad (the testbed sweeps at most half a turn).
     robust_frequency : float
-        High-fidelity stage 2, robust variant (0 = off, the paper's design): r such that the
-        same command is also run on design models whose flexible frequency is scaled by
-        1 - r and 1 + r (link stiffness EI by (1 -+ r)^2) and their residual vibration at tf
-        is penalised (see :class:`~flexlink_ros.optimization.formulations.RobustStage2Formulation`).
-        0 <= r < 1.
+        Robust high-fidelity design (0 = off, the paper's design): the relative half-width r
+        of the flexible frequency's uncertainty (link stiffness EI by (1 -+ r)^2). With any
+        robust_* range > 0, a third stage
+        (:class:`~flexlink_ros.optimization.robust.RobustSlewFormulation`) starts from the
+        paper's stage-2 answer, adds a clean stop (theta_dot(tf) = 0) and penalises the
+        residual vibration, hub rate and hub error at tf on design models sampled over the
+        uncertainty set. 0 <= r < 1.
     robust_weight : float
-        Weight of that penalty (>= 0; used only when robust_frequency > 0). The default 10
-        brought the testbed's residual tip at +-10 % frequency error from 8.1 / 3.8 mm to
-        0.9 / 0.8 mm for r = 0.1, at 0.44 instead of 0.24 mm nominal (README).
+        Weight W of that penalty (>= 0): the cost of a 1 mm residual tip on every sample.
+    robust_coulomb, robust_tip_mass, robust_inertia : float
+        Relative half-widths of the uncertainty of actuator.coulomb, link.tip_mass and
+        actuator.inertia (0 = known exactly), each in [0, 1).
+    robust_torque_ratio : float
+        The robust design's torque bound as a multiple of the paper's stage-2 peak torque
+        (> 0; also capped by torque_limit). Robustness in a fixed tf is bought with torque.
     """
 
     target: float = math.pi / 2
@@ -86,7 +92,22 @@ class SlewProblem:
     constraint_tolerance: float = 1e-8
     max_target: float = math.pi
     robust_frequency: float = 0.0
-    robust_weight: float = 10.0
+    robust_weight: float = 30.0
+    robust_coulomb: float = 0.0
+    robust_tip_mass: float = 0.0
+    robust_inertia: float = 0.0
+    robust_torque_ratio: float = 1.3
+
+    @property
+    def robust(self) -> bool:
+        """True when any robust_* range is > 0 (the robust design replaces stage 2)."""
+        return self.uncertainty().active
+
+    def uncertainty(self):
+        """The :class:`~flexlink_ros.optimization.robust.Uncertainty` of the robust_* fields."""
+        from .robust import Uncertainty
+        return Uncertainty(frequency=self.robust_frequency, coulomb=self.robust_coulomb,
+                           tip_mass=self.robust_tip_mass, inertia=self.robust_inertia)
 
     def with_(self, **changes) -> "SlewProblem":
         """A copy with some fields changed (unknown names raise OptimizationError)."""
@@ -182,18 +203,25 @@ class SlewProblem:
             finite(name, value)
             if not value > 0:
                 bad(name, value, "must be > 0")
-        finite("robust_frequency", self.robust_frequency)
-        if not 0.0 <= self.robust_frequency < 1.0:
-            bad("robust_frequency", self.robust_frequency,
-                "the relative flexible-frequency error r of the robust design must be in [0, 1) "
-                "(0 = off; the perturbed models have frequencies 1 - r and 1 + r times nominal)")
+        for name in ("robust_frequency", "robust_coulomb", "robust_tip_mass", "robust_inertia"):
+            value = getattr(self, name)
+            finite(name, value)
+            if not 0.0 <= value < 1.0:
+                bad(name, value, "the relative uncertainty of the robust design must be in "
+                    "[0, 1) (0 = known exactly; the sampled models have 1 - r and 1 + r times "
+                    "nominal)")
         finite("robust_weight", self.robust_weight)
         if self.robust_weight < 0:
             bad("robust_weight", self.robust_weight, "weights must be >= 0")
-        if self.robust_frequency > 0 and model != "high_fidelity":
-            bad("robust_frequency", self.robust_frequency,
-                "the robust variant is a high_fidelity stage-2 design; the second-order model "
-                "has no flexible mode to be robust for")
+        finite("robust_torque_ratio", self.robust_torque_ratio)
+        if not self.robust_torque_ratio > 0:
+            bad("robust_torque_ratio", self.robust_torque_ratio,
+                "must be > 0 (the robust torque bound in units of the paper design's peak)")
+        if self.robust and model != "high_fidelity":
+            active = next(f"robust_{k}" for k, v in self.uncertainty().as_dict().items() if v > 0)
+            bad(active, getattr(self, active),
+                "the robust design is a high_fidelity design; the second-order model has no "
+                "flexible mode, friction or tip mass to be robust for")
 
     def design_torque_limit(self, params: Params) -> float | None:
         """The torque bound the design respects (N m), or None."""

@@ -102,10 +102,13 @@ class DesignResult:
                          f" ({self.gradient} gradients)")
         rob = self.info.get("robust")
         if rob:
-            res = ", ".join(f"{(f - 1):+.0%}: {a * 1000:.3f} mm" for f, a in
-                            zip(rob["frequency_factors"], rob["design_residual_tip_m"]))
-            lines.append(f"  robust stage 2 (weight {rob['weight']:g}): residual tip on the "
-                         f"design models with the flexible frequency off by {res}")
+            ranges = ", ".join(f"{k} +-{v:.3g}" for k, v in rob["uncertainty"].items() if v > 0)
+            worst_tip = 1000 * max(rob["design_residual_tip_m"])
+            worst_hub = math.degrees(max(abs(x) for x in rob["design_hub_error_rad"]))
+            lines.append(f"  robust design (weight {rob['weight']:g}, {ranges}; |tau| <= "
+                         f"{rob['torque_limit_nm']:.3f} N m): on {len(rob['samples'])} sampled "
+                         f"design models residual tip <= {worst_tip:.3f} mm, hub error <= "
+                         f"{worst_hub:.3f} deg at tf")
         if self.info.get("warning"):
             lines.append(f"  warning: {self.info['warning']}")
         m = self.playback

@@ -19,9 +19,10 @@ from ..errors import OptimizationError, SimulationError
 from ..params import Params
 from ..blas import single_blas_thread
 from .design_models import HighFidelityDesignModel, SecondOrderDesignModel
-from .formulations import (Formulation, RobustStage2Formulation, SecondOrderFormulation,
-                           Stage1Formulation, Stage2Formulation)
+from .formulations import (Formulation, SecondOrderFormulation, Stage1Formulation,
+                           Stage2Formulation)
 from .problem import MODELS, SlewProblem, rate_at_ticks, rate_to_samples
+from .robust import robust_formulation
 from .results import DesignResult, StageReport, playback
 
 GRADIENTS = ("exact", "finite_difference")
@@ -193,11 +194,18 @@ def _optimize(params, problem, model, gradient, play, window, raise_on_failure, 
                          precondition=precondition)
         stages.append(s1)
         if s1.success:
-            form2 = (Stage2Formulation(dm, problem, limit) if problem.robust_frequency == 0
-                     else RobustStage2Formulation(dm, problem, limit,
-                                                  robust_models(params, problem)))
-            s2 = solve_stage(form2, s1.u, gradient=gradient, precondition=precondition)
+            s2 = solve_stage(Stage2Formulation(dm, problem, limit), s1.u, gradient=gradient,
+                             precondition=precondition)
             stages.append(s2)
+            if s2.success and problem.robust:
+                # the robust design starts from the paper's answer and may use at most
+                # robust_torque_ratio times its peak torque
+                peak = float(np.max(np.abs(s2.evaluation.extra["trajectory"].tau)))
+                bound = problem.robust_torque_ratio * peak
+                robust_limit = bound if limit is None else min(limit, bound)
+                form3 = robust_formulation(params, problem, dm, robust_limit)
+                stages.append(solve_stage(form3, s2.u, gradient=gradient,
+                                          precondition=precondition))
     total = time.perf_counter() - start
     last = stages[-1]
     info = {}
@@ -208,14 +216,17 @@ def _optimize(params, problem, model, gradient, play, window, raise_on_failure, 
         peak_tip = float(np.max(np.abs(dm.tip(tr.state[:, dm.Q]))))
         info = {"design_peak_tip_m": peak_tip,
                 "design_peak_torque_nm": float(np.max(np.abs(tr.tau)))}
-        if problem.robust_frequency > 0:
+        if problem.robust:
             extra = last.evaluation.extra
             info["robust"] = {
-                "frequency": float(problem.robust_frequency),
+                "uncertainty": problem.uncertainty().as_dict(),
                 "weight": float(problem.robust_weight),
-                "frequency_factors": [f for f, _ in robust_models(params, problem, build=False)],
+                "torque_ratio": float(problem.robust_torque_ratio),
+                "torque_limit_nm": last_form_limit(stages),
+                "samples": problem.uncertainty().samples(),
                 "penalty": extra["robust_penalty"],
-                "design_residual_tip_m": extra["perturbed_residual_tip_m"]}
+                "design_residual_tip_m": extra["sample_residual_tip_m"],
+                "design_hub_error_rad": extra["sample_hub_error_rad"]}
         bound = params.model.max_tip_fraction * params.link.length
         if peak_tip > ACCURATE_TIP_FRACTION * params.link.length and peak_tip <= bound:
             info["warning"] = (f"the design bends the tip {peak_tip * 1000:.0f} mm (> "
@@ -226,7 +237,8 @@ def _optimize(params, problem, model, gradient, play, window, raise_on_failure, 
             last.message = (f"the design bends the tip {peak_tip * 1000:.1f} mm, beyond the "
                             f"one-mode model's validity bound {bound * 1000:.1f} mm "
                             f"(model.max_tip_fraction of L): use a longer tf")
-    success = all(s.success for s in stages) and (model == "second_order" or len(stages) == 2)
+    expected = 1 if model == "second_order" else (3 if problem.robust else 2)
+    success = all(s.success for s in stages) and len(stages) == expected
     rate = params.servo.rate
     n = problem.ticks(rate)
     t = np.arange(n + 1) / rate
@@ -260,20 +272,10 @@ def _optimize(params, problem, model, gradient, play, window, raise_on_failure, 
     return result
 
 
-def robust_models(params: Params, problem: SlewProblem, build: bool = True):
-    """[(f, design model)] for the robust stage 2: f = 1 - r and 1 + r, EI scaled by f^2.
-
-    link.stiffness_scale multiplies EI, and Kqq ~ EI, so the flexible frequency scales by f
-    (as in :func:`~flexlink_ros.optimization.insensitivity.insensitivity_curve`).
-    """
-    r = float(problem.robust_frequency)
-    s0 = params.link.stiffness_scale
-    out = []
-    for f in (1.0 - r, 1.0 + r):
-        m = HighFidelityDesignModel(params.replace({"link.stiffness_scale": s0 * f * f}),
-                                    problem) if build else None
-        out.append((f, m))
-    return out
+def last_form_limit(stages: list[StageReport]) -> float | None:
+    """The torque bound the last stage was solved with (N m), or None."""
+    ev = stages[-1].evaluation
+    return None if ev is None else ev.extra.get("torque_limit_nm")
 
 
 def _failure_text(model: str, problem: SlewProblem, params: Params, stage: StageReport) -> str:
