@@ -1,11 +1,13 @@
 """flexlink optimize: design a vibration-free slew with the paper's formulations."""
 from __future__ import annotations
 
+import json
 import math
 import shlex
 
 from ..errors import OptimizationError
 from ..optimization import MODELS, SlewProblem, optimize
+from ..optimization.robust import DEFAULT_COVERAGE, FIELDS, Uncertainty
 from ._common import add_params_argument, params_from_args, write_json
 
 WINDOW_S = 4.0  # default residual-vibration window after tf, s
@@ -49,12 +51,26 @@ def add_problem_arguments(p) -> None:
                    help="RK4 steps per servo period in the design model (default %(default)d)")
     p.add_argument("--max-iterations", type=int, default=d.max_iterations,
                    help="SLSQP iteration limit per stage (default %(default)d)")
-    p.add_argument("--robust-frequency", type=float, default=d.robust_frequency, metavar="R",
-                   help="robust high-fidelity stage 2: also penalise the residual vibration of "
-                   "the command on design models with the flexible frequency off by -R and +R "
-                   "(e.g. 0.1; default %(default)g = off, the paper's design)")
+    p.add_argument("--robust-frequency", type=float, default=None, metavar="R",
+                   help="robust high-fidelity design: the flexible frequency is uncertain by "
+                   "-+R (relative, e.g. 0.2); the command is kept quiet and on target on design "
+                   "models sampled over every robust range (default 0 = off, the paper's design)")
+    p.add_argument("--robust-coulomb", type=float, default=None, metavar="C",
+                   help="robust design: Coulomb friction uncertain by -+C (relative, e.g. 0.3)")
+    p.add_argument("--robust-tip-mass", type=float, default=None, metavar="M",
+                   help="robust design: tip mass uncertain by -+M (relative, e.g. 0.2)")
+    p.add_argument("--robust-inertia", type=float, default=None, metavar="J",
+                   help="robust design: hub inertia uncertain by -+J (relative)")
+    p.add_argument("--robust-from", metavar="JSON", default=None,
+                   help=f"robust design: ranges of {DEFAULT_COVERAGE:g} standard errors from an "
+                   "identification summary (`flexlink identify ... --json`); a --robust-* "
+                   "option given as well overrides its range")
     p.add_argument("--robust-weight", type=float, default=d.robust_weight, metavar="W",
-                   help="weight of that penalty (default %(default)g)")
+                   help="robust design: cost of a 1 mm residual tip on every sampled model "
+                   "(default %(default)g)")
+    p.add_argument("--robust-torque-ratio", type=float, default=d.robust_torque_ratio,
+                   metavar="K", help="robust design: |tau| bound as K times the paper design's "
+                   "peak torque (default %(default)g)")
     p.add_argument("--window", type=float, default=WINDOW_S,
                    help="residual-vibration window after tf, s (default %(default)g)")
 
@@ -64,15 +80,20 @@ def problem_from_args(args) -> SlewProblem:
         raise OptimizationError(f"--target-deg {args.target_deg!r}: must be finite")
     if not (math.isfinite(args.window) and args.window > 0):
         raise OptimizationError(f"--window {args.window!r}: must be > 0 s")
-    r, w = args.robust_frequency, args.robust_weight
-    if not (math.isfinite(r) and 0.0 <= r < 1.0):
-        raise OptimizationError(f"--robust-frequency {r!r}: the relative flexible-frequency "
-                                "error must be >= 0 and < 1 (0 = off; e.g. 0.1 for -+10 %)")
+    ranges = robust_ranges(args)
+    w, k = args.robust_weight, args.robust_torque_ratio
     if not (math.isfinite(w) and w >= 0.0):
         raise OptimizationError(f"--robust-weight {w!r}: must be a number >= 0")
-    if r == 0.0 and w != SlewProblem().robust_weight:
-        raise OptimizationError(f"--robust-weight {w!r}: has no effect without "
-                                "--robust-frequency R > 0")
+    if not (math.isfinite(k) and k > 0.0):
+        raise OptimizationError(f"--robust-torque-ratio {k!r}: must be a number > 0")
+    if not any(ranges.values()):
+        for flag, value, default in (("--robust-weight", w, SlewProblem().robust_weight),
+                                     ("--robust-torque-ratio", k,
+                                      SlewProblem().robust_torque_ratio)):
+            if value != default:
+                raise OptimizationError(f"{flag} {value!r}: has no effect without a robust "
+                                        "range (--robust-frequency R > 0, --robust-coulomb, "
+                                        "--robust-tip-mass, --robust-inertia or --robust-from)")
     return SlewProblem(target=math.radians(args.target_deg), tf=args.tf, intervals=args.intervals,
                        terminal_weight=args.terminal_weight,
                        stage1_weights=_floats(args.stage1_weights, 3, "--stage1-weights"),
@@ -80,7 +101,32 @@ def problem_from_args(args) -> SlewProblem:
                        stage2_terminal_weight=args.stage2_terminal_weight,
                        torque_limit=args.torque_limit,
                        friction_smoothing=args.friction_smoothing, substeps=args.substeps,
-                       max_iterations=args.max_iterations, robust_frequency=r, robust_weight=w)
+                       max_iterations=args.max_iterations, robust_weight=w, robust_torque_ratio=k,
+                       **{f"robust_{name}": value for name, value in ranges.items()})
+
+
+def robust_ranges(args) -> dict[str, float]:
+    """{quantity: relative half-width} from --robust-from and the --robust-* options."""
+    ranges = {name: 0.0 for name in FIELDS}
+    source = getattr(args, "robust_from", None)
+    if source:
+        try:
+            with open(source, encoding="utf-8") as f:
+                data = json.load(f)
+        except (OSError, ValueError) as exc:
+            raise OptimizationError(f"--robust-from {source}: cannot read an identification "
+                                    f"summary: {exc}") from None
+        ranges.update(Uncertainty.from_identification(data, source=source).as_dict())
+    for name in FIELDS:
+        value = getattr(args, f"robust_{name}", None)
+        if value is None:
+            continue
+        flag = f"--robust-{name.replace('_', '-')}"
+        if not (math.isfinite(value) and 0.0 <= value < 1.0):
+            raise OptimizationError(f"{flag} {value!r}: the relative uncertainty must be >= 0 "
+                                    "and < 1 (0 = known exactly; e.g. 0.2 for -+20 %)")
+        ranges[name] = float(value)
+    return ranges
 
 
 def register(sub) -> None:
@@ -128,11 +174,17 @@ def optimize_command_line(args) -> str:
             ("--friction-smoothing", args.friction_smoothing, d.friction_smoothing),
             ("--substeps", args.substeps, d.substeps),
             ("--max-iterations", args.max_iterations, d.max_iterations),
-            ("--robust-frequency", args.robust_frequency, d.robust_frequency),
+            ("--robust-frequency", args.robust_frequency, None),
+            ("--robust-coulomb", args.robust_coulomb, None),
+            ("--robust-tip-mass", args.robust_tip_mass, None),
+            ("--robust-inertia", args.robust_inertia, None),
             ("--robust-weight", args.robust_weight, d.robust_weight),
+            ("--robust-torque-ratio", args.robust_torque_ratio, d.robust_torque_ratio),
             ("--window", args.window, WINDOW_S)):
         if value is not None and value != default:
             parts += [flag, str(value) if isinstance(value, int) else _number(value)]
+    if args.robust_from:
+        parts += ["--robust-from", args.robust_from]
     if _floats(args.stage1_weights, 3, "--stage1-weights") != tuple(d.stage1_weights):
         parts += ["--stage1-weights", args.stage1_weights]
     if args.finite_differences:

@@ -85,3 +85,88 @@ def insensitivity_curve(params: Params, theta_c: np.ndarray, target: float, tf: 
     return InsensitivityCurve(errors=e, clamped_frequency=cols[0], loop_flexible_frequency=cols[1],
                               residual_tip_max_m=cols[2], residual_hub_max_rad=cols[3],
                               final_error_rad=cols[4], invalid=invalid)
+
+
+# the grid of plants of the robust comparison (docs/optimization.md)
+GRID_FREQUENCY = np.round(np.arange(-0.2, 0.2 + 1e-9, 0.025), 10)
+GRID_COULOMB = (-0.3, 0.0, 0.3)
+GRID_TIP_MASS = (-0.2, 0.0, 0.2)
+
+
+@dataclass
+class RobustnessGrid:
+    """One command played on a product grid of plants: frequency x Coulomb x tip-mass errors.
+
+    ``residual_tip_max_m`` and ``final_error_rad`` have shape (coulomb, tip_mass, frequency);
+    the plant with all errors zero is the parameter file's.
+    """
+
+    frequency_errors: np.ndarray
+    coulomb_errors: np.ndarray
+    tip_mass_errors: np.ndarray
+    residual_tip_max_m: np.ndarray
+    final_error_rad: np.ndarray
+    peak_torque_nm: np.ndarray
+
+    def _nominal(self, a: np.ndarray) -> np.ndarray:
+        ic = int(np.argmin(np.abs(self.coulomb_errors)))
+        im = int(np.argmin(np.abs(self.tip_mass_errors)))
+        return a[ic, im]
+
+    @property
+    def frequency_line_tip_m(self) -> np.ndarray:
+        """Residual tip on the frequency errors alone (nominal friction and tip mass)."""
+        return self._nominal(self.residual_tip_max_m)
+
+    @property
+    def frequency_line_error_rad(self) -> np.ndarray:
+        return self._nominal(self.final_error_rad)
+
+    def worst(self) -> dict:
+        """Worst residual tip (m) and |final error| (rad), on the frequency line and the grid."""
+        return {"frequency_line_tip_m": float(np.nanmax(self.frequency_line_tip_m)),
+                "frequency_line_error_rad": float(np.nanmax(np.abs(
+                    self.frequency_line_error_rad))),
+                "grid_tip_m": float(np.nanmax(self.residual_tip_max_m)),
+                "grid_error_rad": float(np.nanmax(np.abs(self.final_error_rad)))}
+
+    def to_dict(self) -> dict:
+        return {"frequency_errors": self.frequency_errors, "coulomb_errors": self.coulomb_errors,
+                "tip_mass_errors": self.tip_mass_errors,
+                "residual_tip_max_m": self.residual_tip_max_m,
+                "final_error_rad": self.final_error_rad, "peak_torque_nm": self.peak_torque_nm,
+                "worst": self.worst()}
+
+
+def robustness_grid(params: Params, theta_c: np.ndarray, target: float, tf: float,
+                    frequency_errors=GRID_FREQUENCY, coulomb_errors=GRID_COULOMB,
+                    tip_mass_errors=GRID_TIP_MASS, window: float = 4.0) -> RobustnessGrid:
+    """Play ``theta_c`` on every plant of the product grid (one :func:`simulate_batch` call).
+
+    Frequency error e scales link.stiffness_scale by (1 + e)^2; Coulomb and tip-mass errors
+    scale actuator.coulomb and link.tip_mass by (1 + e). Residual tip: max |tip| over
+    [tf, tf + window]; final error: target - theta at tf + window (the stick-slip plant).
+    """
+    from ..simulation.batch import simulate_batch
+    from .results import plant_params
+
+    fe = np.asarray(frequency_errors, dtype=float)
+    ce = np.asarray(coulomb_errors, dtype=float)
+    me = np.asarray(tip_mass_errors, dtype=float)
+    for name, e in (("frequency", fe), ("coulomb", ce), ("tip mass", me)):
+        if e.ndim != 1 or e.size == 0 or not np.all(np.isfinite(e)) or np.any(e <= -1.0):
+            raise OptimizationError(f"{name} errors {e!r}: need finite values > -1")
+    p = plant_params(params)
+    C, M, F = np.meshgrid(ce, me, fe, indexing="ij")
+    values = {"link.stiffness_scale": p.link.stiffness_scale * (1.0 + F.ravel()) ** 2,
+              "actuator.coulomb": p.actuator.coulomb * (1.0 + C.ravel()),
+              "link.tip_mass": p.link.tip_mass * (1.0 + M.ravel())}
+    with single_blas_thread():
+        res = simulate_batch(p, np.asarray(theta_c, dtype=float), tf + window, values=values)
+    after = (res.t >= tf - 1e-9) & (res.t <= tf + window + 1e-9)
+    shape = C.shape
+    tip = np.max(np.abs(res.tip[:, after]), axis=1).reshape(shape)
+    err = (target - res.theta[:, -1]).reshape(shape)
+    torque = np.max(np.abs(res.tau), axis=1).reshape(shape)
+    return RobustnessGrid(frequency_errors=fe, coulomb_errors=ce, tip_mass_errors=me,
+                          residual_tip_max_m=tip, final_error_rad=err, peak_torque_nm=torque)

@@ -31,6 +31,12 @@ FIELDS = {"frequency": "link.stiffness_scale", "coulomb": "actuator.coulomb",
           "tip_mass": "link.tip_mass", "inertia": "actuator.inertia"}
 # a residual tip of this size (m) costs the penalty weight (the robust cost's unit)
 REFERENCE_TIP_M = 1e-3
+# the frequency line of the samples: this many points besides the nominal one (even)
+FREQUENCY_LEVELS = 12
+# weight of the sampled hub error against the residual vibration: the hub's lag behind a
+# friction change is set by the servo loop, not by the command (docs/optimization.md)
+HUB_ERROR_WEIGHT = 1.0
+HUB_RATE_WEIGHT = 0.3
 # ranges from an identification: this many standard errors either side
 DEFAULT_COVERAGE = 3.0
 
@@ -84,8 +90,9 @@ class Uncertainty:
         r = self.frequency
         out: list[dict[str, float]] = []
         if r > 0:
-            for x in (-1.0, -0.75, -0.5, -0.25, 0.25, 0.5, 0.75, 1.0):
-                out.append({"frequency": x * r})
+            for x in np.linspace(-1.0, 1.0, FREQUENCY_LEVELS + 1):
+                if abs(x) > 1e-12:
+                    out.append({"frequency": float(x) * r})
         others = [k for k in ("coulomb", "tip_mass", "inertia") if getattr(self, k) > 0]
         if not others:
             return out
@@ -332,13 +339,14 @@ class RobustSlewFormulation(Stage2Formulation):
         end = tr.state[:, -1]
         om = s.clamped_frequency
         kap = s.kappa
-        r = np.stack([kap * end[:, s.Q], kap * end[:, s.V] / om, end[:, s.W] / om,
-                      end[:, s.THETA] - self.problem.target], axis=1)
+        r = np.stack([kap * end[:, s.Q], kap * end[:, s.V] / om, HUB_RATE_WEIGHT * end[:, s.W] / om,
+                      HUB_ERROR_WEIGHT * (end[:, s.THETA] - self.problem.target)], axis=1)
         if tr.dstate is None:
             return r, None
         d = tr.dstate[:, -1]
         dr = np.stack([kap[:, None] * d[:, s.Q], (kap / om)[:, None] * d[:, s.V],
-                       d[:, s.W] / om[:, None], d[:, s.THETA]], axis=1)
+                       HUB_RATE_WEIGHT * d[:, s.W] / om[:, None], HUB_ERROR_WEIGHT * d[:, s.THETA]],
+                      axis=1)
         return r, dr
 
     def _evaluate(self, u, gradients):

@@ -14,6 +14,14 @@ last impulse, relative to the unshaped command's, is (Singer and Seering 1990)::
   vanishes at two frequencies either side; undamped A = [(1+V)/4, (1-V)/2, (1+V)/4]. For a
   damped mode see :func:`ei`.
 
+* Two-hump EI (Singhose, Seering and Singer 1994): four impulses at [0, T/2, T, 3T/2] whose
+  vibration has two humps of height V and three zeros; undamped A1 = A4 =
+  (3 X^2 + 2 X + 3 V^2) / (16 X), A2 = A3 = 1/2 - A1, X = (V^2 (sqrt(1 - V^2) + 1))^(1/3).
+* SI (specified insensitivity, Singhose, Seering and Singer 1996): impulses on the servo grid,
+  the shortest train whose vibration stays below V over a specified band of frequencies
+  wn (1 -+ w); found here as a linear programme in the amplitudes for each candidate length
+  (|z| <= V imposed on the 16 sides of a polygon inside the circle).
+
 The servo samples theta_c at its rate, so impulse times must be whole ticks. The half period
 T/2 is rounded to the grid ONCE and the impulses are placed at multiples of it (rounding each
 impulse separately would break the spacing that cancels the vibration). Multi-mode shapers
@@ -29,7 +37,7 @@ import numpy as np
 from ..errors import OptimizationError
 from .design_models import Mode
 
-SHAPERS = ("zv", "zvd", "ei")
+SHAPERS = ("zv", "zvd", "ei", "ei2", "si")
 
 
 @dataclass(frozen=True)
@@ -179,6 +187,68 @@ def ei(mode: Mode, rate: float | None = None, tolerance: float = 0.05) -> Shaper
     return Shaper("ei", amplitudes(lo), t, (mode,), rate)
 
 
+def ei2(mode: Mode, rate: float | None = None, tolerance: float = 0.05) -> Shaper:
+    """Two-hump extra-insensitive shaper: four impulses at [0, T/2, T, 3T/2].
+
+    The undamped amplitudes of Singhose et al. (humps of height ``tolerance``, zeros at wn
+    and either side), weighted by K = exp(-zeta pi / sqrt(1 - zeta^2)) per half period for a
+    damped mode (as ZVD and :func:`ei` are): with the testbed's light damping the humps stay
+    within a few tenths of a percent of the tolerance.
+    """
+    if not (0.0 < tolerance < 1.0):
+        raise OptimizationError(f"two-hump EI tolerance {tolerance!r} must be in (0, 1)")
+    th, K = _half_period(mode, rate), _k(mode)
+    V = tolerance
+    X = (V * V * (math.sqrt(1.0 - V * V) + 1.0)) ** (1.0 / 3.0)
+    a1 = (3.0 * X * X + 2.0 * X + 3.0 * V * V) / (16.0 * X)
+    a2 = 0.5 - a1
+    A = np.array([a1, a2 * K, a2 * K * K, a1 * K ** 3])
+    return Shaper("ei2", A / A.sum(), np.array([0.0, th, 2.0 * th, 3.0 * th]), (mode,), rate)
+
+
+def si(mode: Mode, rate: float | None = None, tolerance: float = 0.05,
+       insensitivity: float = 0.2, max_duration_periods: float = 4.0) -> Shaper:
+    """Specified-insensitivity shaper: vibration <= tolerance for wn (1 -+ insensitivity).
+
+    Impulses sit on a grid of spacing dt (the servo period, or T/40 without a rate); for
+    n = 2, 3, ... grid points the amplitudes A >= 0 (sum 1) are a feasible point of the linear
+    programme Re(e^{-j phi_m} sum_i A_i exp(s (t_i - t_last))) <= V cos(pi/16) for 16
+    directions phi_m and 41 frequencies across the band (that polygon contains the circle of
+    radius V cos(pi/16) and lies inside |z| <= V, so every solution meets the bound); the first
+    feasible n is the shortest such shaper on the grid.
+    """
+    from scipy.optimize import linprog
+
+    if not (0.0 < tolerance < 1.0):
+        raise OptimizationError(f"SI tolerance {tolerance!r} must be in (0, 1)")
+    if not (0.0 < insensitivity < 1.0):
+        raise OptimizationError(f"SI insensitivity {insensitivity!r} must be in (0, 1)")
+    _half_period(mode, rate)  # checks the mode
+    T = 2.0 * math.pi / mode.wd
+    dt = 1.0 / rate if rate is not None else T / 40.0
+    wn = mode.wn * np.linspace(1.0 - insensitivity, 1.0 + insensitivity, 41)
+    sdir = complex(mode.zeta, math.sqrt(max(0.0, 1.0 - mode.zeta ** 2)))
+    phis = np.arange(16) * (2.0 * math.pi / 16)
+    bound = tolerance * math.cos(math.pi / 16)
+    n_max = int(math.ceil(max_duration_periods * T / dt)) + 1
+    for n in range(2, n_max + 1):
+        t = np.arange(n) * dt
+        E = np.exp(wn[:, None] * sdir * (t - t[-1])[None, :])          # (41, n)
+        rows = (np.exp(-1j * phis)[:, None, None] * E[None]).real.reshape(-1, n)
+        res = linprog(np.zeros(n), A_ub=rows, b_ub=np.full(rows.shape[0], bound),
+                      A_eq=np.ones((1, n)), b_eq=[1.0], bounds=[(0.0, None)] * n,
+                      method="highs")
+        if res.status == 0:
+            A = np.asarray(res.x, dtype=float)
+            keep = A > 1e-12
+            keep[-1] = True
+            keep[0] = True
+            return Shaper("si", A[keep] / A[keep].sum(), t[keep], (mode,), rate)
+    raise OptimizationError(f"SI shaper for mode {mode.name}: no train of up to "
+                            f"{max_duration_periods:g} periods keeps the vibration below "
+                            f"{tolerance:g} over +-{insensitivity:g}")
+
+
 def convolve(a: Shaper, b: Shaper, name: str | None = None) -> Shaper:
     """The shaper that applies a then b (times add, amplitudes multiply, equal times merged)."""
     times = (a.times[:, None] + b.times[None, :]).ravel()
@@ -194,13 +264,14 @@ def convolve(a: Shaper, b: Shaper, name: str | None = None) -> Shaper:
 
 
 def design_shaper(kind: str, modes, rate: float | None = None, tolerance: float = 0.05) -> Shaper:
-    """A ZV, ZVD or EI shaper for one or more modes (convolved, slowest mode first)."""
+    """A ZV, ZVD, EI, two-hump EI or SI (+-20 %) shaper for one or more modes (convolved, slowest mode first)."""
     if kind not in SHAPERS:
         raise OptimizationError(f"shaper {kind!r}: must be one of {', '.join(SHAPERS)}")
     modes = list(modes)
     if not modes:
         raise OptimizationError("a shaper needs at least one mode to cancel")
-    one = {"zv": zv, "zvd": zvd, "ei": lambda m, r: ei(m, r, tolerance)}[kind]
+    one = {"zv": zv, "zvd": zvd, "ei": lambda m, r: ei(m, r, tolerance),
+           "ei2": lambda m, r: ei2(m, r, tolerance), "si": lambda m, r: si(m, r, tolerance)}[kind]
     shaper = one(modes[0], rate)
     for m in modes[1:]:
         shaper = convolve(shaper, one(m, rate), kind)
