@@ -205,6 +205,8 @@ def test_optimize_command_line_reproduces_every_option():
             "--stage2-terminal-weight", "11", "--torque-limit", "0.3",
             "--friction-smoothing", "0.004", "--substeps", "3", "--max-iterations", "77",
             "--window", "3.5", "--robust-frequency", "0.1", "--robust-weight", "3",
+            "--robust-coulomb", "0.2", "--robust-tip-mass", "0.1", "--robust-inertia", "0.05",
+            "--robust-from", "fit.json", "--robust-torque-ratio", "1.5",
             "--finite-differences", "--json", "o.json", "--series"]
     given = _parse(argv)
     # the argv above sets every option away from its default (a new option must be added)

@@ -82,7 +82,8 @@ def test_shape_compare_writes_the_table_and_the_figure(tmp_path, capsys):
                  "--png", str(png)]) == 0
     d = json.loads(table.read_text())
     names = [r["design"] for r in d["table"]]
-    assert names == ["step", "min_jerk", "zv", "zvd", "ei", "second_order", "high_fidelity"]
+    assert names == ["step", "min_jerk", "zv", "zvd", "ei", "ei2", "si", "second_order",
+                     "high_fidelity"]
     rows = {r["design"]: r for r in d["table"]}
     assert abs(rows["high_fidelity"]["final_error_deg"]) < 0.91
     assert rows["high_fidelity"]["residual_tip_mm"] < rows["second_order"]["residual_tip_mm"]

@@ -198,3 +198,33 @@ def test_insensitivity_points_the_plant_cannot_play_are_nan_not_a_crash(params):
     assert curve.residual_tip_max_m[1] > 0.1
     with pytest.raises(OptimizationError, match="errors"):
         insensitivity_curve(params, step.theta_c, TARGET, 0.0, errors=[-1.5])
+
+
+def test_two_hump_ei_has_two_humps_at_the_tolerance_and_three_zeros():
+    from flexlink_ros.optimization.shapers import _vibration, ei2
+    m = Mode("x", 10.0, 0.0)
+    s = ei2(m, tolerance=0.05)
+    assert s.amplitudes.sum() == pytest.approx(1.0) and s.times.size == 4
+    assert s.duration == pytest.approx(1.5 * 2 * math.pi / 10.0)
+    e = np.linspace(-0.5, 0.5, 2001)
+    V = _vibration(s.amplitudes, s.times, 10.0 * (1 + e), 0.0)
+    assert V[1000] < 1e-12                               # zero at the design frequency
+    inner = (np.abs(e) < 0.3)
+    assert np.max(V[inner]) == pytest.approx(0.05, abs=1e-5)   # the two humps
+    lo, hi = insensitivity_band(s, m, 0.05)
+    assert lo == pytest.approx(-0.362, abs=2e-3) and hi == pytest.approx(0.362, abs=2e-3)
+
+
+def test_si_shaper_holds_the_specified_band_on_the_servo_grid():
+    from flexlink_ros.optimization.shapers import si
+    m = Mode("flexible", 12.59, 0.033)
+    s = si(m, rate=50.0, tolerance=0.05, insensitivity=0.2)
+    assert s.amplitudes.min() >= 0 and s.amplitudes.sum() == pytest.approx(1.0)
+    s.tick_offsets(50.0)                                 # every impulse on the 20 ms grid
+    lo, hi = insensitivity_band(s, m, 0.05)
+    assert lo <= -0.2 + 1e-6 and hi >= 0.2 - 1e-6
+    # the shortest such train on the grid: one tick less cannot hold the band
+    shorter = si(Mode("x", 10.0, 0.0), tolerance=0.05, insensitivity=0.2)
+    assert shorter.duration == pytest.approx(1.025 * 2 * math.pi / 10.0, rel=0.03)
+    with pytest.raises(OptimizationError, match="SI insensitivity"):
+        si(m, insensitivity=1.5)

@@ -11,14 +11,16 @@ import numpy as np
 from ..errors import OptimizationError
 from ..params import Params
 from .baselines import baseline
-from .insensitivity import InsensitivityCurve, insensitivity_curve
+from .insensitivity import (GRID_COULOMB, GRID_FREQUENCY, GRID_TIP_MASS, InsensitivityCurve,
+                            RobustnessGrid, insensitivity_curve, robustness_grid)
 from .problem import SlewProblem
 from .results import DesignResult
 from .solver import optimize
 
-DEFAULT_ROWS = ("step", "min_jerk", "zv", "zvd", "ei", "second_order", "high_fidelity")
-# the robust high-fidelity design (problem.robust_frequency > 0): added after the rows, labelled
-# so (its DesignResult.model is this label; the optimized rows use the problem without it)
+DEFAULT_ROWS = ("step", "min_jerk", "zv", "zvd", "ei", "ei2", "si", "second_order",
+                "high_fidelity")
+# the robust high-fidelity design (any robust_* range > 0): added after the rows, labelled so
+# (its DesignResult.model is this label; the optimized rows use the problem without it)
 ROBUST_ROW = "high_fidelity_robust"
 
 
@@ -30,6 +32,7 @@ class Comparison:
     problem: SlewProblem
     designs: list[DesignResult]
     curves: dict[str, InsensitivityCurve] = field(default_factory=dict)
+    grids: dict[str, RobustnessGrid] = field(default_factory=dict)
     wall_time_s: float = 0.0
     stiction_band_rad: float = 0.0   # breakaway / Kp: where a stuck hub may rest
 
@@ -51,6 +54,14 @@ class Comparison:
                 row["worst_residual_tip_mm_pm30"] = 1000 * float(np.max(c.residual_tip_max_m))
                 lo, hi = c.band(1e-3)
                 row["tip_below_1mm_band"] = [lo, hi]
+            g = self.grids.get(d.model)
+            if g is not None:
+                w = g.worst()
+                row.update({"worst_residual_tip_mm_frequency_line": 1000 * w["frequency_line_tip_m"],
+                            "worst_final_error_deg_frequency_line":
+                                math.degrees(w["frequency_line_error_rad"]),
+                            "worst_residual_tip_mm_grid": 1000 * w["grid_tip_m"],
+                            "worst_final_error_deg_grid": math.degrees(w["grid_error_rad"])})
             rows.append(row)
         return rows
 
@@ -79,6 +90,30 @@ class Comparison:
                 if c is not None:
                     lines.append(f"| {d.model} | " + " | ".join(
                         f"{1000 * x:.2f}" for x in c.residual_tip_max_m) + " |")
+        if self.grids:
+            lines += ["", self.grid_markdown()]
+        return "\n".join(lines)
+
+    def grid_markdown(self) -> str:
+        """Worst residual tip and final error of every design over the grid of plants."""
+        g0 = next(iter(self.grids.values()))
+        fe, ce, me = g0.frequency_errors, g0.coulomb_errors, g0.tip_mass_errors
+        span = (f"freq. {100 * fe[0]:+.0f}..{100 * fe[-1]:+.0f} % ({fe.size} plants)")
+        grid = (f"x cd {', '.join(f'{100 * c:+.0f}' for c in ce)} % x Mt "
+                f"{', '.join(f'{100 * m:+.0f}' for m in me)} % ({fe.size * ce.size * me.size} "
+                "plants)")
+        lines = [f"| design | peak torque N m | worst residual tip mm, {span} | worst final "
+                 f"error deg, same | worst residual tip mm, {grid} | worst final error deg, "
+                 "same | design time ms |", "|---|---:|---:|---:|---:|---:|---:|"]
+        for r in self.table():
+            if "worst_residual_tip_mm_grid" not in r:
+                continue
+            lines.append(f"| {r['design']} | {r['peak_torque_nm']:.3f} | "
+                         f"{r['worst_residual_tip_mm_frequency_line']:.2f} | "
+                         f"{r['worst_final_error_deg_frequency_line']:.3f} | "
+                         f"{r['worst_residual_tip_mm_grid']:.2f} | "
+                         f"{r['worst_final_error_deg_grid']:.3f} | "
+                         f"{1000 * r['solve_time_s']:.1f} |")
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
@@ -88,38 +123,47 @@ class Comparison:
                 "stiction_band_rad": self.stiction_band_rad,
                 "table": self.table(),
                 "designs": [d.to_dict() for d in self.designs],
-                "insensitivity": {k: c.to_dict() for k, c in self.curves.items()}}
+                "insensitivity": {k: c.to_dict() for k, c in self.curves.items()},
+                "grid": {k: g.to_dict() for k, g in self.grids.items()}}
 
 
 def compare(params: Params, problem: SlewProblem | None = None, rows=DEFAULT_ROWS, *,
             modes="both", base: str = "step", errors=None, window: float = 4.0,
-            insensitivity: bool = True) -> Comparison:
+            insensitivity: bool = True, grid: bool = False, grid_frequency=GRID_FREQUENCY,
+            grid_coulomb=GRID_COULOMB, grid_tip_mass=GRID_TIP_MASS) -> Comparison:
     """Design every row (baselines and both optimized designs) and play each on the plant.
 
     Parameters
     ----------
     rows : iterable of str
-        Baseline kinds ('step', 'min_jerk', 'zv', 'zvd', 'ei') and optimized models
-        ('second_order', 'high_fidelity'); the robust high-fidelity design
-        ('high_fidelity_robust') is added when ``problem.robust_frequency`` > 0 (the other
+        Baseline kinds ('step', 'min_jerk', 'zv', 'zvd', 'ei', 'ei2', 'si') and optimized
+        models ('second_order', 'high_fidelity'); the robust high-fidelity design
+        ('high_fidelity_robust') is added when the problem has a robust range (the other
         optimized rows are then designed without it).
     errors : array-like, optional
         Flexible-frequency errors of the insensitivity curves (default -30 %..+30 %).
+    grid : bool
+        Also play every design on the product grid of plants ``grid_frequency`` x
+        ``grid_coulomb`` x ``grid_tip_mass`` (relative errors; default -20..+20 % in 2.5 %
+        steps x -+30 % x -+20 %) and report the worst residual tip and final error.
     """
     problem = problem or SlewProblem()
     start = time.perf_counter()
     designs = []
     rows = tuple(rows)
-    if problem.robust_frequency > 0 and ROBUST_ROW not in rows:
+    if problem.robust and ROBUST_ROW not in rows:
         rows = rows + (ROBUST_ROW,)
-    standard = problem.with_(robust_frequency=0.0, robust_weight=SlewProblem().robust_weight)
+    plain = SlewProblem()
+    standard = problem.with_(robust_frequency=0.0, robust_coulomb=0.0, robust_tip_mass=0.0,
+                             robust_inertia=0.0, robust_weight=plain.robust_weight,
+                             robust_torque_ratio=plain.robust_torque_ratio)
     for kind in rows:
         if kind in ("second_order", "high_fidelity"):
             designs.append(optimize(params, standard, kind, window=window))
         elif kind == ROBUST_ROW:
-            if not problem.robust_frequency > 0:
-                raise OptimizationError(f"row {ROBUST_ROW!r} needs a problem with "
-                                        "robust_frequency > 0")
+            if not problem.robust:
+                raise OptimizationError(f"row {ROBUST_ROW!r} needs a problem with a robust "
+                                        "range (robust_frequency, robust_coulomb, ... > 0)")
             d = optimize(params, problem, "high_fidelity", window=window)
             designs.append(dataclasses.replace(d, model=ROBUST_ROW))
         else:
@@ -130,8 +174,13 @@ def compare(params: Params, problem: SlewProblem | None = None, rows=DEFAULT_ROW
         for d in designs:
             curves[d.model] = insensitivity_curve(params, d.theta_c, d.target, d.tf, errors,
                                                   window)
+    grids = {}
+    if grid:
+        for d in designs:
+            grids[d.model] = robustness_grid(params, d.theta_c, d.target, d.tf, grid_frequency,
+                                             grid_coulomb, grid_tip_mass, window)
     breakaway = max(params.actuator.coulomb,
                     params.effects.get("stiction", {}).get("breakaway", 0.0))
     return Comparison(params_source=params.source, problem=problem, designs=designs,
-                      curves=curves, wall_time_s=time.perf_counter() - start,
+                      curves=curves, grids=grids, wall_time_s=time.perf_counter() - start,
                       stiction_band_rad=breakaway / params.servo.kp)

@@ -161,12 +161,33 @@ def robustness_grid(params: Params, theta_c: np.ndarray, target: float, tf: floa
     values = {"link.stiffness_scale": p.link.stiffness_scale * (1.0 + F.ravel()) ** 2,
               "actuator.coulomb": p.actuator.coulomb * (1.0 + C.ravel()),
               "link.tip_mass": p.link.tip_mass * (1.0 + M.ravel())}
-    with single_blas_thread():
-        res = simulate_batch(p, np.asarray(theta_c, dtype=float), tf + window, values=values)
-    after = (res.t >= tf - 1e-9) & (res.t <= tf + window + 1e-9)
     shape = C.shape
+    theta_c = np.asarray(theta_c, dtype=float)
+    with single_blas_thread():
+        try:
+            res = simulate_batch(p, theta_c, tf + window, values=values)
+        except SimulationError:
+            # a plant the command drives out of the model's range (a step on a soft link):
+            # play one by one and leave those points nan
+            return _grid_one_by_one(p, theta_c, target, tf, window, values, fe, ce, me, shape)
+    after = (res.t >= tf - 1e-9) & (res.t <= tf + window + 1e-9)
     tip = np.max(np.abs(res.tip[:, after]), axis=1).reshape(shape)
     err = (target - res.theta[:, -1]).reshape(shape)
     torque = np.max(np.abs(res.tau), axis=1).reshape(shape)
+    return RobustnessGrid(frequency_errors=fe, coulomb_errors=ce, tip_mass_errors=me,
+                          residual_tip_max_m=tip, final_error_rad=err, peak_torque_nm=torque)
+
+
+def _grid_one_by_one(p, theta_c, target, tf, window, values, fe, ce, me, shape):
+    names = list(values)
+    out = np.full((3, int(np.prod(shape))), np.nan)
+    for i in range(out.shape[1]):
+        pi = p.replace({k: float(values[k][i]) for k in names})
+        try:
+            m, _ = playback(pi, theta_c, target, tf, window)
+        except SimulationError:
+            continue
+        out[:, i] = (m.residual_tip_max_m, m.final_error_rad, m.peak_torque_nm)
+    tip, err, torque = (x.reshape(shape) for x in out)
     return RobustnessGrid(frequency_errors=fe, coulomb_errors=ce, tip_mass_errors=me,
                           residual_tip_max_m=tip, final_error_rad=err, peak_torque_nm=torque)

@@ -192,8 +192,8 @@ def ei2(mode: Mode, rate: float | None = None, tolerance: float = 0.05) -> Shape
 
     The undamped amplitudes of Singhose et al. (humps of height ``tolerance``, zeros at wn
     and either side), weighted by K = exp(-zeta pi / sqrt(1 - zeta^2)) per half period for a
-    damped mode (as ZVD and :func:`ei` are): with the testbed's light damping the humps stay
-    within a few tenths of a percent of the tolerance.
+    damped mode (as ZVD and :func:`ei` are): with damping the humps sink a little below the
+    tolerance (0.044 and 0.042 for V = 0.05 at zeta = 0.033, the testbed's flexible mode).
     """
     if not (0.0 < tolerance < 1.0):
         raise OptimizationError(f"two-hump EI tolerance {tolerance!r} must be in (0, 1)")
@@ -231,19 +231,36 @@ def si(mode: Mode, rate: float | None = None, tolerance: float = 0.05,
     phis = np.arange(16) * (2.0 * math.pi / 16)
     bound = tolerance * math.cos(math.pi / 16)
     n_max = int(math.ceil(max_duration_periods * T / dt)) + 1
-    for n in range(2, n_max + 1):
+
+    def solve(n):
         t = np.arange(n) * dt
         E = np.exp(wn[:, None] * sdir * (t - t[-1])[None, :])          # (41, n)
         rows = (np.exp(-1j * phis)[:, None, None] * E[None]).real.reshape(-1, n)
         res = linprog(np.zeros(n), A_ub=rows, b_ub=np.full(rows.shape[0], bound),
                       A_eq=np.ones((1, n)), b_eq=[1.0], bounds=[(0.0, None)] * n,
                       method="highs")
-        if res.status == 0:
-            A = np.asarray(res.x, dtype=float)
-            keep = A > 1e-12
-            keep[-1] = True
-            keep[0] = True
-            return Shaper("si", A[keep] / A[keep].sum(), t[keep], (mode,), rate)
+        return (t, np.asarray(res.x, dtype=float)) if res.status == 0 else None
+
+    # feasibility grows with n (a shorter train is a longer one with leading zeros): bracket
+    # from 1.25 periods up, then bisect; nothing shorter than ZV's half period can hold a band
+    lo = max(1, int(math.floor(0.5 * T / dt)))
+    hi = min(n_max, int(math.ceil(1.25 * T / dt)) + 1)
+    best = solve(hi)
+    while best is None and hi < n_max:
+        lo, hi = hi, min(n_max, int(math.ceil(1.5 * hi)))
+        best = solve(hi)
+    if best is not None:
+        while hi - lo > 1:
+            mid = (lo + hi) // 2
+            found = solve(mid)
+            if found is None:
+                lo = mid
+            else:
+                hi, best = mid, found
+        t, A = best
+        keep = A > 1e-12
+        keep[0] = keep[-1] = True
+        return Shaper("si", A[keep] / A[keep].sum(), t[keep] - t[keep][0], (mode,), rate)
     raise OptimizationError(f"SI shaper for mode {mode.name}: no train of up to "
                             f"{max_duration_periods:g} periods keeps the vibration below "
                             f"{tolerance:g} over +-{insensitivity:g}")
