@@ -196,3 +196,21 @@ def test_robust_design_parameters_reach_the_problem():
     assert plain.robust_frequency == 0.0   # off by default: the paper's design
     with pytest.raises(FlexlinkError, match="robust_frequency"):
         problem_from_values({**values, "model": "second_order", "robust_frequency": 0.1})
+
+
+def test_robust_uncertainty_parameters_reach_the_problem():
+    """robust_coulomb / robust_tip_mass / robust_inertia / robust_torque_ratio as node
+    parameters; all off by default (no DDS needed)."""
+    from flexlink_ros.errors import FlexlinkError
+    from flexlink_ros.nodes.optimizer import PARAMETERS, problem_from_values
+    values = {name: default for name, (default, _) in PARAMETERS.items()}
+    _, problem, _, _ = problem_from_values({**values, "robust_frequency": 0.2,
+                                            "robust_coulomb": 0.3, "robust_tip_mass": 0.2,
+                                            "robust_inertia": 0.1, "robust_torque_ratio": 1.5})
+    assert problem.uncertainty().as_dict() == {"frequency": 0.2, "coulomb": 0.3,
+                                               "tip_mass": 0.2, "inertia": 0.1}
+    assert problem.robust_torque_ratio == 1.5
+    _, plain, _, _ = problem_from_values(values)
+    assert not plain.robust
+    with pytest.raises(FlexlinkError, match="robust_tip_mass"):
+        problem_from_values({**values, "model": "second_order", "robust_tip_mass": 0.1})

@@ -37,6 +37,11 @@ def register(sub) -> None:
                    "environment's, else one derived from the process id)")
     p.add_argument("--quick", action="store_true", help="short mode for CI: a smaller "
                    "candidate library in the diagnosis")
+    p.add_argument("--robust", action="store_true", help="also design, play and record a "
+                   "robust slew over 3 standard errors of the identified model (its row in "
+                   "the report)")
+    p.add_argument("--robust-frequency", type=float, default=0.0, metavar="R",
+                   help="with --robust: a flexible-frequency range of at least -+R (e.g. 0.2)")
     p.set_defaults(func=run)
 
 
@@ -51,12 +56,16 @@ def run(args) -> int:
         value = getattr(args, name)
         if not math.isfinite(value):
             raise ParameterError("must be finite", field=f"--{name.replace('_', '-')}", value=value)
+    if not (math.isfinite(args.robust_frequency) and 0.0 <= args.robust_frequency < 1.0):
+        raise ParameterError("must be >= 0 and < 1", field="--robust-frequency",
+                             value=args.robust_frequency)
     if args.domain_id is not None and not 0 < args.domain_id <= 101:
         raise ParameterError("must be in 1..101", field="--domain-id", value=args.domain_id)
     opts = JobOptions(out=Path(args.out), target_deg=args.target_deg, tf=args.tf,
                       intervals=args.intervals, params=Path(args.params) if args.params else None,
                       noise_theta=args.noise_theta, noise_tip=args.noise_tip, seed=args.seed,
-                      domain_id=args.domain_id, quick=args.quick)
+                      domain_id=args.domain_id, quick=args.quick, robust=args.robust,
+                      robust_frequency=args.robust_frequency)
     print(f"flexlink demo: output in {opts.out.resolve()}", flush=True)
     try:
         summary = run_main_job(opts, log=lambda line: print(line, flush=True))
@@ -85,6 +94,11 @@ def _print_table(s: dict) -> None:
           f"(band +-{deg(hf['stiction_band_rad']):.2f}) | inside the band |")
     print(f"| 5 high-fidelity design | residual tip (measured / true) | {hf['residual_tip_max_m'] * 1000:.2f} / "
           f"{hf.get('residual_tip_true_m', float('nan')) * 1000:.2f} mm | small |")
+    rb = s.get("robust_design")
+    if rb:
+        print(f"| 5b robust design | final error, residual tip (measured / true) | "
+              f"{deg(rb['final_error_rad']):+.3f} deg, {rb['residual_tip_max_m'] * 1000:.2f} / "
+              f"{rb.get('residual_tip_true_m', float('nan')) * 1000:.2f} mm | - |")
     print()
     for st in s["steps"]:
         print(f"  step {st['number']}: {st['name']:<62} {st['seconds']:6.1f} s")

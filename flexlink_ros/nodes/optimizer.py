@@ -69,9 +69,18 @@ PARAMETERS = {
     "stage2_terminal_weight": (_D.stage2_terminal_weight,
                                _float("stage 2: weight on theta_dot(tf)^2", 0.0, 1e6)),
     "robust_frequency": (_D.robust_frequency, _float(
-        "high-fidelity stage 2: also keep residual vibration small with the flexible "
-        "frequency off by -+r (0: off, the paper's design)", 0.0, 0.95)),
-    "robust_weight": (_D.robust_weight, _float("weight of that robustness penalty", 0.0, 1e6)),
+        "robust high-fidelity design: flexible frequency uncertain by -+r, relative (0: off, "
+        "the paper's design)", 0.0, 0.95)),
+    "robust_coulomb": (_D.robust_coulomb, _float(
+        "robust design: Coulomb friction uncertain by -+c, relative (0: known)", 0.0, 0.95)),
+    "robust_tip_mass": (_D.robust_tip_mass, _float(
+        "robust design: tip mass uncertain by -+m, relative (0: known)", 0.0, 0.95)),
+    "robust_inertia": (_D.robust_inertia, _float(
+        "robust design: hub inertia uncertain by -+j, relative (0: known)", 0.0, 0.95)),
+    "robust_weight": (_D.robust_weight, _float(
+        "robust design: cost of a 1 mm residual tip on every sampled model", 0.0, 1e6)),
+    "robust_torque_ratio": (_D.robust_torque_ratio, _float(
+        "robust design: |tau| bound in units of the paper design's peak torque", 0.01, 100.0)),
     "torque_limit": (0.0, _float("|tau| bound of the high-fidelity design, N m (0: the "
                                  "parameter file's torque_saturation, else none)", 0.0, 100.0)),
     "friction_smoothing": (_D.friction_smoothing,
@@ -108,7 +117,11 @@ def problem_from_values(values: dict):
         friction_smoothing=float(values["friction_smoothing"]),
         substeps=int(values["substeps"]), max_iterations=int(values["max_iterations"]),
         robust_frequency=float(values["robust_frequency"]),
-        robust_weight=float(values["robust_weight"]))
+        robust_weight=float(values["robust_weight"]),
+        robust_coulomb=float(values["robust_coulomb"]),
+        robust_tip_mass=float(values["robust_tip_mass"]),
+        robust_inertia=float(values["robust_inertia"]),
+        robust_torque_ratio=float(values["robust_torque_ratio"]))
     problem.validate(params, model)
     if model == "second_order":
         if params.second_order is None:

@@ -126,8 +126,11 @@ class Graph:
         self._node = rclpy.create_node("flexlink_main_job", context=self._context)
 
     def optimize(self, *, model: str, params_file: Path, target: float, tf: float,
-                 intervals: int, result_file: Path, timeout: float = 60.0) -> dict:
+                 intervals: int, result_file: Path, timeout: float = 60.0,
+                 extra: dict | None = None) -> dict:
         """Set the optimizer's parameters, call ~/optimize (std_srvs/Trigger), return its result.
+
+        ``extra``: more optimizer parameters by name (e.g. the robust_* ranges).
 
         Returns the result JSON the node wrote (the trajectory the player will play).
         """
@@ -162,7 +165,8 @@ class Graph:
                 Parameter("model", value=model), Parameter("params_file", value=str(params_file)),
                 Parameter("target", value=float(target)), Parameter("tf", value=float(tf)),
                 Parameter("intervals", value=int(intervals)),
-                Parameter("result_file", value=str(result_file))]), "set_parameters")
+                Parameter("result_file", value=str(result_file)),
+                *(Parameter(k, value=v) for k, v in (extra or {}).items())]), "set_parameters")
             if not answer.result.successful:
                 raise GraphError(f"optimizer rejected the problem: {answer.result.reason}")
             client = node.create_client(Trigger, "/flexlink/optimizer/optimize")

@@ -42,6 +42,8 @@ class JobOptions:
     step_duration: float = 6.0
     settle_window: float = 4.0     # s recorded after tf
     quick: bool = False            # CI: a smaller candidate library and fewer refits
+    robust: bool = False           # also a robust design over the identification's uncertainty
+    robust_frequency: float = 0.0  # with robust: at least this flexible-frequency range
 
 
 @dataclass
@@ -104,7 +106,7 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
     def begin(name: str) -> Step:
         step = Step(len(steps) + 1, name)
         steps.append(step)
-        log(f"[{step.number}/6] {name} ...")
+        log(f"[{step.number}/{7 if opts.robust else 6}] {name} ...")
         step.t0 = time.perf_counter()
         return step
 
@@ -228,6 +230,11 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
                   f"+-{math.degrees(true_band):.2f} deg), residual tip "
                   f"{m_hf['residual_tip_max_m'] * 1000:.2f} mm")
 
+        if opts.robust:
+            summary["robust_design"] = _robust_design(begin, end, record, graph, hf, hf_file,
+                                                      models, plant_file, target, opts, phi_L,
+                                                      true_band, state)
+
         # 6 -----------------------------------------------------------------------------------
         step = begin("write the report")
         paths = write_report(out, summary, state, base, plant)
@@ -251,6 +258,34 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
         from ..cli._common import write_json
         write_json(out / "summary.json", summary)
     return summary
+
+
+def _robust_design(begin, end, record, graph, hf, hf_file, models, plant_file, target, opts,
+                   phi_L, band, state) -> dict:
+    """Step 5b: the robust design over 3 standard errors of the identification, played."""
+    from ..optimization.robust import Uncertainty
+
+    step = begin("robust high-fidelity design over the identified uncertainty, played and "
+                 "recorded")
+    rel = {k: v for k, v in hf.relative_stderr.items() if math.isfinite(v)}
+    ranges = Uncertainty.from_identification({"relative_stderr": rel}).as_dict()
+    ranges["frequency"] = max(ranges["frequency"], float(opts.robust_frequency))
+    design = graph.optimize(model="high_fidelity", params_file=hf_file, target=target,
+                            tf=opts.tf, intervals=opts.intervals,
+                            result_file=models / "design_robust.json", timeout=180.0,
+                            extra={f"robust_{k}": float(v) for k, v in ranges.items()})
+    rec = record("04_robust_design", params_file=plant_file,
+                 trajectory_file=models / "design_robust.json",
+                 duration=opts.tf + opts.settle_window)
+    m = _measured_metrics(rec, target, opts.tf, phi_L)
+    state.update(rec_robust=rec, design_robust=design)
+    step.figures = {**m, "stiction_band_rad": band, "ranges": ranges,
+                    "solve_time_s": design["solve_time_s"], "iterations": design["iterations"],
+                    "design_peak_torque_nm": design["info"]["design_peak_torque_nm"]}
+    end(step, f"ranges {', '.join(f'{k} +-{v:.3g}' for k, v in ranges.items() if v)}: final "
+              f"error {math.degrees(m['final_error_rad']):+.3f} deg, residual tip "
+              f"{m['residual_tip_max_m'] * 1000:.2f} mm")
+    return dict(step.figures)
 
 
 def _has_field(p: Params, name: str) -> bool:

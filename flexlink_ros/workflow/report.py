@@ -120,6 +120,10 @@ def paper_table(summary: dict) -> list[tuple[str, str, str]]:
          f"{deg(hf['final_error_rad'])} (band +-{math.degrees(hf['stiction_band_rad']):.2f} deg)" if hf else "-"),
         ("high-fidelity design: residual tip vibration (measured / true)", "small", _tip(hf)),
     ]
+    rb = summary.get("robust_design")
+    if rb:  # `flexlink demo --robust`
+        rows += [("robust design: final error", "-", deg(rb["final_error_rad"])),
+                 ("robust design: residual tip vibration (measured / true)", "-", _tip(rb))]
     return rows
 
 
