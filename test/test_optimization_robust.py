@@ -220,3 +220,11 @@ def test_comparison_adds_the_robust_row_and_the_grid_table(params):
     assert comp.table()[0]["worst_final_error_deg_grid"] > 0.3
     with pytest.raises(OptimizationError, match=ROBUST_ROW):
         compare(params, SlewProblem(), rows=(ROBUST_ROW,), insensitivity=False)
+
+
+def test_demo_rejects_a_bad_robust_frequency_before_starting_anything(tmp_path, capsys):
+    out = tmp_path / "demo"
+    assert flexlink(["demo", "--robust", "--robust-frequency", "1.5", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "--robust-frequency" in err and "1.5" in err, err
+    assert not out.exists()

@@ -96,7 +96,7 @@ def _print_table(s: dict) -> None:
           f"{hf.get('residual_tip_true_m', float('nan')) * 1000:.2f} mm | small |")
     rb = s.get("robust_design")
     if rb:
-        print(f"| 5b robust design | final error, residual tip (measured / true) | "
+        print(f"| 6 robust design | final error, residual tip (measured / true) | "
               f"{deg(rb['final_error_rad']):+.3f} deg, {rb['residual_tip_max_m'] * 1000:.2f} / "
               f"{rb.get('residual_tip_true_m', float('nan')) * 1000:.2f} mm | - |")
     print()

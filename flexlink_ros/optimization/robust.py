@@ -33,9 +33,11 @@ FIELDS = {"frequency": "link.stiffness_scale", "coulomb": "actuator.coulomb",
 REFERENCE_TIP_M = 1e-3
 # the frequency line of the samples: this many points besides the nominal one (even)
 FREQUENCY_LEVELS = 12
-# weight of the sampled hub error against the residual vibration: the hub's lag behind a
-# friction change is set by the servo loop, not by the command (docs/optimization.md)
+# weight of the sampled hub error (rad) against the residual tip angle (rad)
 HUB_ERROR_WEIGHT = 1.0
+# weight of the sampled hub rate (as the hub's motion over a vibration period), chosen on the
+# testbed: with 1.0 the worst residual tip over +-20 % was 1.03 mm, with 0.3 0.98 mm, the final
+# error below 0.1 deg with both
 HUB_RATE_WEIGHT = 0.3
 # ranges from an identification: this many standard errors either side
 DEFAULT_COVERAGE = 3.0
@@ -81,7 +83,8 @@ class Uncertainty:
     def samples(self) -> list[dict[str, float]]:
         """Relative errors {quantity: e} of the sampled design models (nominal excluded).
 
-        The flexible frequency on a line of 8 points -r, -3r/4, ..., +r (the residual
+        The flexible frequency on a line of FREQUENCY_LEVELS points from -r to +r, evenly
+        spaced without the nominal one (the residual
         vibration of a fixed command oscillates with frequency error, so its ends alone do
         not bound it); every other uncertain quantity at -+ its half-width, each combined
         with the frequency at -r, 0 and +r and with the other quantities' extremes (corners:
@@ -307,12 +310,14 @@ class RobustSlewFormulation(Stage2Formulation):
     Cost: the stage-2 effort we int u^2 dt plus
 
         R = W / (B a_ref^2) sum_j [ kappa_j^2 (q_j^2 + q_dot_j^2 / omega_j^2)
-                                  + theta_dot_j^2 / omega_j^2 + (theta_j - target)^2 ]  at tf
+                                  + (c_w theta_dot_j / omega_j)^2
+                                  + (c_e (theta_j - target))^2 ]  at tf
 
     over the B sampled models j (all angles in rad: tip / L, the hub's displacement over a
-    vibration period, the hub error). The first term is the squared amplitude of the free
-    vibration holding the mode's energy at tf, the residual tip once the hub has stuck; the
-    other two make the hub stop cleanly on target on the sampled plants too. a_ref is the tip
+    vibration period, the hub error; c_w = HUB_RATE_WEIGHT, c_e = HUB_ERROR_WEIGHT). The first
+    term is the squared amplitude of the free vibration holding the mode's energy at tf, the
+    residual tip once the hub has stuck; the other two make the hub stop cleanly on target on
+    the sampled plants too. a_ref is the tip
     angle of a 1 mm residual, so W is the cost of a 1 mm residual on every sample. Exact
     gradient from the batched forward sensitivities; Gauss-Newton curvature for the
     preconditioner.
