@@ -57,7 +57,8 @@ class Comparison:
             g = self.grids.get(d.model)
             if g is not None:
                 w = g.worst()
-                row.update({"worst_residual_tip_mm_frequency_line": 1000 * w["frequency_line_tip_m"],
+                row.update({"worst_residual_tip_mm_frequency_line":
+                            1000 * w["frequency_line_tip_m"],
                             "worst_final_error_deg_frequency_line":
                                 math.degrees(w["frequency_line_error_rad"]),
                             "worst_residual_tip_mm_grid": 1000 * w["grid_tip_m"],

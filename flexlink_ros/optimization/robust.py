@@ -339,7 +339,7 @@ class RobustSlewFormulation(Stage2Formulation):
         self.penalty_scale = float(problem.robust_weight) / (samples.B * a_ref * a_ref)
 
     def _residual_vectors(self, tr):
-        """Per-sample residual vector at tf (B, 4) and, with sensitivities, its Jacobian (B, 4, N)."""
+        """Per-sample residuals at tf (B, 4) and, with sensitivities, their Jacobian (B, 4, N)."""
         s = self.samples
         end = tr.state[:, -1]
         om = s.clamped_frequency
@@ -370,7 +370,8 @@ class RobustSlewFormulation(Stage2Formulation):
         s = self.samples
         amp = s.phi_L * np.sqrt(tr.state[:, -1, s.Q] ** 2
                                 + (tr.state[:, -1, s.V] / s.clamped_frequency) ** 2)
-        ev.extra.update({"robust_penalty": penalty, "torque_limit_nm": self.torque_limit, "sample_trajectory": tr,
+        ev.extra.update({"robust_penalty": penalty, "torque_limit_nm": self.torque_limit,
+                         "sample_trajectory": tr,
                          "sample_residual_tip_m": amp.tolist(),
                          "sample_hub_error_rad": (pr.target - tr.state[:, -1, s.THETA]).tolist(),
                          "sample_jacobian": dr, "sample_residual": r})

@@ -281,7 +281,10 @@ def convolve(a: Shaper, b: Shaper, name: str | None = None) -> Shaper:
 
 
 def design_shaper(kind: str, modes, rate: float | None = None, tolerance: float = 0.05) -> Shaper:
-    """A ZV, ZVD, EI, two-hump EI or SI (+-20 %) shaper for one or more modes (convolved, slowest mode first)."""
+    """A ZV, ZVD, EI, two-hump EI or SI (+-20 %) shaper for one or more modes.
+
+    Several modes: the single-mode shapers convolved, slowest mode first.
+    """
     if kind not in SHAPERS:
         raise OptimizationError(f"shaper {kind!r}: must be one of {', '.join(SHAPERS)}")
     modes = list(modes)

@@ -59,14 +59,15 @@ def plot(comp, path: Path) -> None:
         if g is None or d.model == "step":
             continue
         fe = 100 * g.frequency_errors
-        style = "-" if d.model.startswith("high_fidelity_robust") else "--"
-        a_tip.semilogy(fe, 1000 * np.maximum(g.frequency_line_tip_m, 1e-3), style, marker="o",
-                       ms=3, label=d.model)
-        a_tipw.semilogy(fe, 1000 * np.maximum(g.residual_tip_max_m.max(axis=(0, 1)), 1e-3),
-                        style, marker="o", ms=3, label=d.model)
-        a_err.plot(fe, np.degrees(np.abs(g.frequency_line_error_rad)), style, marker="o", ms=3)
-        a_errw.plot(fe, np.degrees(np.abs(g.final_error_rad).max(axis=(0, 1))), style,
-                    marker="o", ms=3)
+        robust = d.model.startswith("high_fidelity_robust")
+        kw = {"marker": "o", "ms": 3, "lw": 2.2 if robust else 1.0,
+              "ls": "-" if robust else "--", "label": d.model}
+        floor = 1e-5  # 0.01 mm, so that the log axis shows the nominal points
+        a_tip.semilogy(fe, 1000 * np.maximum(g.frequency_line_tip_m, floor), **kw)
+        a_tipw.semilogy(fe, 1000 * np.maximum(g.residual_tip_max_m.max(axis=(0, 1)), floor),
+                        **kw)
+        a_err.plot(fe, np.degrees(np.abs(g.frequency_line_error_rad)), **kw)
+        a_errw.plot(fe, np.degrees(np.abs(g.final_error_rad).max(axis=(0, 1))), **kw)
     g0 = next(iter(comp.grids.values()))
     ce = ", ".join(f"{100 * c:+.0f}" for c in g0.coulomb_errors)
     me = ", ".join(f"{100 * m:+.0f}" for m in g0.tip_mass_errors)
