@@ -58,6 +58,9 @@ def test_ranges_from_an_identification_are_standard_errors_times_the_coverage():
     # f ~ sqrt(EI): half the relative error of the stiffness scale
     assert unc.as_dict() == pytest.approx({"frequency": 0.06, "coulomb": 0.15,
                                            "tip_mass": 0.06, "inertia": 0.0})
+    with pytest.raises(OptimizationError, match="fit.json: the fit has no standard error"):
+        Uncertainty.from_identification({"relative_stderr": {"second_order.wn": 0.01}},
+                                        source="fit.json")
     with pytest.raises(OptimizationError, match="no 'relative_stderr'"):
         Uncertainty.from_identification({"params": {}}, source="fit.json")
     with pytest.raises(OptimizationError, match=r"relative_stderr\['actuator.coulomb'\]"):

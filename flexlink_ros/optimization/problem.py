@@ -100,7 +100,7 @@ class SlewProblem:
 
     @property
     def robust(self) -> bool:
-        """True when any robust_* range is > 0 (the robust design replaces stage 2)."""
+        """True when any robust_* range is > 0 (the robust design runs as a third stage)."""
         return self.uncertainty().active
 
     def uncertainty(self):

@@ -142,6 +142,10 @@ class Uncertainty:
                                         "finite number >= 0")
             width = coverage * float(s) * (0.5 if k == "frequency" else 1.0)
             out[k] = min(width, 0.9)
+        if not out:
+            raise OptimizationError(f"{source}: the fit has no standard error for any of "
+                                    f"{', '.join(FIELDS.values())} (a high-fidelity grey-box "
+                                    "fit has them)")
         return cls(**out)
 
 

@@ -141,7 +141,9 @@ def optimize(params: Params, problem: SlewProblem | None = None, model: str = "h
     model : {'second_order', 'high_fidelity'}
         'second_order': one SLSQP solve on the second-order closed loop from the constant-rate
         ramp. 'high_fidelity': stage 1 from the ramp, stage 2 from stage 1's answer, on the
-        sampled-PD flexible design model with smooth Coulomb friction.
+        sampled-PD flexible design model with smooth Coulomb friction; with a robust range
+        in ``problem`` (robust_frequency, ...), a third stage from stage 2's answer: the
+        robust design of :mod:`~flexlink_ros.optimization.robust`.
     gradient : {'exact', 'finite_difference'}
         Exact forward-sensitivity gradients, or scipy's finite differences (plain SLSQP).
     precondition : bool
