@@ -76,7 +76,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "rate": Spec("float", 50.0, check="positive", unit="Hz", doc="PD update rate (ZOH)"),
     },
     "model": {
-        "type": Spec("str", "flexible", choices=("flexible", "second_order")),
+        "type": Spec("str", "flexible", choices=("flexible", "second_order", "hardware"),
+                     doc="hardware: the independent hardware-grade plant (section hardware)"),
         "form": Spec("str", "lagrangian", choices=("lagrangian", "paper"),
                      doc="lagrangian: energy-consistent M(q); paper: constant M of eq. 3"),
         "centrifugal_stiffening": Spec("bool", True),
@@ -96,6 +97,49 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "noise_tip": Spec("float", 0.0, check="nonneg", unit="m"),
         "seed": Spec("int", 0, check="nonneg"),
     },
+}
+
+# The hardware-grade testbed plant (flexlink_ros.hardware), used with model.type: hardware.
+# Published schema: fields are only ever added, never renamed.
+HARDWARE_SCHEMA: dict[str, Spec] = {
+    "modes": Spec("int", 2, check="positive", doc="flexible modes of the link, 1..4"),
+    "mode_shape": Spec("str", "clamped_free", choices=("clamped_free", "polynomial"),
+                       doc="clamped_free: eigenfunctions with the tip mass; polynomial: eq. 3's "
+                       "phi = 3 L x^2 - x^3 (modes: 1 only)"),
+    "higher_mode_damping": Spec("float", 0.005, check="nonneg", unit="1",
+                                doc="damping ratio of modes 2..N (mode 1: link.structural_damping)"),
+    "max_step": Spec("float", 0.002, check="positive", unit="s", doc="longest RK4 step"),
+    "mesh_frequency": Spec("float", 60.0, check="nonneg", unit="Hz",
+                           doc="locked-mesh frequency (motor side on the mesh, hub held); 0: rigid"),
+    "mesh_damping": Spec("float", 0.1, check="nonneg", unit="1", doc="locked-mesh damping ratio"),
+    "motor_fraction": Spec("float", 0.8, check="positive", unit="1",
+                           doc="share of actuator.inertia on the motor side of the mesh, < 1"),
+    "backlash": Spec("float", 0.0035, check="nonneg", unit="rad", doc="total dead band"),
+    "breakaway": Spec("float", 0.026, check="nonneg", unit="N m",
+                      doc="static friction (Stribeck peak); <= actuator.coulomb: plain Coulomb"),
+    "stribeck_velocity": Spec("float", 0.05, check="positive", unit="rad/s"),
+    "stribeck_exponent": Spec("float", 2.0, check="positive", unit="1"),
+    "current_lag": Spec("float", 0.0008, check="nonneg", unit="s",
+                        doc="current-loop time constant, 0: none"),
+    "torque_limit": Spec("float", 3.0, check="nonneg", unit="N m",
+                         doc="amplifier saturation, 0: none"),
+    "dac_bits": Spec("int", 12, check="nonneg", doc="torque-command DAC over +-torque_limit, 0: ideal"),
+    "delay": Spec("float", 0.0, check="nonneg", unit="s", doc="transport delay of the command"),
+    "velocity": Spec("str", "tachometer", choices=("tachometer", "difference"),
+                     doc="rate signal: tachometer (noise sensor.noise_theta_dot) or backward "
+                     "difference of the quantised angle"),
+    "velocity_filter": Spec("float", 0.0, check="nonneg", unit="s",
+                            doc="first-order filter on the difference, 0: none"),
+    "sensor_side": Spec("str", "hub", choices=("hub", "motor"),
+                        doc="where encoder and tachometer sit relative to the mesh"),
+    "tilt": Spec("float", 0.0, unit="rad", doc="axis tilt from vertical (gravity in the plane)"),
+    "g": Spec("float", 9.81, check="positive", unit="m/s^2"),
+    "cogging_amplitude": Spec("float", 0.001, check="nonneg", unit="N m"),
+    "cogging_cycles": Spec("int", 36, check="positive", doc="cogging periods per motor turn"),
+    "cogging_phase": Spec("float", 0.0, unit="rad"),
+    "ripple_amplitude": Spec("float", 0.0, check="nonneg", unit="1",
+                             doc="torque ripple, fraction of the motor torque"),
+    "ripple_cycles": Spec("int", 6, check="positive", doc="ripple periods per motor turn"),
 }
 
 # Hardware effects the nominal model may lack. Present in `effects:` means switched on.
@@ -264,6 +308,7 @@ class Params:
     effects: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
     meta: Mapping[str, Any] = field(default_factory=dict)
     source: str = "<dict>"
+    hardware: Mapping[str, Any] | None = None  # section hardware (model.type: hardware)
 
     # -- dotted access, used by identification and the CLI ------------------------------
     def get(self, name: str) -> Any:
@@ -309,6 +354,8 @@ class Params:
         }
         if self.second_order is not None:
             d["second_order"] = dataclasses.asdict(self.second_order)
+        if self.hardware is not None:
+            d["hardware"] = dict(self.hardware)
         if self.meta:
             d["meta"] = copy.deepcopy(dict(self.meta))
         return d
@@ -332,7 +379,7 @@ def params_from_dict(raw: Any, source: str = "<dict>") -> Params:
     if not isinstance(raw, Mapping):
         raise ParameterError("top level must be a mapping with sections link, actuator, servo, ...",
                              file=file, value=type(raw).__name__)
-    known = set(SCHEMA) | {"effects", "meta"}
+    known = set(SCHEMA) | {"effects", "meta", "hardware"}
     unknown = sorted(set(raw) - known)
     if unknown:
         raise ParameterError(f"unknown section(s) {', '.join(map(str, unknown))}; known: "
@@ -365,13 +412,16 @@ def params_from_dict(raw: Any, source: str = "<dict>") -> Params:
         raise ParameterError("breakaway torque must be >= actuator.coulomb", file=file,
                              field="effects.stiction.breakaway",
                              value=effects["stiction"]["breakaway"])
+    hardware = None
+    if raw.get("hardware") is not None or sections["model"]["type"] == "hardware":
+        hardware = _validate_section(raw.get("hardware"), HARDWARE_SCHEMA, "hardware", file)
     meta = raw.get("meta") or {}
     if not isinstance(meta, Mapping):
         raise ParameterError("must be a mapping", file=file, field="meta", value=meta)
     return Params(link=LinkParams(**sections["link"]), actuator=ActuatorParams(**sections["actuator"]),
                   servo=ServoParams(**sections["servo"]), model=ModelParams(**sections["model"]),
                   second_order=second, sensor=SensorParams(**sections["sensor"]),
-                  effects=effects, meta=dict(meta), source=str(source))
+                  effects=effects, meta=dict(meta), source=str(source), hardware=hardware)
 
 
 def load_params(path: str | os.PathLike) -> Params:

@@ -135,8 +135,8 @@ def make_plan(args, environ: dict | None = None) -> Plan:
 
     params_path = str(Path(args.params).resolve()) if args.params else str(default_params_path())
     params = load_params(params_path)
-    if params.model.type != "flexible":
-        raise ParameterError("the plant node needs model.type: flexible", file=params_path,
+    if params.model.type not in ("flexible", "hardware"):
+        raise ParameterError("the plant node needs model.type: flexible or hardware", file=params_path,
                              field="model.type", value=params.model.type)
     rate = params.servo.rate
     PlantCore(params, args.sensor_rate)  # checks the sensor rate against the servo rate

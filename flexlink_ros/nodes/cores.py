@@ -22,7 +22,8 @@ import numpy as np
 
 from ..errors import ParameterError
 from ..params import Params
-from ..simulation import Plant, Sensor, pd_torque
+from ..hardware import make_plant, make_sensor
+from ..simulation import pd_torque
 from ..simulation.closed_loop import command_samples
 
 NS_PER_S = 1_000_000_000
@@ -152,8 +153,8 @@ class PlantCore:
     def __init__(self, params: Params, sensor_rate: float | None = None,
                  watchdog_timeout: float = 0.1, theta0: float = 0.0):
         self.params = params
-        self.plant = Plant(params, theta=theta0)
-        self.sensor = Sensor(params)
+        self.plant = make_plant(params, theta=theta0)
+        self.sensor = make_sensor(params, self.plant)
         self._measure = self.sensor.measure if (self.sensor.active or self.sensor.resolution) \
             else None
         self.phi_L = self.plant.model.integrals.phi_L

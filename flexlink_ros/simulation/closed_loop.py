@@ -15,7 +15,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.second_order import SecondOrderModel
 from ..params import Params
-from .plant import Plant
+from ..hardware import make_plant, make_sensor
 
 
 def pd_torque(kp: float, kd: float, theta_c: float, theta: float, theta_dot: float) -> float:
@@ -120,8 +120,8 @@ def simulate(params: Params, theta_c, duration: float | None = None, *,
     if sub < 1:
         raise ParameterError("must be >= 1", field="disturbance_substeps", value=sub)
     start = time.perf_counter()
-    plant = Plant(params, theta=theta0)
-    sensor = Sensor(params)
+    plant = make_plant(params, theta=theta0)
+    sensor = make_sensor(params, plant)
     kp, kd = params.servo.kp, params.servo.kd
     rows = []
     append = rows.append
