@@ -108,7 +108,10 @@ HARDWARE_SCHEMA: dict[str, Spec] = {
                        "phi = 3 L x^2 - x^3 (modes: 1 only)"),
     "higher_mode_damping": Spec("float", 0.005, check="nonneg", unit="1",
                                 doc="damping ratio of modes 2..N (mode 1: link.structural_damping)"),
-    "max_step": Spec("float", 0.002, check="positive", unit="s", doc="longest RK4 step"),
+    "max_step": Spec("float", 0.002, check="positive", unit="s", doc="longest integration step"),
+    "integrator": Spec("str", "rk4", choices=("rk4", "exponential"),
+                       doc="exponential: Lawson RK4, exact on the linear part (mesh, modes, "
+                       "current loop); rk4: classical RK4 (needs max_step ~1 ms with a mesh)"),
     "mesh_frequency": Spec("float", 60.0, check="nonneg", unit="Hz",
                            doc="locked-mesh frequency (motor side on the mesh, hub held); 0: rigid"),
     "mesh_damping": Spec("float", 0.1, check="nonneg", unit="1", doc="locked-mesh damping ratio"),

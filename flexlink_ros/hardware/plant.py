@@ -35,6 +35,8 @@ from dataclasses import dataclass
 from ..errors import ParameterError, SimulationError
 from ..params import Params
 from .amplifier import Amplifier
+from .codegen import generate
+from .exponential import LawsonStepper
 from .friction import StribeckFriction
 from .gear import GearMesh
 from .modes import ModalBeam, modal_beam
@@ -168,8 +170,10 @@ class HardwarePlant:
                                  "matrix is singular", file=src, field="hardware.motor_fraction",
                                  value=hw["motor_fraction"])
         self._deriv = self._make_deriv()
+        self.integrator = hw["integrator"]
+        self._lawson = LawsonStepper(self) if self.integrator == "exponential" else None
         # state x = [theta_m, theta, q_1..q_N, w_m, w, v_1..v_N]
-        self.x = [float(theta), float(theta)] + [0.0] * n + [float(theta_dot)] * 2 + [0.0] * n
+        self.x = (float(theta), float(theta)) + (0.0,) * n + (float(theta_dot),) * 2 + (0.0,) * n
         self.t = 0.0
         self.i = 0.0          # motor torque (current-loop output), N m
         self.u = 0.0          # current-loop reference, N m
@@ -252,71 +256,21 @@ class HardwarePlant:
 
     # -- equations of motion ------------------------------------------------------------------
     def _make_deriv(self):
-        """dx/dt(x, motor torque, contact c, friction mode d) on plain floats (the hot path)."""
-        n = self.n
-        M, K, C, m, Kc, G, s = self._M, self._K, self._C, self._m, self._Kc, self._G, self._s
-        Jh, Jr, schur, lag, gp, S0 = self.Jh, self.Jr, self._schur, self._lag, self._gp, self._S0
-        mM = [m[i] / M[i] for i in range(n)]
-        kc_on = any(any(row) for row in Kc)
+        """Compile the accelerations and the RK4 step for this plant (codegen.generate)."""
+        n, fr, mesh = self.n, self.friction, self.mesh
         A, nc, ph = self._cog
         er, nr = self._rip
-        fr = self.friction
-        sliding = fr.sliding
-        mesh = self.mesh
-        k_mesh, c_mesh, b = mesh.stiffness, mesh.damping, mesh.half_gap
-        rigid = self.rigid
-        rn = range(n)
-        sin, cos = math.sin, math.cos
-
-        def deriv(x, tm, c, d):
-            thm, th = x[0], x[1]
-            q = x[2:2 + n]
-            wm, w = x[2 + n], x[3 + n]
-            v = x[4 + n:]
-            F = [-C[i] * v[i] - K[i] * q[i] for i in rn]
-            m11 = Jh
-            T = 0.0
-            if kc_on:
-                Kq = [sum(Kc[i][j] * q[j] for j in rn) for i in rn]
-                w2 = w * w
-                for i in rn:
-                    F[i] -= w2 * Kq[i]
-                if lag:
-                    m11 -= sum(q[i] * Kq[i] for i in rn)
-                    T += 2.0 * w * sum(Kq[i] * v[i] for i in rn)
-            if gp:
-                st, ct = sin(th), cos(th)
-                Gq = [sum(G[i][j] * q[j] for j in rn) for i in rn]
-                T -= gp * ((S0 + sum(q[i] * Gq[i] for i in rn)) * st
-                           + sum(s[i] * q[i] for i in rn) * ct)
-                for i in rn:
-                    F[i] -= gp * (s[i] * st - 2.0 * Gq[i] * ct)
-            te = tm
-            if er:
-                te = tm * (1.0 + er * sin(nr * thm))
-            if A:
-                te -= A * sin(nc * thm + ph)
-            if rigid:
-                if d == STUCK:
-                    return [0.0, 0.0] + list(v) + [0.0, 0.0] + [F[i] / M[i] for i in rn]
-                T += te - (sliding(w, d) if d != FREE else fr.viscous * w)
-                dthm = w
-            else:
-                tg = 0.0
-                if c:
-                    tg = k_mesh * (thm - th - c * b) + c_mesh * (wm - w)
-                T += tg
-                if d == STUCK:
-                    am, dthm = 0.0, 0.0
-                else:
-                    am = (te - (sliding(wm, d) if d != FREE else fr.viscous * wm) - tg) / Jr
-                    dthm = wm
-            a = (T - sum(mM[i] * F[i] for i in rn)) / (m11 - schur)
-            if rigid:
-                am = a
-            return [dthm, w] + list(v) + [am, a] + [(F[i] - m[i] * a) / M[i] for i in rn]
-
-        return deriv
+        k = {"n": n, "M": self._M, "K": self._K, "C": self._C, "m": self._m, "s": self._s,
+             "Kc": self._Kc, "G": self._G, "kc_on": any(any(r) for r in self._Kc),
+             "lag": self._lag, "Jh": self.Jh, "schur": self._schur, "gp": self._gp,
+             "S0": self._S0, "A": A, "nc": nc, "ph": ph, "er": er, "nr": nr,
+             "bv": fr.viscous, "Fc": fr.coulomb, "dF": fr.breakaway - fr.coulomb,
+             "ivs": 1.0 / fr.velocity, "ex": fr.exponent, "km": mesh.stiffness,
+             "cm": mesh.damping, "b": mesh.half_gap, "iJr": 1.0 / self.Jr if self.Jr else 0.0,
+             "rigid": self.rigid}
+        self.source, ns = generate(k)
+        self._acc, self._rk4_raw = ns["acc"], ns["rk4"]
+        return self._acc
 
     def _holding(self, x, tm, c):
         """Torque friction must supply to keep the stuck friction body still, N m."""
@@ -331,8 +285,7 @@ class HardwarePlant:
             tg = self.mesh.torque(thm - th, x[2 + n] - x[3 + n], c)
             return te - tg
         # rigid: the hub's acceleration is 0, the link's reaction m^T q'' acts on it
-        k = self._deriv(x, tm, c, STUCK)
-        qdd = k[4 + n:]
+        qdd = self._acc(*x, tm, c, STUCK)[2:]
         Qth = 0.0
         if self._gp:
             q = x[2:2 + n]
@@ -363,21 +316,21 @@ class HardwarePlant:
         return self.amplifier.torque_at(i0, self.u, s)
 
     def _rk4(self, x, i0, c, d, h):
-        f = self._deriv
-        hh = 0.5 * h
-        t1 = i0 if self.amplifier.lag > 0.0 else self.u
-        t2 = self._torque(i0, hh)
-        t3 = self._torque(i0, h)
-        k1 = f(x, t1, c, d)
-        k2 = f([a + hh * b for a, b in zip(x, k1)], t2, c, d)
-        k3 = f([a + hh * b for a, b in zip(x, k2)], t2, c, d)
-        k4 = f([a + h * b for a, b in zip(x, k3)], t3, c, d)
-        h6 = h / 6.0
-        return [a + h6 * (p + 2.0 * (q + r) + z) for a, p, q, r, z in zip(x, k1, k2, k3, k4)]
+        if self._lawson is not None:
+            return self._lawson.step(x, i0, c, d, h)
+        amp = self.amplifier
+        if amp.lag > 0.0:
+            u = self.u
+            return self._rk4_raw(x, i0, amp.torque_at(i0, u, 0.5 * h), amp.torque_at(i0, u, h),
+                                 c, d, h)
+        u = self.u
+        return self._rk4_raw(x, u, u, u, c, d, h)
 
     def _integrate(self, T: float) -> None:
         n = max(1, math.ceil(T / self.h_max - 1e-9))
         h = T / n
+        if self._lawson is not None and self._lawson.regular_h == 0.0:
+            self._lawson.regular_h = h
         for _ in range(n):
             self._step(h)
 
@@ -445,7 +398,7 @@ class HardwarePlant:
             x[2 + n] = 0.0
             if self.rigid:
                 x[3 + n] = 0.0
-            self.x = x
+            self.x = x = tuple(x)
             f = self._holding(x, tm, self.c)
             if abs(f) <= self.friction.breakaway:
                 self.d = STUCK
