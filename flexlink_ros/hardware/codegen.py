@@ -10,6 +10,7 @@ what limits the plant). :func:`generate` returns the source and the compiled fun
 from __future__ import annotations
 
 import math
+import re
 
 import numpy as np
 
@@ -73,17 +74,17 @@ def generate(k: dict) -> tuple[str, dict]:
         fric = f"bv * {body_rate} + d * (Fc + {strib})"
     else:
         fric = f"bv * {body_rate} + d * Fc"
-    modes_acc = ", ".join(f"(F{i} - m{i} * a) * iM{i}" for i in R)
     inv = f"(T - ({_sum([f'mM{i} * F{i}' for i in R])})) / (m11 - schur)"
     if k["rigid"]:
         L.append("    if d == 0:")
-        L.append(f"        return (0.0, 0.0, {', '.join(f'F{i} * iM{i}' for i in R)})")
-        L.append("    if d == 2:")
-        L.append("        T += te - bv * w")
+        L.append("        aa = 0.0")
         L.append("    else:")
-        L.append(f"        T += te - ({fric})")
-        L.append(f"    a = {inv}")
-        L.append(f"    return (a, a, {modes_acc})")
+        L.append("        if d == 2:")
+        L.append("            T += te - bv * w")
+        L.append("        else:")
+        L.append(f"            T += te - ({fric})")
+        L.append(f"        aa = {inv}")
+        L.append("    am = aa")
     else:
         L.append("    tg = km * (thm - th - c * b) + cm * (wm - w) if c else 0.0")
         L.append("    T += tg")
@@ -93,40 +94,64 @@ def generate(k: dict) -> tuple[str, dict]:
         L.append("        am = (te - bv * wm - tg) * iJr")
         L.append("    else:")
         L.append(f"        am = (te - ({fric}) - tg) * iJr")
-        L.append(f"    a = {inv}")
-        L.append(f"    return (am, a, {modes_acc})")
-    # RK4 on (positions P, velocities V): P' = V, V' = acc(P, V)
+        L.append(f"    aa = {inv}")
+    for i in R:
+        L.append(f"    bq{i} = (F{i} - m{i} * aa) * iM{i}")
+    body = L[1:]
+    outputs = ["am", "aa"] + [f"bq{i}" for i in R]
+    L.append(f"    return ({', '.join(outputs)})")
+    local = (["thm", "th", "wm", "w", "tm", "m11", "T", "w2", "st", "ct", "te", "tg"] + outputs
+             + [f"{p}{i}" for p in ("q", "v", "F", "Kq", "Gq") for i in R])
+    local_re = re.compile(r"\b(" + "|".join(sorted(local, key=len, reverse=True)) + r")\b")
+
+    def inline(inputs: list[str], sfx: str) -> list[str]:
+        """The body of acc with its locals suffixed, after assigning its inputs."""
+        names = ["thm", "th"] + q + ["wm", "w"] + v + ["tm"]
+        out = [f"    {', '.join(nm + sfx for nm in names)} = {', '.join(inputs)}"]
+        out += [local_re.sub(lambda mt: mt.group(1) + sfx, line) for line in body]
+        return out
+    # RK4 on (positions P, velocities V): P' = V, V' = acc(P, V), acc inlined four times
     P = ["thm", "th"] + q
     V = ["wm", "w"] + v
-    A = ["am", "a"] + [f"b{i}" for i in R]
     L.append("")
     L.append("def rk4(x, t1, t2, t3, c, d, h):")
-    L.append(f"    {', '.join(P + V)}, = x")
+    L.append(f"    {', '.join(f'{n}_0' for n in P + V)}, = x")
     L.append("    hh = 0.5 * h")
-
-    def call(p, vv, t):
-        return f"acc({', '.join(p + vv)}, {t}, c, d)"
-    L.append(f"    {', '.join(a + '1' for a in A)}, = {call(P, V, 't1')}")
-    P2 = [f"{p} + hh * {vv}" for p, vv in zip(P, V)]
-    V2n = [f"{vv}_2" for vv in V]
-    for vv, a in zip(V, A):
-        L.append(f"    {vv}_2 = {vv} + hh * {a}1")
-    L.append(f"    {', '.join(a + '2' for a in A)}, = {call(P2, V2n, 't2')}")
-    P3 = [f"{p} + hh * {vv}_2" for p, vv in zip(P, V)]
-    V3n = [f"{vv}_3" for vv in V]
-    for vv, a in zip(V, A):
-        L.append(f"    {vv}_3 = {vv} + hh * {a}2")
-    L.append(f"    {', '.join(a + '3' for a in A)}, = {call(P3, V3n, 't2')}")
-    P4 = [f"{p} + h * {vv}_3" for p, vv in zip(P, V)]
-    V4n = [f"{vv}_4" for vv in V]
-    for vv, a in zip(V, A):
-        L.append(f"    {vv}_4 = {vv} + h * {a}3")
-    L.append(f"    {', '.join(a + '4' for a in A)}, = {call(P4, V4n, 't3')}")
+    P0 = [f"{n}_0" for n in P]
+    V0 = [f"{n}_0" for n in V]
+    stages = [(P0, V0, "t1")]
+    L += inline(P0 + V0 + ["t1"], "_1")
+    A1 = [f"{o}_1" for o in outputs]
+    V2 = [f"({vv} + hh * {a})" for vv, a in zip(V0, A1)]
+    P2 = [f"({p} + hh * {vv})" for p, vv in zip(P0, V0)]
+    L.append(f"    {', '.join(f'{n}_2v' for n in V)} = {', '.join(V2)}")
+    V2n = [f"{n}_2v" for n in V]
+    L += inline(P2 + V2n + ["t2"], "_2")
+    A2 = [f"{o}_2" for o in outputs]
+    V3 = [f"({vv} + hh * {a})" for vv, a in zip(V0, A2)]
+    P3 = [f"({p} + hh * {vv})" for p, vv in zip(P0, V2n)]
+    L.append(f"    {', '.join(f'{n}_3v' for n in V)} = {', '.join(V3)}")
+    V3n = [f"{n}_3v" for n in V]
+    L += inline(P3 + V3n + ["t2"], "_3")
+    A3 = [f"{o}_3" for o in outputs]
+    V4 = [f"({vv} + h * {a})" for vv, a in zip(V0, A3)]
+    P4 = [f"({p} + h * {vv})" for p, vv in zip(P0, V3n)]
+    L.append(f"    {', '.join(f'{n}_4v' for n in V)} = {', '.join(V4)}")
+    V4n = [f"{n}_4v" for n in V]
+    L += inline(P4 + V4n + ["t3"], "_4")
+    A4 = [f"{o}_4" for o in outputs]
     L.append("    h6 = h / 6.0")
-    out = [f"{p} + h6 * ({vv} + 2.0 * ({vv}_2 + {vv}_3) + {vv}_4)" for p, vv in zip(P, V)]
-    out += [f"{vv} + h6 * ({a}1 + 2.0 * ({a}2 + {a}3) + {a}4)" for vv, a in zip(V, A)]
-    L.append("    return (" + ",\n            ".join(out) + ")")
+    res = [f"{p} + h6 * ({a} + 2.0 * ({b} + {c_}) + {d_})"
+           for p, a, b, c_, d_ in zip(P0, V0, V2n, V3n, V4n)]
+    res += [f"{vv} + h6 * ({a} + 2.0 * ({b} + {c_}) + {d_})"
+            for vv, a, b, c_, d_ in zip(V0, A1, A2, A3, A4)]
+    L.append("    return (" + ",\n            ".join(res) + ")")
     src = "\n".join(L) + "\n"
+    # the coefficients become literals (constants load faster than globals)
+    lit = {name: f"({float(value)!r})" for name, value in ns.items()
+           if isinstance(value, (int, float)) and not isinstance(value, bool)}
+    pattern = re.compile(r"\b(" + "|".join(sorted(lit, key=len, reverse=True)) + r")\b")
+    src = pattern.sub(lambda mt: lit[mt.group(1)], src)
     exec(compile(src, "<flexlink_ros.hardware generated dynamics>", "exec"), ns)
     return src, ns
 

@@ -341,17 +341,23 @@ class HardwarePlant:
             if remaining <= 1e-15:
                 return
             x, c, d, i0 = self.x, self.c, self.d, self.i
-            g0 = self._guards(x, i0 if self.amplifier.lag > 0.0 else self.u, c, d)
-            if d == STUCK and g0[0][0] < 0.0:  # breaks loose at once
-                self._transition("breakaway")
-                continue
+            t0 = i0 if self.amplifier.lag > 0.0 else self.u
+            g0 = None
+            if d == STUCK:
+                g0 = self._guards(x, t0, c, d)
+                if g0[0][0] < 0.0:  # breaks loose at once
+                    self._transition("breakaway")
+                    continue
             x1 = self._rk4(x, i0, c, d, remaining)
-            g1 = self._guards(x1, self._torque(i0, remaining), c, d)
+            i1 = self._torque(i0, remaining)
+            g1 = self._guards(x1, i1, c, d)
             bad = [k for k, (g, kind) in enumerate(g1)
                    if g < 0.0 or (g == 0.0 and kind != "breakaway")]
             if not bad:
-                self.x, self.i = x1, self._torque(i0, remaining)
+                self.x, self.i = x1, i1
                 return
+            if g0 is None:
+                g0 = self._guards(x, t0, c, d)
             best, kind = math.inf, None
             for k in bad:
                 sk = self._locate(k, remaining, g0[k][0])
