@@ -170,6 +170,7 @@ class HardwarePlant:
                                  "matrix is singular", file=src, field="hardware.motor_fraction",
                                  value=hw["motor_fraction"])
         self._deriv = self._make_deriv()
+        self._body = 3 + n if self.rigid else 2 + n   # index of the friction body's rate
         self.integrator = hw["integrator"]
         self._lawson = LawsonStepper(self) if self.integrator == "exponential" else None
         # state x = [theta_m, theta, q_1..q_N, w_m, w, v_1..v_N]
@@ -336,6 +337,16 @@ class HardwarePlant:
 
     def _step(self, h: float) -> None:
         """One RK4 step of length h, cut at every event inside it."""
+        d = self.d
+        if d != STUCK:  # fast path: moving, and no event in this step
+            x1 = self._rk4(self.x, self.i, self.c, d, h)
+            ok = d == FREE or d * x1[self._body] > 0.0
+            if ok and self.backlash:
+                dl, b, c = x1[0] - x1[1], self.mesh.half_gap, self.c
+                ok = (b - abs(dl) > 0.0) if c == 0 else (c * dl - b > 0.0)
+            if ok:
+                self.x, self.i = x1, self._torque(self.i, h)
+                return
         remaining = h
         for _ in range(64):  # runaway guard: a step holds at most a few events
             if remaining <= 1e-15:
