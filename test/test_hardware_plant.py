@@ -315,3 +315,20 @@ def test_hardware_section_is_only_written_when_used(base):
     assert "hardware" not in base.to_dict()
     d = hw(base).to_dict()["hardware"]
     assert set(d) == set(HARDWARE_SCHEMA)
+
+
+def test_velocity_filter_smooths_the_difference(base):
+    p = hw(base, velocity="difference").replace({"sensor.encoder_counts": 1024})
+    cmd = np.full(151, 0.5)
+    raw = record(p, cmd, 3.0, seed=1)
+    smooth = record(p.replace({"hardware.velocity_filter": 0.05}), cmd, 3.0, seed=1)
+    assert np.std(np.diff(smooth.theta_dot)) < 0.7 * np.std(np.diff(raw.theta_dot))
+
+
+def test_encoder_on_the_motor_side_does_not_see_the_backlash(base):
+    p = hw(base, backlash=0.02, sensor_side="motor")
+    plant = make_plant(p)
+    sensor = make_sensor(p, plant)
+    plant.advance(0.5, 0.3)
+    th, _, _, _ = sensor.measure(plant.theta, plant.theta_dot, 0.0, 0.0)
+    assert th == plant.theta_motor != plant.theta

@@ -39,7 +39,7 @@ from .codegen import generate
 from .exponential import LawsonStepper
 from .friction import StribeckFriction
 from .gear import GearMesh
-from .modes import ModalBeam, modal_beam
+from .modes import MAX_MODES, ModalBeam, modal_beam
 
 STUCK = 0
 FREE = 2          # no dry friction at all: never sticks
@@ -117,6 +117,13 @@ class HardwarePlant:
                                  "takes its effects from the hardware section", file=src,
                                  field="effects", value=", ".join(params.effects))
         self.params = params
+        if not 1 <= hw["modes"] <= MAX_MODES:
+            raise ParameterError(f"must be 1..{MAX_MODES}", file=src, field="hardware.modes",
+                                 value=hw["modes"])
+        if hw["mode_shape"] == "polynomial" and hw["modes"] != 1:
+            raise ParameterError("mode_shape polynomial (eq. 3's phi) has one mode: set "
+                                 "hardware.modes: 1", file=src, field="hardware.modes",
+                                 value=hw["modes"])
         self.beam = beam = modal_beam(params.link, hw["modes"], hw["mode_shape"])
         self.n = n = beam.n
         self.model = TipGain(beam.phi_L)
