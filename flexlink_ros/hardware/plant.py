@@ -20,8 +20,9 @@ whole rotor J = Jm + J_beam. Gravity in the plane g_p = g sin(tilt) (theta = 0 h
 ``model.form: paper`` drops the two O(q^2) terms of the hub row (constant mass matrix, eq. 3);
 ``model.centrifugal_stiffening: false`` drops Kc altogether.
 
-Hybrid integration: classical RK4 with steps of at most ``hardware.max_step``; the amplifier's
-current lag is exact (closed form) inside each step. Every mode change is an event located to
+Hybrid integration: classical RK4 (``hardware.integrator: rk4``) or Lawson's exponential RK4
+(``exponential``, exponential.py) with steps of at most ``hardware.max_step``, both on the
+compiled equations of codegen.py; the amplifier's current lag is exact inside each step. Every mode change is an event located to
 1e-13 s by Illinois iteration on re-integrated partial steps: the friction body (motor, or the
 rotor when rigid) stops (its rate reaches 0) or breaks away (the torque needed to hold it,
 including the mesh or, rigid, the link's reaction m^T q'', leaves +-breakaway), and the teeth
