@@ -4,11 +4,15 @@
     flexlink-bringup --command min_jerk --tf 2 --record runs/mj90
     flexlink-bringup --trajectory-file design.json --single-process
     flexlink-bringup --with-optimizer --tf 2 --target-deg 90 --record runs/opt
+    flexlink-bringup --only plant,recorder --record runs/split --duration 6   # machine A
+    flexlink-bringup --only servo,player,optimizer                            # machine B
 
 Starts plant, servo and player (and the recorder with --record, the optimizer with
 --with-optimizer) as separate node processes, each in its own process group, and stops them
 after --duration seconds of simulation time: SIGINT to each group (the recorder last, so the
-bag is finalized), then reaps them. Ctrl-C does the same. The exit code is 0 when the run
+bag is finalized), then reaps them. Ctrl-C does the same. With --only it starts just those
+nodes (one machine's share of a graph split across machines, docs/multihost.md); without the
+plant it runs until Ctrl-C or --timeout. The exit code is 0 when the run
 reached --duration, 1 when a node died or stopped with an error (its name and exit code are
 printed; e.g. the plant stops when the tip deflection leaves the one-mode model's validity
 range) or the optional --timeout passed, 2 for bad options or files, 130 when interrupted.
@@ -34,6 +38,7 @@ from ..params import default_params_path, load_params
 from .dds import dds_profile_env
 
 STOP_ORDER = ("optimizer", "player", "servo", "plant", "recorder")
+NODE_NAMES = ("plant", "servo", "player", "recorder", "optimizer")
 SIGINT_WAIT_S = 5.0
 SIGTERM_WAIT_S = 3.0
 
@@ -79,6 +84,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wait-for-observers", type=int, default=0, metavar="N",
                    help="lockstep: also wait for N other subscribers (besides a --record "
                    "recorder) on joint_states before t = 0")
+    p.add_argument("--only", metavar="NODES",
+                   help="start only these nodes (comma-separated: plant, servo, player, recorder, "
+                   "optimizer), one machine's share of a split graph; 'optimizer' makes the "
+                   "player wait for its trajectory (call optimizer/optimize yourself, or add "
+                   "--with-optimizer); without the plant bringup runs until Ctrl-C or --timeout")
     p.add_argument("--timeout", type=float, default=0.0, metavar="S",
                    help="stop with exit code 1 after S wall seconds (default: no limit)")
     p.add_argument("--ros-args", dest="ros_args", nargs=argparse.REMAINDER, default=[],
@@ -110,6 +120,7 @@ class Plan:
     env: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     run_dir: str = ""
+    nodes: tuple = ()                                # the nodes this bringup starts
 
 
 def child_environment(environ: dict, run_dir: str) -> tuple[dict, list[str]]:
@@ -151,11 +162,13 @@ def make_plan(args, environ: dict | None = None) -> Plan:
     if args.wait_for_observers < 0:
         raise ParameterError("must be >= 0", field="--wait-for-observers",
                              value=args.wait_for_observers)
+    only = _only_nodes(args)
+    optimizing = args.with_optimizer or "optimizer" in only
     target = math.radians(args.target_deg)
     traj = load_trajectory_file(args.trajectory_file, rate) if args.trajectory_file else None
     if traj is not None:
         default_duration = traj.duration + 2.0
-    elif args.with_optimizer:
+    elif optimizing:
         default_duration = max(6.0, args.tf + 4.0)
     else:
         default_duration = 6.0
@@ -163,7 +176,7 @@ def make_plan(args, environ: dict | None = None) -> Plan:
 
     run_dir = tempfile.mkdtemp(prefix="flexlink-bringup-")
     trajectory_file = str(Path(args.trajectory_file).resolve()) if traj is not None else ""
-    if traj is None and not args.with_optimizer:
+    if traj is None and not optimizing:
         from ..simulation import min_jerk, step
         span = int(round(max(duration, args.tf) * rate)) / rate
         if args.command == "step":
@@ -187,17 +200,17 @@ def make_plan(args, environ: dict | None = None) -> Plan:
         player["join_wait"] = 0.0   # a fresh graph: no running loop to join
     if trajectory_file:
         player["trajectory_file"] = trajectory_file
-    if args.with_optimizer:
+    if optimizing:
         player["wait_for_trajectory"] = True
     plan = Plan(mode=mode, namespace=namespace, duration=float(duration), params_path=params_path,
                 parameters={"plant": plant, "servo": dict(common), "player": player},
-                run_dir=run_dir)
+                run_dir=run_dir, nodes=only)
     ros_tail = ["--ros-args", "-r", f"__ns:={namespace}",
                 "-p", f"use_sim_time:={str(mode == 'lockstep').lower()}", *_user_ros_args(args)]
     if args.record:
         plan.extra["recorder"] = [*node_command("recorder"), "--output", args.record,
                                   "--params-file", params_path, *ros_tail]
-    if args.with_optimizer:
+    if "optimizer" in only:
         plan.extra["optimizer"] = [*node_command("optimizer"), *ros_tail,
                                    "-p", f"params_file:={params_path}",
                                    "-p", f"target:={float(target)!r}",
@@ -205,6 +218,31 @@ def make_plan(args, environ: dict | None = None) -> Plan:
     plan.env, plan.notes = child_environment(dict(os.environ if environ is None else environ),
                                              run_dir)
     return plan
+
+
+def _only_nodes(args) -> tuple[str, ...]:
+    """The nodes to start: --only's list checked, else the whole graph of the options."""
+    if args.only is None:
+        return tuple(n for n in NODE_NAMES if n in ("plant", "servo", "player")
+                     or (n == "recorder" and args.record) or (n == "optimizer" and
+                                                              args.with_optimizer))
+    names = tuple(n.strip() for n in args.only.split(",") if n.strip())
+    unknown = [n for n in names if n not in NODE_NAMES]
+    if unknown or not names:
+        raise ParameterError(f"unknown node(s) {', '.join(unknown) or '(none given)'}; "
+                             f"choose from {', '.join(NODE_NAMES)}", field="--only",
+                             value=args.only)
+    if args.single_process:
+        raise ParameterError("--single-process runs the whole graph; it cannot be split",
+                             field="--only", value=args.only)
+    if ("recorder" in names) != bool(args.record):
+        raise ParameterError("the recorder runs where the bag is written: give both "
+                             "'recorder' in --only and --record, or neither", field="--only",
+                             value=args.only)
+    if "optimizer" in names and args.trajectory_file:
+        raise ParameterError("with the optimizer the player plays its trajectory; drop "
+                             "--trajectory-file", field="--only", value=args.only)
+    return tuple(n for n in NODE_NAMES if n in names)
 
 
 def _user_ros_args(args) -> list[str]:
@@ -397,11 +435,16 @@ def _finish(reason: str, code: int) -> int:
 def _run_processes(args, plan: Plan, sup: Supervisor, interrupted: dict) -> int:
     user = _user_ros_args(args)
     for name in ("plant", "servo", "player"):
-        sup.start(name, node_argv(plan, name, user))
+        if name in plan.nodes:
+            sup.start(name, node_argv(plan, name, user))
+    if "plant" not in plan.nodes:
+        print("flexlink-bringup: no plant here: running until Ctrl-C (or --timeout)",
+              file=sys.stderr)
     trigger = None
     executor = None
     if "optimizer" in plan.extra:
         sup.start("optimizer", plan.extra["optimizer"])
+    if args.with_optimizer:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions

@@ -1,0 +1,499 @@
+"""Plant and servo on two hosts: the graph split across two network namespaces.
+
+Two Linux network namespaces joined by a veth pair behave as two machines on one private
+link. Namespace A ("machine A") runs the plant and the recorder, namespace B ("machine B")
+the servo, the player and the optimizer, each side started by ``flexlink bringup --only``
+exactly as docs/multihost.md tells users to. Each namespace has only its loopback and its
+end of the veth, with 10.231.0.1/30 (A) and 10.231.0.2/30 (B): addresses that exist only
+inside the two namespaces. Nothing can leave them:
+
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` + ``ROS_STATIC_PEERS=<peer address>``: Fast DDS
+  sends discovery to loopback and, by unicast, to the one peer address across the veth;
+* ``ROS_AUTOMATIC_DISCOVERY_RANGE=SUBNET``: Fast DDS multicasts discovery on every interface
+  of its namespace, and inside these namespaces those are loopback and the veth, whose /30
+  holds nothing but the peer. It is the mode that must never run in the host's own
+  namespace here (it would multicast on the machine's real network), and it does not: only
+  ``ip netns exec`` children get it.
+
+The test process itself stays on loopback (its single-host baseline run is in the host's
+namespace with LOCALHOST discovery, as every other test). Needs root and ``ip`` (iproute2)
+to create namespaces; skipped, saying why, where it cannot. Every namespace is named
+``flexlink-t<pid>-<n><side>`` and deleted by the fixture's finalizer whatever the test's
+outcome; namespaces left by a killed session (their pid gone) are deleted before new ones
+are made. Node processes are stopped by the ``spawn`` fixture (SIGINT to each process group,
+then SIGTERM, SIGKILL) and reaped.
+
+Checked: in lockstep the streams recorded on machine A equal those of the single-host run
+byte for byte and ``reference_run``/``simulate()`` exactly, with the optimizer's
+``~/optimize`` and the player's ``~/start`` called from machine A; in real time the loop's
+torques reach the plant at 50 Hz (rate, period jitter and one-way latency printed); a cut of
+the link mid-run (``ip link set ... down``) makes the plant run on in real time, its
+watchdog zero the torque exactly ``watchdog_timeout`` of plant time after the last command,
+and every node log the loss; the link back up, the lockstep resumes and servo and player
+follow.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from flexlink_ros.nodes.cores import reference_run
+from flexlink_ros.params import testbed_params
+from flexlink_ros.simulation import min_jerk, pd_torque, simulate
+
+pytestmark = pytest.mark.ros
+rclpy = pytest.importorskip("rclpy")
+
+from rclpy.serialization import deserialize_message  # noqa: E402
+
+from conftest import SCRIPTS_DIR  # noqa: E402
+from test_nodes_graph import TICK_NS, TOPICS, assert_matches_simulator, stamp  # noqa: E402
+
+NS_PREFIX = "flexlink-t"          # every namespace this test makes starts with it
+ADDRESS_A, ADDRESS_B = "10.231.0.1", "10.231.0.2"
+PREFIX_LEN = 30
+VETH_A, VETH_B = "fxlink-a", "fxlink-b"   # exist only inside the namespaces
+LOOP_TOPICS = ("joint_states", "effort_command", "command", "plant/state", "/clock")
+TARGET_DEG, TF, DURATION = 90.0, 2.0, 5.0
+DISCOVERY = ("static_peers", "subnet")
+
+#: One rclpy process on machine A calling std_srvs/Trigger services in turn (as
+#: ``ros2 service call NAME std_srvs/srv/Trigger`` would); prints one JSON line per answer.
+CALLER = r"""
+import json, sys, time
+import rclpy
+from std_srvs.srv import Trigger
+rclpy.init()
+node = rclpy.create_node("multihost_caller")
+for name in sys.argv[1:]:
+    client = node.create_client(Trigger, name)
+    end = time.monotonic() + 60.0
+    while not client.service_is_ready() and time.monotonic() < end:
+        rclpy.spin_once(node, timeout_sec=0.05)
+    if not client.service_is_ready():
+        print(json.dumps({"service": name, "success": None, "message": "not found"}), flush=True)
+        sys.exit(1)
+    future = client.call_async(Trigger.Request())
+    rclpy.spin_until_future_complete(node, future, timeout_sec=60.0)
+    r = future.result()
+    print(json.dumps({"service": name, "success": r.success if r else None,
+                      "message": r.message if r else "no answer",
+                      "t": time.time()}), flush=True)
+node.destroy_node()
+rclpy.try_shutdown()
+"""
+
+_COUNTER = itertools.count()
+_BASELINE: dict = {}   # the single-host run, made once per session
+
+
+# --------------------------------------------------------------------------------------------
+# namespaces
+# --------------------------------------------------------------------------------------------
+
+def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
+    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30,
+                          stdin=subprocess.DEVNULL, check=check)
+
+
+def remove_stale_namespaces() -> list[str]:
+    """Delete the namespaces of test sessions that no longer run (their pid is gone)."""
+    removed = []
+    listing = _ip("netns", "list", check=False).stdout
+    for line in listing.splitlines():
+        name = line.split()[0] if line.split() else ""
+        m = re.fullmatch(re.escape(NS_PREFIX) + r"(\d+)-\d+[ab]", name)
+        if m and not Path(f"/proc/{m.group(1)}").exists():
+            _ip("netns", "delete", name, check=False)
+            removed.append(name)
+    return removed
+
+
+def _why_no_namespaces() -> str:
+    if not sys.platform.startswith("linux"):
+        return "network namespaces are a Linux feature"
+    if os.geteuid() != 0:
+        return "creating network namespaces needs root (ip netns add)"
+    if shutil.which("ip") is None:
+        return "no 'ip' command (iproute2) to create network namespaces"
+    return ""
+
+
+class Link:
+    """Two namespaces joined by a veth pair: A (10.231.0.1/30) and B (10.231.0.2/30)."""
+
+    def __init__(self) -> None:
+        tag = f"{NS_PREFIX}{os.getpid()}-{next(_COUNTER)}"
+        self.a, self.b = f"{tag}a", f"{tag}b"
+        self.made: list[str] = []
+
+    def create(self) -> None:
+        for ns in (self.a, self.b):
+            _ip("netns", "add", ns)
+            self.made.append(ns)
+        # made inside A with its peer inside B: the pair never exists in the host's namespace
+        _ip("-n", self.a, "link", "add", VETH_A, "type", "veth", "peer", "name", VETH_B,
+            "netns", self.b)
+        for ns, dev, address in ((self.a, VETH_A, ADDRESS_A), (self.b, VETH_B, ADDRESS_B)):
+            _ip("-n", ns, "link", "set", "lo", "up")
+            _ip("-n", ns, "link", "set", dev, "addrgenmode", "none")   # no IPv6 link-local
+            _ip("-n", ns, "addr", "add", f"{address}/{PREFIX_LEN}", "dev", dev)
+            _ip("-n", ns, "link", "set", dev, "up")
+
+    def set_a(self, state: str) -> None:
+        """Machine A's end of the link up or down (the cable pulled, the cable back)."""
+        _ip("-n", self.a, "link", "set", VETH_A, state)
+
+    def remove(self) -> None:
+        for ns in self.made:
+            _ip("netns", "delete", ns, check=False)
+        self.made.clear()
+
+
+@pytest.fixture
+def link():
+    """A fresh pair of namespaces for one test, deleted however the test ends."""
+    why = _why_no_namespaces()
+    if why:
+        pytest.skip(why)
+    remove_stale_namespaces()
+    pair = Link()
+    try:
+        pair.create()
+    except (subprocess.CalledProcessError, OSError) as exc:
+        pair.remove()
+        err = getattr(exc, "stderr", "") or str(exc)
+        pytest.skip(f"cannot create network namespaces here: {err.strip()}")
+    try:
+        yield pair
+    finally:
+        pair.remove()
+
+
+# --------------------------------------------------------------------------------------------
+# the two sides
+# --------------------------------------------------------------------------------------------
+
+def discovery_env(mode: str, peer: str) -> dict[str, str]:
+    if mode == "static_peers":
+        return {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": peer}
+    return {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
+
+
+def in_namespace(ns: str, env: dict[str, str], *argv) -> list[str]:
+    """``ip netns exec NS env VAR=... argv``: the command a user types on that machine."""
+    return ["ip", "netns", "exec", ns, "env", *[f"{k}={v}" for k, v in env.items()],
+            *map(str, argv)]
+
+
+def side_env(ros_env: dict[str, str], mode: str, peer: str) -> dict[str, str]:
+    env = {k: v for k, v in ros_env.items() if k != "ROS_STATIC_PEERS"}
+    env.update(discovery_env(mode, peer))
+    return env
+
+
+class Split:
+    """Starts machine A's and machine B's shares of the graph in the two namespaces."""
+
+    def __init__(self, link: Link, spawn, ros_env: dict[str, str], mode: str):
+        self.link, self.spawn = link, spawn
+        self.env_a = side_env(ros_env, mode, ADDRESS_B)
+        self.env_b = side_env(ros_env, mode, ADDRESS_A)
+        self.shown = {k: v for k, v in self.env_a.items()
+                      if k in ("ROS_DOMAIN_ID", "ROS_AUTOMATIC_DISCOVERY_RANGE",
+                               "ROS_STATIC_PEERS")}
+        self.shown_b = {k: self.env_b[k] for k in self.shown}
+
+    def machine_a(self, *args):
+        argv = in_namespace(self.link.a, self.shown, SCRIPTS_DIR / "flexlink", "bringup", *args)
+        print("machine A:", " ".join(argv[4:]))
+        return self.spawn(argv, env=self.env_a)
+
+    def machine_b(self, *args):
+        argv = in_namespace(self.link.b, self.shown_b, SCRIPTS_DIR / "flexlink", "bringup",
+                            *args)
+        print("machine B:", " ".join(argv[4:]))
+        return self.spawn(argv, env=self.env_b)
+
+    def call_from_a(self, *services: str):
+        """Trigger services in turn from machine A (a process in namespace A)."""
+        return self.spawn(in_namespace(self.link.a, self.shown, sys.executable, "-c", CALLER,
+                                       *services), env=self.env_a)
+
+
+def answers(spawn, proc, timeout: float = 120.0) -> list[dict]:
+    try:
+        proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        spawn.stop(proc)
+    out = Path(proc.stdout_path).read_text()
+    return [json.loads(line) for line in out.splitlines() if line.startswith("{")]
+
+
+def wait_for_text(procs, patterns: list[str], timeout: float) -> bool:
+    """Until every pattern is in the output (stdout + stderr) of one of ``procs``."""
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        text = "".join(Path(p.stderr_path).read_text(errors="replace") +
+                       Path(p.stdout_path).read_text(errors="replace") for p in procs)
+        if all(pat in text for pat in patterns):
+            return True
+        if any(p.poll() is not None for p in procs):
+            return False
+        time.sleep(0.05)
+    return False
+
+
+def finish(spawn, proc, timeout: float) -> int:
+    try:
+        return proc.wait(timeout)
+    except subprocess.TimeoutExpired:
+        return spawn.stop(proc)
+
+
+# --------------------------------------------------------------------------------------------
+# bags
+# --------------------------------------------------------------------------------------------
+
+class BagStreams:
+    """The loop's topics of a bag as raw CDR (``raw``) and messages (``messages()``), the
+    interface of test_nodes_graph.Collector, plus each message's log time."""
+
+    def __init__(self, bag: Path, namespace: str = "/flexlink"):
+        from flexlink_ros.bags.reader import open_bag
+        opened = open_bag(bag)
+        names = {cid: ch.topic for cid, ch in opened.scan.channels.items()}
+        self.raw: dict[str, list[bytes]] = {t: [] for t in LOOP_TOPICS}
+        self.log_ns: dict[str, list[int]] = {t: [] for t in LOOP_TOPICS}
+        for m in opened.scan.messages:
+            full = names[m.channel_id]
+            topic = full if full == "/clock" else full.removeprefix(namespace + "/")
+            if topic in self.raw:
+                self.raw[topic].append(bytes(m.data))
+                self.log_ns[topic].append(int(m.log_time))
+
+    def messages(self, topic: str) -> list:
+        return [deserialize_message(b, TOPICS[topic]) for b in self.raw[topic]]
+
+
+def single_host_run(spawn, tmp_path: Path) -> BagStreams:
+    """The same graph in one namespace on loopback (made once, compared with every split)."""
+    if "streams" not in _BASELINE:
+        bag = tmp_path / "single_host"
+        proc = spawn([SCRIPTS_DIR / "flexlink", "bringup", "--with-optimizer", "--tf", str(TF),
+                      "--target-deg", str(TARGET_DEG), "--duration", str(DURATION),
+                      "--record", bag])
+        assert finish(spawn, proc, 180) == 0, spawn.output(proc)
+        _BASELINE["streams"] = BagStreams(bag)
+        _BASELINE["wall_s"] = _loop_wall_s(spawn.output(proc))
+    return _BASELINE["streams"]
+
+
+def _loop_wall_s(output: str) -> float | None:
+    m = re.search(r"reached t = [\d.]+ s: done in ([\d.]+) s of wall time", output)
+    return float(m.group(1)) if m else None
+
+
+# --------------------------------------------------------------------------------------------
+# tests
+# --------------------------------------------------------------------------------------------
+
+def test_stale_namespaces_of_dead_sessions_are_removed():
+    why = _why_no_namespaces()
+    if why:
+        pytest.skip(why)
+    dead = 2 ** 22 + 1    # above pid_max's usual ceiling: no such process
+    while Path(f"/proc/{dead}").exists():
+        dead += 1
+    name = f"{NS_PREFIX}{dead}-0a"
+    try:
+        _ip("netns", "add", name)
+    except subprocess.CalledProcessError as exc:
+        pytest.skip(f"cannot create network namespaces here: {exc.stderr.strip()}")
+    mine = f"{NS_PREFIX}{os.getpid()}-{next(_COUNTER)}a"
+    _ip("netns", "add", mine)
+    try:
+        assert name in remove_stale_namespaces()
+        listing = _ip("netns", "list").stdout
+        assert name not in listing and mine in listing   # a live session's are kept
+    finally:
+        _ip("netns", "delete", name, check=False)
+        _ip("netns", "delete", mine, check=False)
+
+
+@pytest.mark.parametrize("mode", DISCOVERY)
+def test_lockstep_across_the_link_equals_the_single_host_run(link, spawn, ros_env, tmp_path,
+                                                             mode):
+    params = testbed_params()
+    single = single_host_run(spawn, tmp_path)
+    split = Split(link, spawn, ros_env, mode)
+    bag = tmp_path / "machine_a"
+    started = time.monotonic()
+    b = split.machine_b("--only", "servo,player,optimizer", "--tf", str(TF),
+                        "--target-deg", str(TARGET_DEG))
+    a = split.machine_a("--only", "plant,recorder", "--record", bag, "--duration", str(DURATION))
+    # machine A asks machine B's optimizer for the move; the player plays it from t = 0
+    caller = split.call_from_a("/flexlink/optimizer/optimize")
+    got = answers(spawn, caller)
+    assert got and got[0]["success"], (got, spawn.output(caller), spawn.output(b))
+    assert finish(spawn, a, 120) == 0, spawn.output(a) + spawn.output(b)
+    wall = time.monotonic() - started
+    # the run is over: the player holds the end; a replay would jump back to 0 and is refused
+    again = answers(spawn, split.call_from_a("/flexlink/player/start"))
+    assert again and again[0]["success"] is False and "would jump" in again[0]["message"], again
+    assert spawn.stop(b) == 130, spawn.output(b)
+
+    streams = BagStreams(bag)
+    for topic in LOOP_TOPICS:   # byte for byte the single-host run
+        assert streams.raw[topic] == single.raw[topic], topic
+    cmd = streams.messages("command")
+    theta_c = np.array([m.position[0] for m in cmd])
+    n = int(round(DURATION / params.servo.period))
+    assert theta_c[-1] == pytest.approx(math.radians(TARGET_DEG), abs=1e-9)
+    assert_matches_simulator(streams, simulate(params, theta_c[:n + 1], DURATION), n)
+    ref = reference_run(params, theta_c[:n + 1], DURATION)
+    js = streams.messages("joint_states")
+    assert [stamp(m) for m in js] == list(ref.sample_ns)
+    assert np.array_equal([m.position[0] for m in js], ref.position[:, 0])
+    assert np.array_equal([m.position[1] for m in js], ref.position[:, 1])
+    assert np.array_equal([m.effort[0] for m in js], ref.effort)
+    assert np.array_equal([m.effort[0] for m in streams.messages("effort_command")], ref.tau)
+    loop = _loop_wall_s(spawn.output(a))
+    base = _BASELINE.get("wall_s")
+    print(f"\nlockstep across the veth ({mode}): {DURATION:g} s simulated, loop "
+          f"{loop:.3f} s wall ({DURATION / loop:.1f}x real time); single host (same session): "
+          f"{base:.3f} s ({DURATION / base:.1f}x); both sides up to the end {wall:.1f} s")
+
+
+def _period_stats(log_ns: list[int]) -> dict:
+    t = np.array(log_ns, dtype=np.int64)
+    periods = np.diff(t) * 1e-9
+    dev = np.abs(periods - 0.02)
+    return {"rate_hz": (len(t) - 1) / ((t[-1] - t[0]) * 1e-9), "period_p50_ms":
+            float(np.median(periods) * 1e3), "jitter_p50_ms": float(np.median(dev) * 1e3),
+            "jitter_p99_ms": float(np.percentile(dev, 99) * 1e3),
+            "jitter_max_ms": float(dev.max() * 1e3), "n": len(t)}
+
+
+def test_realtime_loop_holds_50hz_across_the_link(link, spawn, ros_env, tmp_path):
+    params = testbed_params()
+    split = Split(link, spawn, ros_env, "static_peers")
+    bag = tmp_path / "machine_a"
+    b = split.machine_b("--only", "servo,player,optimizer", "--realtime", "--no-autostart",
+                        "--tf", str(TF), "--target-deg", str(TARGET_DEG))
+    a = split.machine_a("--only", "plant,recorder", "--realtime", "--record", bag,
+                        "--duration", "60")
+    got = answers(spawn, split.call_from_a("/flexlink/optimizer/optimize"))
+    time.sleep(1.0)     # the player holds the trajectory's first value until started
+    got += answers(spawn, split.call_from_a("/flexlink/player/start"))
+    assert [g["success"] for g in got] == [True, True], (got, spawn.output(b))
+    t_start = got[1]["t"]
+    time.sleep(TF + 3.0)    # the move and its settling, in real time
+    assert a.poll() is None and b.poll() is None, spawn.output(a) + spawn.output(b)
+    assert spawn.stop(a) == 130, spawn.output(a)
+    spawn.stop(b)
+
+    streams = BagStreams(bag)
+    eff = streams.messages("effort_command")
+    js = streams.messages("joint_states")
+    cmd = streams.messages("command")
+    # the loop: the servo's torques as they reach the plant's machine, over the last 4 s
+    log = np.array(streams.log_ns["effort_command"], dtype=np.int64)
+    recent = log[log >= log[-1] - 4_000_000_000]
+    stats = _period_stats(list(recent))
+    latency = (log - np.array([stamp(m) for m in eff])) * 1e-6
+    stats["latency_p50_ms"] = float(np.median(latency))
+    stats["latency_p99_ms"] = float(np.percentile(latency, 99))
+    plant = _period_stats(streams.log_ns["joint_states"][-200:])
+    print(f"\nreal time across the veth: servo torques at the plant {stats}; "
+          f"plant samples {plant}")
+    assert 45.0 <= stats["rate_hz"] <= 55.0, stats
+    assert stats["jitter_p50_ms"] <= 5.0, stats
+    # player/start from machine A: theta_c held before it, then the move to the target
+    t_cmd = np.array([stamp(m) for m in cmd]) * 1e-9
+    theta_c = np.array([m.position[0] for m in cmd])
+    before = theta_c[t_cmd < t_start - 0.1]
+    assert before.size > 10 and np.all(before == before[0]), before
+    target = math.radians(TARGET_DEG)
+    assert theta_c[-1] == pytest.approx(target, abs=1e-9)
+    band = params.actuator.coulomb / params.servo.kp
+    assert abs(js[-1].position[0] - target) <= band + math.radians(1.0), js[-1].position[0]
+
+
+def test_link_cut_trips_the_watchdog_and_the_lockstep_resumes(link, spawn, ros_env, tmp_path):
+    params = testbed_params()
+    duration = 60.0
+    theta = min_jerk(math.pi / 2, duration, duration)   # always moving: torque never 0
+    traj = tmp_path / "slow.json"
+    traj.write_text(json.dumps({"t": [k / 50 for k in range(theta.size)],
+                                "theta_c": theta.tolist()}))
+    split = Split(link, spawn, ros_env, "static_peers")
+    bag = tmp_path / "machine_a"
+    b = split.machine_b("--only", "servo,player", "--trajectory-file", traj)
+    a = split.machine_a("--only", "plant,recorder", "--record", bag, "--duration", str(duration))
+    assert wait_for_text([a], ["lockstep started"], 60), spawn.output(a) + spawn.output(b)
+    time.sleep(0.5)
+    link.set_a("down")
+    cut_at = time.monotonic()
+    lost = ["running on in real time with the held torque", "watchdog, torque set to zero"]
+    assert wait_for_text([a], lost, 20), spawn.output(a)
+    assert wait_for_text([b], ["input lost: no message on /flexlink/joint_states",
+                               "input lost: no message on /clock"], 20), spawn.output(b)
+    link.set_a("up")
+    cut_s = time.monotonic() - cut_at
+    assert wait_for_text([a], ["lockstep resumed"], 30), spawn.output(a) + spawn.output(b)
+    assert wait_for_text([b], ["input /flexlink/joint_states is back", "input /clock is back"],
+                         30), spawn.output(b)
+    assert finish(spawn, a, 120) == 0, spawn.output(a) + spawn.output(b)
+    spawn.stop(b)
+
+    streams = BagStreams(bag)
+    js = [(stamp(m), m.position[0], m.velocity[0], m.effort[0])
+          for m in streams.messages("joint_states")]
+    n = int(round(duration / params.servo.period))
+    # plant time went on tick by tick through the cut (in real time while it lasted)
+    assert [s for s, *_ in js] == [k * TICK_NS for k in range(n + 1)]
+    applied = np.array([e for *_, e in js])
+    first = int(np.nonzero(applied)[0][0])   # t = 0 starts at rest: tau = 0 exactly
+    zero = np.nonzero(applied[first:] == 0.0)[0] + first
+    assert zero.size, "the watchdog never zeroed the torque"
+    k_zero, k_back = zero[0], zero[-1] + 1
+    assert np.array_equal(zero, np.arange(k_zero, k_back)), "one zero-torque stretch"
+    assert k_back < n, "the torque never came back"
+    # before the zeros the amplifier held the last command (ZOH), then exactly zero from
+    # watchdog_timeout (0.1 s of plant time) after that command's tick
+    held = applied[k_zero - 1]
+    k_held = k_zero - 1
+    while applied[k_held - 1] == held:
+        k_held -= 1
+    command_time = js[k_held][0] - TICK_NS
+    zero_from = js[k_zero][0] - TICK_NS
+    assert zero_from - command_time == 100_000_000, (command_time, zero_from, held)
+    # the servo: every tick from the resumption on answered with the PD law of that tick's
+    # sample and command; the player: every command is the trajectory's sample of its tick
+    eff = {stamp(m): m.effort[0] for m in streams.messages("effort_command")}
+    cmd = {stamp(m): m.position[0] for m in streams.messages("command")}
+    assert all(cmd[s] == theta[min(s // TICK_NS, theta.size - 1)] for s in cmd)
+    sample = {s: (theta_k, theta_dot_k) for s, theta_k, theta_dot_k, _ in js}
+    kp, kd = params.servo.kp, params.servo.kd
+    assert all(eff[s] == pd_torque(kp, kd, cmd[s], *sample[s]) for s in eff)
+    m = re.search(r"servo answered tick t = ([\d.]+) s: lockstep resumed", spawn.output(a))
+    resumed = int(round(float(m.group(1)) / params.servo.period))
+    assert k_zero < resumed <= k_back + 1, (k_zero, resumed, k_back)
+    # from the resumption on every tick is answered and applied over the next period
+    assert all(k * TICK_NS in eff for k in range(resumed, n + 1))
+    assert all(applied[k + 1] == eff[k * TICK_NS] for k in range(resumed, n))
+    print(f"\nlink cut for {cut_s:.1f} s wall: last command at t = {command_time / 1e9:.2f} s, "
+          f"torque zero from t = {zero_from / 1e9:.2f} s to {js[k_back][0] / 1e9:.2f} s, "
+          f"lockstep answered again from t = {resumed * 0.02:.2f} s")
