@@ -34,12 +34,9 @@ follow.
 """
 from __future__ import annotations
 
-import itertools
 import json
 import math
-import os
 import re
-import shutil
 import subprocess
 import sys
 import time
@@ -58,25 +55,29 @@ rclpy = pytest.importorskip("rclpy")
 from rclpy.serialization import deserialize_message  # noqa: E402
 
 from conftest import SCRIPTS_DIR  # noqa: E402
+from netns_pair import (ADDRESS_A, ADDRESS_B, DISCOVERY_MODES, NS_PREFIX, Link,  # noqa: E402
+                        discovery_env, in_namespace, ip, new_pair_name,
+                        remove_stale_namespaces, why_no_namespaces)
 from test_nodes_graph import TICK_NS, TOPICS, assert_matches_simulator, stamp  # noqa: E402
 
-NS_PREFIX = "flexlink-t"          # every namespace this test makes starts with it
-ADDRESS_A, ADDRESS_B = "10.231.0.1", "10.231.0.2"
-PREFIX_LEN = 30
-VETH_A, VETH_B = "fxlink-a", "fxlink-b"   # exist only inside the namespaces
 LOOP_TOPICS = ("joint_states", "effort_command", "command", "plant/state", "/clock")
 TARGET_DEG, TF, DURATION = 90.0, 2.0, 5.0
-DISCOVERY = ("static_peers", "subnet")
 
 #: One rclpy process on machine A calling std_srvs/Trigger services in turn (as
 #: ``ros2 service call NAME std_srvs/srv/Trigger`` would); prints one JSON line per answer.
+#: An argument ``@PATH`` waits until that file exists, ``+S`` waits S seconds.
 CALLER = r"""
-import json, sys, time
+import json, os, sys, time
 import rclpy
 from std_srvs.srv import Trigger
 rclpy.init()
 node = rclpy.create_node("multihost_caller")
 for name in sys.argv[1:]:
+    if name[0] in "@+":
+        end = time.monotonic() + (float(name[1:]) if name[0] == "+" else 300.0)
+        while time.monotonic() < end and not (name[0] == "@" and os.path.exists(name[1:])):
+            rclpy.spin_once(node, timeout_sec=0.05)
+        continue
     client = node.create_client(Trigger, name)
     end = time.monotonic() + 60.0
     while not client.service_is_ready() and time.monotonic() < end:
@@ -94,7 +95,6 @@ node.destroy_node()
 rclpy.try_shutdown()
 """
 
-_COUNTER = itertools.count()
 _BASELINE: dict = {}   # the single-host run, made once per session
 
 
@@ -102,69 +102,10 @@ _BASELINE: dict = {}   # the single-host run, made once per session
 # namespaces
 # --------------------------------------------------------------------------------------------
 
-def _ip(*args: str, check: bool = True) -> subprocess.CompletedProcess:
-    return subprocess.run(["ip", *args], capture_output=True, text=True, timeout=30,
-                          stdin=subprocess.DEVNULL, check=check)
-
-
-def remove_stale_namespaces() -> list[str]:
-    """Delete the namespaces of test sessions that no longer run (their pid is gone)."""
-    removed = []
-    listing = _ip("netns", "list", check=False).stdout
-    for line in listing.splitlines():
-        name = line.split()[0] if line.split() else ""
-        m = re.fullmatch(re.escape(NS_PREFIX) + r"(\d+)-\d+[ab]", name)
-        if m and not Path(f"/proc/{m.group(1)}").exists():
-            _ip("netns", "delete", name, check=False)
-            removed.append(name)
-    return removed
-
-
-def _why_no_namespaces() -> str:
-    if not sys.platform.startswith("linux"):
-        return "network namespaces are a Linux feature"
-    if os.geteuid() != 0:
-        return "creating network namespaces needs root (ip netns add)"
-    if shutil.which("ip") is None:
-        return "no 'ip' command (iproute2) to create network namespaces"
-    return ""
-
-
-class Link:
-    """Two namespaces joined by a veth pair: A (10.231.0.1/30) and B (10.231.0.2/30)."""
-
-    def __init__(self) -> None:
-        tag = f"{NS_PREFIX}{os.getpid()}-{next(_COUNTER)}"
-        self.a, self.b = f"{tag}a", f"{tag}b"
-        self.made: list[str] = []
-
-    def create(self) -> None:
-        for ns in (self.a, self.b):
-            _ip("netns", "add", ns)
-            self.made.append(ns)
-        # made inside A with its peer inside B: the pair never exists in the host's namespace
-        _ip("-n", self.a, "link", "add", VETH_A, "type", "veth", "peer", "name", VETH_B,
-            "netns", self.b)
-        for ns, dev, address in ((self.a, VETH_A, ADDRESS_A), (self.b, VETH_B, ADDRESS_B)):
-            _ip("-n", ns, "link", "set", "lo", "up")
-            _ip("-n", ns, "link", "set", dev, "addrgenmode", "none")   # no IPv6 link-local
-            _ip("-n", ns, "addr", "add", f"{address}/{PREFIX_LEN}", "dev", dev)
-            _ip("-n", ns, "link", "set", dev, "up")
-
-    def set_a(self, state: str) -> None:
-        """Machine A's end of the link up or down (the cable pulled, the cable back)."""
-        _ip("-n", self.a, "link", "set", VETH_A, state)
-
-    def remove(self) -> None:
-        for ns in self.made:
-            _ip("netns", "delete", ns, check=False)
-        self.made.clear()
-
-
 @pytest.fixture
 def link():
     """A fresh pair of namespaces for one test, deleted however the test ends."""
-    why = _why_no_namespaces()
+    why = why_no_namespaces()
     if why:
         pytest.skip(why)
     remove_stale_namespaces()
@@ -184,18 +125,6 @@ def link():
 # --------------------------------------------------------------------------------------------
 # the two sides
 # --------------------------------------------------------------------------------------------
-
-def discovery_env(mode: str, peer: str) -> dict[str, str]:
-    if mode == "static_peers":
-        return {"ROS_AUTOMATIC_DISCOVERY_RANGE": "LOCALHOST", "ROS_STATIC_PEERS": peer}
-    return {"ROS_AUTOMATIC_DISCOVERY_RANGE": "SUBNET"}
-
-
-def in_namespace(ns: str, env: dict[str, str], *argv) -> list[str]:
-    """``ip netns exec NS env VAR=... argv``: the command a user types on that machine."""
-    return ["ip", "netns", "exec", ns, "env", *[f"{k}={v}" for k, v in env.items()],
-            *map(str, argv)]
-
 
 def side_env(ros_env: dict[str, str], mode: str, peer: str) -> dict[str, str]:
     env = {k: v for k, v in ros_env.items() if k != "ROS_STATIC_PEERS"}
@@ -310,7 +239,7 @@ def _loop_wall_s(output: str) -> float | None:
 # --------------------------------------------------------------------------------------------
 
 def test_stale_namespaces_of_dead_sessions_are_removed():
-    why = _why_no_namespaces()
+    why = why_no_namespaces()
     if why:
         pytest.skip(why)
     dead = 2 ** 22 + 1    # above pid_max's usual ceiling: no such process
@@ -318,21 +247,21 @@ def test_stale_namespaces_of_dead_sessions_are_removed():
         dead += 1
     name = f"{NS_PREFIX}{dead}-0a"
     try:
-        _ip("netns", "add", name)
+        ip("netns", "add", name)
     except subprocess.CalledProcessError as exc:
         pytest.skip(f"cannot create network namespaces here: {exc.stderr.strip()}")
-    mine = f"{NS_PREFIX}{os.getpid()}-{next(_COUNTER)}a"
-    _ip("netns", "add", mine)
+    mine = f"{new_pair_name()}a"
+    ip("netns", "add", mine)
     try:
         assert name in remove_stale_namespaces()
-        listing = _ip("netns", "list").stdout
+        listing = ip("netns", "list").stdout
         assert name not in listing and mine in listing   # a live session's are kept
     finally:
-        _ip("netns", "delete", name, check=False)
-        _ip("netns", "delete", mine, check=False)
+        ip("netns", "delete", name, check=False)
+        ip("netns", "delete", mine, check=False)
 
 
-@pytest.mark.parametrize("mode", DISCOVERY)
+@pytest.mark.parametrize("mode", DISCOVERY_MODES)
 def test_lockstep_across_the_link_equals_the_single_host_run(link, spawn, ros_env, tmp_path,
                                                              mode):
     params = testbed_params()
@@ -344,14 +273,17 @@ def test_lockstep_across_the_link_equals_the_single_host_run(link, spawn, ros_en
                         "--target-deg", str(TARGET_DEG))
     a = split.machine_a("--only", "plant,recorder", "--record", bag, "--duration", str(DURATION))
     # machine A asks machine B's optimizer for the move; the player plays it from t = 0
-    caller = split.call_from_a("/flexlink/optimizer/optimize")
-    got = answers(spawn, caller)
-    assert got and got[0]["success"], (got, spawn.output(caller), spawn.output(b))
-    assert finish(spawn, a, 120) == 0, spawn.output(a) + spawn.output(b)
+    # then, once the run is over, the player's ~/start: it holds the end, and a replay would
+    # jump back to 0 rad, so it is refused with the reason
+    over = tmp_path / "run_over"
+    caller = split.call_from_a("/flexlink/optimizer/optimize", f"@{over}",
+                               "/flexlink/player/start")
+    assert finish(spawn, a, 120) == 0, spawn.output(a) + spawn.output(b) + spawn.output(caller)
     wall = time.monotonic() - started
-    # the run is over: the player holds the end; a replay would jump back to 0 and is refused
-    again = answers(spawn, split.call_from_a("/flexlink/player/start"))
-    assert again and again[0]["success"] is False and "would jump" in again[0]["message"], again
+    over.touch()
+    got = answers(spawn, caller)
+    assert len(got) == 2 and got[0]["success"], (got, spawn.output(caller), spawn.output(b))
+    assert got[1]["success"] is False and "would jump" in got[1]["message"], got
     assert spawn.stop(b) == 130, spawn.output(b)
 
     streams = BagStreams(bag)
@@ -394,9 +326,9 @@ def test_realtime_loop_holds_50hz_across_the_link(link, spawn, ros_env, tmp_path
                         "--tf", str(TF), "--target-deg", str(TARGET_DEG))
     a = split.machine_a("--only", "plant,recorder", "--realtime", "--record", bag,
                         "--duration", "60")
-    got = answers(spawn, split.call_from_a("/flexlink/optimizer/optimize"))
-    time.sleep(1.0)     # the player holds the trajectory's first value until started
-    got += answers(spawn, split.call_from_a("/flexlink/player/start"))
+    # the player holds the trajectory's first value for 1 s, until started
+    got = answers(spawn, split.call_from_a("/flexlink/optimizer/optimize", "+1",
+                                           "/flexlink/player/start"))
     assert [g["success"] for g in got] == [True, True], (got, spawn.output(b))
     t_start = got[1]["t"]
     time.sleep(TF + 3.0)    # the move and its settling, in real time
@@ -433,7 +365,7 @@ def test_realtime_loop_holds_50hz_across_the_link(link, spawn, ros_env, tmp_path
 
 def test_link_cut_trips_the_watchdog_and_the_lockstep_resumes(link, spawn, ros_env, tmp_path):
     params = testbed_params()
-    duration = 60.0
+    duration = 30.0
     theta = min_jerk(math.pi / 2, duration, duration)   # always moving: torque never 0
     traj = tmp_path / "slow.json"
     traj.write_text(json.dumps({"t": [k / 50 for k in range(theta.size)],
@@ -443,7 +375,7 @@ def test_link_cut_trips_the_watchdog_and_the_lockstep_resumes(link, spawn, ros_e
     b = split.machine_b("--only", "servo,player", "--trajectory-file", traj)
     a = split.machine_a("--only", "plant,recorder", "--record", bag, "--duration", str(duration))
     assert wait_for_text([a], ["lockstep started"], 60), spawn.output(a) + spawn.output(b)
-    time.sleep(0.5)
+    time.sleep(0.3)
     link.set_a("down")
     cut_at = time.monotonic()
     lost = ["running on in real time with the held torque", "watchdog, torque set to zero"]
