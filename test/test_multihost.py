@@ -62,6 +62,7 @@ from test_nodes_graph import TICK_NS, TOPICS, assert_matches_simulator, stamp  #
 
 LOOP_TOPICS = ("joint_states", "effort_command", "command", "plant/state", "/clock")
 TARGET_DEG, TF, DURATION = 90.0, 2.0, 5.0
+CUT_S = 6.0   # wall seconds the link is down: more than 250 samples of real time
 
 #: One rclpy process on machine A calling std_srvs/Trigger services in turn (as
 #: ``ros2 service call NAME std_srvs/srv/Trigger`` would); prints one JSON line per answer.
@@ -382,6 +383,9 @@ def test_link_cut_trips_the_watchdog_and_the_lockstep_resumes(link, spawn, ros_e
     assert wait_for_text([a], lost, 20), spawn.output(a)
     assert wait_for_text([b], ["input lost: no message on /flexlink/joint_states",
                                "input lost: no message on /clock"], 20), spawn.output(b)
+    # long enough for the plant to pass a point where a lockstep plant lets its recorder
+    # acknowledge (every 250 samples): cut off, the servo and the player could not
+    time.sleep(max(0.0, CUT_S - (time.monotonic() - cut_at)))
     link.set_a("up")
     cut_s = time.monotonic() - cut_at
     assert wait_for_text([a], ["lockstep resumed"], 30), spawn.output(a) + spawn.output(b)
@@ -389,6 +393,14 @@ def test_link_cut_trips_the_watchdog_and_the_lockstep_resumes(link, spawn, ros_e
                          30), spawn.output(b)
     assert finish(spawn, a, 120) == 0, spawn.output(a) + spawn.output(b)
     spawn.stop(b)
+    # while cut off the plant ran on in real time: plant time kept up with the wall clock
+    out_a = spawn.output(a)
+    (wall0, t0), = re.findall(r"\[(\d+\.\d+)\] \[flexlink\.plant\]: no effort command for "
+                              r"tick t = ([\d.]+) s within", out_a)
+    (wall1, t1), = re.findall(r"\[(\d+\.\d+)\] \[flexlink\.plant\]: servo answered tick "
+                              r"t = ([\d.]+) s: lockstep resumed", out_a)
+    free_run = (float(t1) - float(t0)) / (float(wall1) - float(wall0))
+    assert free_run >= 0.85, (free_run, out_a)
 
     streams = BagStreams(bag)
     js = [(stamp(m), m.position[0], m.velocity[0], m.effort[0])
@@ -400,8 +412,9 @@ def test_link_cut_trips_the_watchdog_and_the_lockstep_resumes(link, spawn, ros_e
     first = int(np.nonzero(applied)[0][0])   # t = 0 starts at rest: tau = 0 exactly
     zero = np.nonzero(applied[first:] == 0.0)[0] + first
     assert zero.size, "the watchdog never zeroed the torque"
-    k_zero, k_back = zero[0], zero[-1] + 1
-    assert np.array_equal(zero, np.arange(k_zero, k_back)), "one zero-torque stretch"
+    k_zero = k_back = int(zero[0])
+    while k_back <= n and applied[k_back] == 0.0:
+        k_back += 1
     assert k_back < n, "the torque never came back"
     # before the zeros the amplifier held the last command (ZOH), then exactly zero from
     # watchdog_timeout (0.1 s of plant time) after that command's tick
@@ -422,10 +435,13 @@ def test_link_cut_trips_the_watchdog_and_the_lockstep_resumes(link, spawn, ros_e
     assert all(eff[s] == pd_torque(kp, kd, cmd[s], *sample[s]) for s in eff)
     m = re.search(r"servo answered tick t = ([\d.]+) s: lockstep resumed", spawn.output(a))
     resumed = int(round(float(m.group(1)) / params.servo.period))
-    assert k_zero < resumed <= k_back + 1, (k_zero, resumed, k_back)
+    # (between the link's return and the resumption the plant applies the servo's late
+    # answers, and the watchdog may trip again: an amplifier's behaviour)
+    assert k_zero < resumed < n, (k_zero, resumed, k_back)
     # from the resumption on every tick is answered and applied over the next period
     assert all(k * TICK_NS in eff for k in range(resumed, n + 1))
     assert all(applied[k + 1] == eff[k * TICK_NS] for k in range(resumed, n))
-    print(f"\nlink cut for {cut_s:.1f} s wall: last command at t = {command_time / 1e9:.2f} s, "
+    print(f"\nlink cut for {cut_s:.1f} s wall: free run at {free_run:.2f}x real time; "
+          f"last command at t = {command_time / 1e9:.2f} s, "
           f"torque zero from t = {zero_from / 1e9:.2f} s to {js[k_back][0] / 1e9:.2f} s, "
           f"lockstep answered again from t = {resumed * 0.02:.2f} s")

@@ -149,7 +149,8 @@ class PlantNode(FlexlinkNode):
         if self.publish_state:
             self.state_pub.publish(joint_state(ns, ["hub", "mode_1"], [s.true_theta, s.true_q],
                                                [s.true_theta_dot, s.true_q_dot], []))
-        if self.lockstep and self.wait_for_observers and not self.local:
+        # not while running on in real time: a subscriber cut off would stall the plant
+        if self.lockstep and self.wait_for_observers and not self.local and not self.free_run:
             self._since_ack += 1
             if self._since_ack >= ACK_EVERY:
                 self._since_ack = 0
