@@ -37,6 +37,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import shutil
 import subprocess
 import sys
 import time
@@ -238,6 +239,43 @@ def _loop_wall_s(output: str) -> float | None:
 # --------------------------------------------------------------------------------------------
 # tests
 # --------------------------------------------------------------------------------------------
+
+@pytest.mark.parametrize("argv,match", [
+    (["--only", "plant,motor"], "'--only': unknown node(s) motor; choose from plant, servo"),
+    (["--only", ","], "'--only': no node named"),
+    (["--only", "plant,recorder"], "give both 'recorder' in --only and --record"),
+    (["--only", "plant", "--record", "bag"], "give both 'recorder' in --only and --record"),
+    (["--only", "servo,player,optimizer", "--trajectory-file", __file__], "drop --trajectory-file"),
+    (["--only", "plant", "--single-process"], "--single-process runs the whole graph"),
+])
+def test_bringup_only_bad_input_is_one_line_and_exit_2(argv, match, capsys):
+    from flexlink_ros.cli.main import main as flexlink
+    assert flexlink(["bringup", *argv]) == 2
+    err = capsys.readouterr().err
+    assert match in err and len(err.strip().splitlines()) == 1, err
+
+
+def test_bringup_only_plans_one_machines_share(tmp_path):
+    from flexlink_ros.nodes.bringup import build_parser, make_plan
+
+    def plan(*argv):
+        made = make_plan(build_parser().parse_args(list(argv)), environ={})
+        shutil.rmtree(made.run_dir, ignore_errors=True)
+        return made
+    a = plan("--only", "plant,recorder", "--record", str(tmp_path / "bag"), "--duration", "5")
+    assert a.nodes == ("plant", "recorder") and set(a.extra) == {"recorder"}
+    assert a.parameters["plant"]["wait_for_observers"] == 1 and a.duration == 5.0
+    b = plan("--only", "servo,player,optimizer", "--tf", "2", "--target-deg", "90")
+    assert b.nodes == ("servo", "player", "optimizer") and set(b.extra) == {"optimizer"}
+    assert b.parameters["player"]["wait_for_trajectory"] is True
+    assert "trajectory_file" not in b.parameters["player"]
+    assert "tf:=2.0" in b.extra["optimizer"] and "--ros-args" in b.extra["optimizer"]
+    c = plan("--only", "servo,player", "--command", "min_jerk", "--tf", "2")
+    assert c.nodes == ("servo", "player") and not c.extra
+    assert c.parameters["player"]["trajectory_file"].endswith("min_jerk.json")
+    whole = plan("--with-optimizer", "--record", str(tmp_path / "bag"))
+    assert whole.nodes == ("plant", "servo", "player", "recorder", "optimizer")
+
 
 def test_stale_namespaces_of_dead_sessions_are_removed():
     why = why_no_namespaces()

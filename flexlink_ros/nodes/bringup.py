@@ -229,8 +229,8 @@ def _only_nodes(args) -> tuple[str, ...]:
     names = tuple(n.strip() for n in args.only.split(",") if n.strip())
     unknown = [n for n in names if n not in NODE_NAMES]
     if unknown or not names:
-        raise ParameterError(f"unknown node(s) {', '.join(unknown) or '(none given)'}; "
-                             f"choose from {', '.join(NODE_NAMES)}", field="--only",
+        what = f"unknown node(s) {', '.join(unknown)}" if unknown else "no node named"
+        raise ParameterError(f"{what}; choose from {', '.join(NODE_NAMES)}", field="--only",
                              value=args.only)
     if args.single_process:
         raise ParameterError("--single-process runs the whole graph; it cannot be split",
