@@ -17,7 +17,8 @@ split runs so both see the same machine load. Prints one JSON document:
 * ``realtime``: ``--realtime`` with the recorder on machine A for --realtime-duration s
   (the first second dropped): the rate at which the servo's torques arrive at machine A, the
   jitter of their arrival periods |period - 20 ms|, the one-way latency (arrival at A minus
-  the servo's stamp; both machines share one clock here), and the same for the single host.
+  the servo's stamp; both machines share one clock here), and the same for the single host;
+  also how long after the plant's first sample the first torque arrived (discovery).
   Target: 50 Hz within 5 %. (--smoke: one lockstep run of each, no real time.)
 
 Needs root and iproute2 to make namespaces; without them it prints {"skipped": why} and
@@ -171,9 +172,11 @@ def arrival_stats(bag: Path, skip_s: float = 1.0) -> dict:
     from flexlink_ros.bags import read_topics
     topics = read_topics(bag)
     plant_log = topics["/flexlink/joint_states"].log_time.astype(np.int64)
-    # while the plant ran (a real-time servo sends on with its last sample for a while)
-    window = (plant_log[0] + int(skip_s * 1e9), plant_log[-1])
-    out = {}
+    servo_log = topics["/flexlink/effort_command"].log_time.astype(np.int64)
+    # while both ran (the servo starts once it has discovered the plant; a real-time servo
+    # sends on with its last sample for a while after the plant stopped)
+    window = (max(plant_log[0], servo_log[0]) + int(skip_s * 1e9), plant_log[-1])
+    out = {"first_torque_after_plant_start_s": float((servo_log[0] - plant_log[0]) * 1e-9)}
     for topic, label in (("/flexlink/effort_command", "servo_torques_at_plant"),
                          ("/flexlink/joint_states", "plant_samples")):
         data = topics[topic]
@@ -205,7 +208,8 @@ def realtime(procs: Procs, link: Link, env: dict, out_dir: Path, duration: float
     return {"single_host": arrival_stats(single_bag),
             "static_peers": arrival_stats(split_bag),
             "note": "arrival times at machine A's recorder (wall clock); latency = arrival - "
-                    "the publisher's stamp; the first second is dropped"}
+                    "the publisher's stamp; from 1 s after both plant and servo were sending "
+                    "to the plant's last sample"}
 
 
 def main() -> int:
