@@ -15,7 +15,7 @@ split runs so both see the same machine load. Prints one JSON document:
   the wall time per tick and the ratio to the single host. Target: faster than real time
   across the link.
 * ``realtime``: ``--realtime`` with the recorder on machine A for --realtime-duration s
-  (the first second dropped): the rate at which the servo's torques arrive at machine A, the
+  (from 1 s after both sides send): the rate at which the servo's torques arrive at machine A, the
   jitter of their arrival periods |period - 20 ms|, the one-way latency (arrival at A minus
   the servo's stamp; both machines share one clock here), and the same for the single host;
   also how long after the plant's first sample the first torque arrived (discovery).
