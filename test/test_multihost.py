@@ -404,7 +404,7 @@ def test_realtime_loop_holds_50hz_across_the_link(link, spawn, ros_env, tmp_path
 
 def test_link_cut_trips_the_watchdog_and_the_lockstep_resumes(link, spawn, ros_env, tmp_path):
     params = testbed_params()
-    duration = 30.0
+    duration = 20.0
     theta = min_jerk(math.pi / 2, duration, duration)   # always moving: torque never 0
     traj = tmp_path / "slow.json"
     traj.write_text(json.dumps({"t": [k / 50 for k in range(theta.size)],
