@@ -154,7 +154,8 @@ def lockstep(procs: Procs, link: Link, env: dict, modes: list[str], repeat: int)
         single = procs.start([FLEXLINK, "bringup", *MOVE, "--duration", str(SIM_S)], env)
         loops["single_host"].append(loop_time(wait_done(procs, single)))
         for mode in modes:
-            out, _ = split_run(procs, link, env, mode, ["--only", "plant", "--duration", str(SIM_S)],
+            out, _ = split_run(procs, link, env, mode,
+                               ["--only", "plant", "--duration", str(SIM_S)],
                                ["--only", "servo,player", *MOVE, "--duration", str(SIM_S)])
             loops[mode].append(loop_time(out))
     ticks = int(round(SIM_S / 0.02))
