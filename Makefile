@@ -11,7 +11,7 @@ PYTEST_ARGS ?=
 # non-Jazzy releases. setuptools/wheel let the package reinstall without
 # build isolation (no network, ~1 s).
 DEPS := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces \
-        numpy scipy pyyaml rosbags mcap mcap-ros2-support matplotlib \
+        numpy scipy pyyaml rosbags mcap mcap-ros2-support matplotlib numba \
         pytest hypothesis pytest-rerunfailures setuptools wheel
 
 # Environment for every ROS process we start (tests, demo, benchmarks):

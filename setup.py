@@ -36,6 +36,7 @@ setup(
         'mcap',
         'mcap-ros2-support',
         'matplotlib',
+        'numba',  # the compiled simulation kernel (flexlink_ros/simulation/kernel.py)
     ],
     extras_require={'test': ['pytest', 'hypothesis', 'pytest-rerunfailures']},
     zip_safe=True,

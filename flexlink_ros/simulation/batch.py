@@ -23,6 +23,7 @@ from scipy.linalg import expm
 from ..errors import ParameterError, SimulationError
 from ..model.flexible import LinkIntegrals, link_integrals
 from ..params import LinkParams, Params
+from . import kernel as _kernel
 from .closed_loop import command_samples, simulate
 from .plant import Coefficients, STUCK, make_dynamics
 
@@ -72,6 +73,10 @@ def simulate_batch(params: Params, theta_c, duration: float | None = None, *,
                    values: dict[str, np.ndarray] | None = None) -> BatchResult:
     """Simulate B variants of ``params`` playing ``theta_c``.
 
+    The flexible loop runs member by member in the compiled kernel (:mod:`.kernel`) when it
+    covers the effects switched on; :func:`simulate_batch_reference` is the numpy version it
+    is tested against (same results to 1e-12 rad).
+
     Parameters
     ----------
     params : Params
@@ -87,6 +92,16 @@ def simulate_batch(params: Params, theta_c, duration: float | None = None, *,
     -------
     BatchResult with arrays of shape (B, n + 1).
     """
+    return _simulate_batch(params, theta_c, duration, values, use_kernel=True)
+
+
+def simulate_batch_reference(params: Params, theta_c, duration: float | None = None, *,
+                             values: dict[str, np.ndarray] | None = None) -> BatchResult:
+    """:func:`simulate_batch` vectorised over the members with numpy: the readable reference."""
+    return _simulate_batch(params, theta_c, duration, values, use_kernel=False)
+
+
+def _simulate_batch(params, theta_c, duration, values, use_kernel: bool) -> BatchResult:
     values = {k: np.atleast_1d(np.asarray(v, dtype=float)) for k, v in (values or {}).items()}
     theta_c = np.asarray(theta_c, dtype=float)
     B = _batch_size(values, theta_c)
@@ -115,6 +130,8 @@ def simulate_batch(params: Params, theta_c, duration: float | None = None, *,
     start = time.perf_counter()
     if params.model.type == "second_order":
         res = _second_order_batch(params, cmd, n, values, B)
+    elif use_kernel and _kernel.covers(params):
+        res = _kernel_batch(params, cmd, n, values, B)
     else:
         res = _flexible_batch(params, cmd, n, values, B)
     res.wall_time_s = time.perf_counter() - start
@@ -229,6 +246,37 @@ def _flexible_batch(params: Params, cmd, n, values, B) -> BatchResult:
     return BatchResult(t=np.arange(n + 1) * dt, theta_c=np.array(cmd), theta=tr(out[0]),
                        theta_dot=tr(out[1]), q=tr(out[2]), q_dot=tr(out[3]), tip=tr(out[4]),
                        tau=tr(out[5]), events=st.events)
+
+
+def _kernel_batch(params: Params, cmd, n, values, B) -> BatchResult:
+    """_flexible_batch in the compiled kernel (the same coefficients, one member at a time)."""
+    c, I, extra = _coefficients(params, values, B)
+    counts = params.sensor.encoder_counts
+    dt = params.servo.period
+    Cb = np.empty((B, _kernel.N_COEF))
+    K = _kernel
+    for slot, name in ((K.J, "J"), (K.MTQ, "Mtq"), (K.MQQ, "Mqq"), (K.KQQ, "Kqq"), (K.KC, "Kc"),
+                       (K.CQ, "cq"), (K.BV, "bv"), (K.CD, "cd"), (K.S0, "S0"), (K.SPHI, "Sphi"),
+                       (K.GP, "gp"), (K.COG_A, "cog_a"), (K.COG_N, "cog_n"),
+                       (K.COG_PH, "cog_ph")):
+        Cb[:, slot] = getattr(c, name)
+    Cb[:, K.LAG] = 1.0 if c.lagrangian else 0.0
+    Cb[:, K.EXT] = (c.gp != 0.0) | (c.cog_a != 0.0)
+    Cb[:, K.BRK] = extra["breakaway"]
+    Cb[:, K.LIMIT] = extra["limit"]
+    Cb[:, K.DELAY] = 0.0  # input_delay is not in BATCH_EFFECTS (it takes the fallback)
+    Cb[:, K.H_MAX] = dt / params.model.substeps
+    Cb[:, K.TIP_LIMIT] = extra["tip_limit"]
+    Cb[:, K.PHI_L] = I.phi_L
+    Cb[:, K.KP] = _value(params, values, "servo.kp", B)
+    Cb[:, K.KD] = _value(params, values, "servo.kd", B)
+    Cb[:, K.RES] = 2.0 * math.pi / counts if counts > 0 else 0.0
+    out, events, status, _ = _kernel.run_batch(Cb, np.ascontiguousarray(cmd), dt)
+    if status.any():  # the reference raises its own error (member, time, tip)
+        return _flexible_batch(params, cmd, n, values, B)
+    return BatchResult(t=np.arange(n + 1) * dt, theta_c=np.array(cmd), theta=out[0],
+                       theta_dot=out[1], q=out[2], q_dot=out[3], tip=out[4], tau=out[5],
+                       events=events)
 
 
 class _BatchState:

@@ -15,6 +15,7 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.second_order import SecondOrderModel
 from ..params import Params
+from . import kernel as _kernel
 from .plant import Plant
 
 
@@ -30,8 +31,9 @@ class Sensor:
         s = params.sensor
         self.resolution = 2.0 * math.pi / s.encoder_counts if s.encoder_counts > 0 else 0.0
         self.noise = (s.noise_theta, s.noise_theta_dot, s.noise_tip)
-        self.rng = np.random.default_rng(s.seed)
         self.active = any(n > 0 for n in self.noise)
+        # a generator costs more than a noise-free 2 s run in the kernel: make it only if used
+        self.rng = np.random.default_rng(s.seed) if self.active else None
 
     def measure(self, theta: float, theta_dot: float, tip: float, tip_rate: float):
         """(theta, theta_dot, tip, tip_rate) as measured."""
@@ -95,6 +97,64 @@ def simulate(params: Params, theta_c, duration: float | None = None, *,
              theta0: float = 0.0, torque_disturbance=None,
              disturbance_substeps: int = 4) -> SimResult:
     """Play the sampled command ``theta_c`` (rad, one sample per servo tick) through the loop.
+
+    ``duration`` defaults to the command's length. The model is chosen by ``model.type``:
+    the flexible plant under the 50 Hz ZOH PD servo, or the second-order closed loop.
+    ``torque_disturbance(t)`` (N m, flexible model only), if given, is added to the motor
+    torque, held over ``disturbance_substeps`` equal parts of each servo period and evaluated
+    at their midpoints: physics the plant's options lack, e.g. a drive ripple in time.
+
+    The flexible loop runs in the compiled kernel (:mod:`.kernel`) when it covers every effect
+    switched on, else in :func:`simulate_reference`; both give the same result (tested to
+    1e-12 rad).
+    """
+    if params.model.type != "flexible" or not _kernel.covers(params):
+        return simulate_reference(params, theta_c, duration, theta0=theta0,
+                                  torque_disturbance=torque_disturbance,
+                                  disturbance_substeps=disturbance_substeps)
+    dt = params.servo.period
+    theta_c = np.atleast_1d(np.asarray(theta_c, dtype=float))
+    if duration is None:
+        duration = (theta_c.size - 1) * dt
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ParameterError("duration must be > 0", field="duration", value=duration)
+    n = int(round(duration / dt))
+    cmd = command_samples(theta_c, n)
+    sub = int(disturbance_substeps)
+    if sub < 1:
+        raise ParameterError("must be >= 1", field="disturbance_substeps", value=sub)
+    start = time.perf_counter()
+    sensor = Sensor(params)
+    C = _kernel.coefficients_for(params, Plant, sensor.resolution)
+    if sensor.active:  # the reference draws standard_normal(3) per tick: the same stream
+        noise = sensor.rng.standard_normal((n + 1, 3)) * np.asarray(sensor.noise)
+    else:
+        noise = np.zeros((0, 3))
+    if torque_disturbance is None:
+        dist = np.zeros((0, 1))
+    else:
+        dist = np.array([[float(torque_disturbance((k + (j + 0.5) / sub) * dt))
+                          for j in range(sub)] for k in range(n)]).reshape(n, sub)
+    status, rows, counts, _ = _kernel.run_single(C, cmd, noise, dist, float(theta0), dt)
+    if status != _kernel.OK:
+        # the reference raises the error with its own message, time and state
+        return simulate_reference(params, theta_c, duration, theta0=theta0,
+                                  torque_disturbance=torque_disturbance,
+                                  disturbance_substeps=disturbance_substeps)
+    wall = time.perf_counter() - start
+    c = rows
+    return SimResult(t=np.arange(n + 1) * dt, theta_c=cmd, theta=c[0], theta_dot=c[1], q=c[2],
+                     q_dot=c[3], tip=c[4], tip_rate=c[5], tau=c[6], theta_meas=c[7],
+                     theta_dot_meas=c[8], tip_meas=c[9], stuck=c[10] != 0.0,
+                     stick_events=int(counts[0]), slip_events=int(counts[1]),
+                     reversals=int(counts[2]), wall_time_s=wall,
+                     model="flexible")
+
+
+def simulate_reference(params: Params, theta_c, duration: float | None = None, *,
+                       theta0: float = 0.0, torque_disturbance=None,
+                       disturbance_substeps: int = 4) -> SimResult:
+    """:func:`simulate` in plain Python over :class:`Plant`: the readable reference.
 
     ``duration`` defaults to the command's length. The model is chosen by ``model.type``:
     the flexible plant under the 50 Hz ZOH PD servo, or the second-order closed loop.

@@ -1,0 +1,348 @@
+"""The numba-compiled functions of :mod:`.kernel` (imported only when a simulation needs them).
+
+Each function repeats its namesake in :mod:`.plant` / :mod:`.closed_loop` operation for
+operation; see :mod:`.kernel` for the layout of the coefficient vector C and the state S.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from .kernel import (BAD_TORQUE, BRK, BV, CD, CHATTER, COG_A, COG_N, COG_PH, CQ, DELAY, EXT, GP,
+                     H_MAX, INVALID, J, KC, KD, KP, KQQ, LAG, LIMIT, MQQ, MTQ, OK, PHI_L, RES, S0,
+                     SPHI, TIP_LIMIT)
+
+jit = njit(cache=True, nogil=True)
+
+
+@jit
+def as_tuple(C):
+    """The coefficient vector as a tuple: constants the compiler keeps in registers (an array
+    would be re-read after every store to the state, which might alias it)."""
+    return (C[0], C[1], C[2], C[3], C[4], C[5], C[6], C[7], C[8], C[9], C[10], C[11], C[12],
+            C[13], C[14], C[15], C[16], C[17], C[18], C[19], C[20], C[21], C[22], C[23], C[24])
+
+
+# -- forces and accelerations (plant.make_dynamics) -------------------------------------
+
+
+@jit
+def _forces(C, th, q):
+    """(torque on the hub row, force on the q row) of the external effects: gravity, cogging."""
+    s = math.sin(th)
+    f1 = C[GP] * (C[S0] * s + C[SPHI] * q * math.cos(th)) + C[COG_A] * math.sin(
+        C[COG_N] * th + C[COG_PH])
+    return f1, C[GP] * C[SPHI] * s
+
+@jit
+def acc_slide(C, th, q, w, v, tau, d):
+    r1 = tau - C[BV] * w - C[CD] * d
+    if C[LAG] != 0.0:
+        m11 = C[J] - C[KC] * q * q
+        r1 = r1 + 2.0 * C[KC] * q * v * w
+    else:
+        m11 = C[J]
+    r2 = -(C[CQ] * v + (C[KQQ] + C[KC] * w * w) * q)
+    if C[EXT] != 0.0:
+        f1, f2 = _forces(C, th, q)
+        r1 = r1 - f1
+        r2 = r2 - f2
+    Mqq, Mtq = C[MQQ], C[MTQ]
+    det = m11 * Mqq - Mtq * Mtq
+    return (Mqq * r1 - Mtq * r2) / det, (m11 * r2 - Mtq * r1) / det
+
+
+@jit
+def acc_stuck(C, th, q, v, tau):
+    r1 = tau
+    r2 = -(C[CQ] * v + C[KQQ] * q)
+    if C[EXT] != 0.0:
+        f1, f2 = _forces(C, th, q)
+        r1 = r1 - f1
+        r2 = r2 - f2
+    qdd = r2 / C[MQQ]
+    return qdd, r1 - C[MTQ] * qdd
+
+
+@jit
+def rk4_slide(C, th, q, w, v, tau, d, h):
+    a1, b1 = acc_slide(C, th, q, w, v, tau, d)
+    hh = 0.5 * h
+    a2, b2 = acc_slide(C, th + hh * w, q + hh * v, w + hh * a1, v + hh * b1, tau, d)
+    a3, b3 = acc_slide(C, th + hh * (w + hh * a1), q + hh * (v + hh * b1), w + hh * a2,
+                       v + hh * b2, tau, d)
+    a4, b4 = acc_slide(C, th + h * (w + hh * a2), q + h * (v + hh * b2), w + h * a3,
+                       v + h * b3, tau, d)
+    h6 = h / 6.0
+    return (th + h * (w + h6 * (a1 + a2 + a3)), q + h * (v + h6 * (b1 + b2 + b3)),
+            w + h6 * (a1 + 2.0 * (a2 + a3) + a4), v + h6 * (b1 + 2.0 * (b2 + b3) + b4))
+
+
+@jit
+def rk4_stuck(C, th, q, v, tau, h):
+    hh = 0.5 * h
+    b1 = acc_stuck(C, th, q, v, tau)[0]
+    b2 = acc_stuck(C, th, q + hh * v, v + hh * b1, tau)[0]
+    b3 = acc_stuck(C, th, q + hh * (v + hh * b1), v + hh * b2, tau)[0]
+    b4 = acc_stuck(C, th, q + h * (v + hh * b2), v + h * b3, tau)[0]
+    h6 = h / 6.0
+    return q + h * (v + h6 * (b1 + b2 + b3)), v + h6 * (b1 + 2.0 * (b2 + b3) + b4)
+
+
+# -- event location (plant._locate_stop, _locate_breakaway, _first_inside, _illinois) ---
+
+
+@jit
+def locate_stop(C, th, q, w, v, tau, d, h):
+    """(s, state at s): first s in (0, h] where theta_dot reaches 0 sliding in direction d."""
+    lo, glo = 0.0, d * w
+    if glo <= 0.0:
+        s = h
+        found = False
+        for _ in range(60):
+            s *= 0.5
+            x = rk4_slide(C, th, q, w, v, tau, d, s)
+            if d * x[2] > 0.0:
+                lo, glo = s, d * x[2]
+                found = True
+                break
+        if not found:
+            return h, rk4_slide(C, th, q, w, v, tau, d, h)
+    hi = h
+    xhi = rk4_slide(C, th, q, w, v, tau, d, h)
+    ghi = d * xhi[2]
+    side = 0
+    for _ in range(100):
+        if hi - lo <= 1e-13:
+            break
+        s = hi - ghi * (hi - lo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
+        if not lo < s < hi:
+            s = 0.5 * (lo + hi)
+        xs = rk4_slide(C, th, q, w, v, tau, d, s)
+        gs = d * xs[2]
+        if gs > 0.0:
+            lo, glo = s, gs
+            if side == -1:
+                ghi *= 0.5
+            side = -1
+        else:
+            hi, ghi, xhi = s, gs, xs
+            if side == 1:
+                glo *= 0.5
+            side = 1
+        if gs == 0.0:
+            break
+    return hi, xhi
+
+
+@jit
+def locate_breakaway(C, th, q, v, tau, h):
+    """First s in (0, h] where the holding torque leaves the breakaway band."""
+    brk = C[BRK]
+    lo, glo = 0.0, brk - abs(acc_stuck(C, th, q, v, tau)[1])
+    qh, vh = rk4_stuck(C, th, q, v, tau, h)
+    hi, ghi = h, brk - abs(acc_stuck(C, th, qh, vh, tau)[1])
+    side = 0
+    for _ in range(100):
+        if hi - lo <= 1e-13:
+            break
+        s = hi - ghi * (hi - lo) / (ghi - glo) if ghi != glo else 0.5 * (lo + hi)
+        if not lo < s < hi:
+            s = 0.5 * (lo + hi)
+        qs, vs = rk4_stuck(C, th, q, v, tau, s)
+        gs = brk - abs(acc_stuck(C, th, qs, vs, tau)[1])
+        if gs > 0.0:
+            lo, glo = s, gs
+            if side == -1:
+                ghi *= 0.5
+            side = -1
+        else:
+            hi, ghi = s, gs
+            if side == 1:
+                glo *= 0.5
+            side = 1
+        if gs == 0.0:
+            break
+    return hi
+
+
+# -- the hybrid step (plant.Plant._step) and _integrate -----------------------------------
+
+
+@jit
+def hybrid_step(C, S, tau, h):
+    """One RK4 step of length h cut at every event; S = [th, q, w, v, mode, stick, slip,
+    reversals, t]. Returns False after 64 events in the step (chattering)."""
+    brk = C[BRK]
+    remaining = h
+    for _ in range(64):
+        if remaining <= 1e-15:
+            return True
+        th, q, w, v, mode = S[0], S[1], S[2], S[3], S[4]
+        if mode == 0.0:
+            f_req = acc_stuck(C, th, q, v, tau)[1]
+            if abs(f_req) > brk:
+                S[4] = 1.0 if f_req > 0 else -1.0
+                S[6] += 1
+                continue
+            q1, v1 = rk4_stuck(C, th, q, v, tau, remaining)
+            if abs(acc_stuck(C, th, q1, v1, tau)[1]) <= brk:
+                S[1], S[3] = q1, v1
+                return True
+            s = locate_breakaway(C, th, q, v, tau, remaining)
+            q1, v1 = rk4_stuck(C, th, q, v, tau, s)
+            S[1], S[3] = q1, v1
+            f_req = acc_stuck(C, th, q1, v1, tau)[1]
+            S[4] = 1.0 if f_req > 0 else -1.0
+            S[6] += 1
+            remaining -= s
+        else:
+            x = rk4_slide(C, th, q, w, v, tau, mode, remaining)
+            if x[2] * mode > 0.0:
+                S[0], S[1], S[2], S[3] = x
+                return True
+            s, x = locate_stop(C, th, q, w, v, tau, mode, remaining)
+            S[0], S[1], S[3] = x[0], x[1], x[3]
+            S[2] = 0.0
+            remaining -= s
+            f_req = acc_stuck(C, S[0], S[1], S[3], tau)[1]
+            if abs(f_req) <= brk:
+                S[4] = 0.0
+                S[5] += 1
+            else:
+                S[4] = 1.0 if f_req > 0 else -1.0
+                S[7] += 1
+    return False
+
+
+@jit
+def integrate(C, S, tau, T):
+    n = max(1, math.ceil(T / C[H_MAX] - 1e-9))
+    h = T / n
+    th, q, w, v, d = S[0], S[1], S[2], S[3], S[4]
+    for _ in range(n):
+        if d != 0.0:  # fast path: sliding with no event in this step
+            x = rk4_slide(C, th, q, w, v, tau, d, h)
+            if x[2] * d > 0.0:
+                th, q, w, v = x
+                continue
+        S[0], S[1], S[2], S[3], S[4] = th, q, w, v, d
+        if not hybrid_step(C, S, tau, h):
+            return False
+        th, q, w, v, d = S[0], S[1], S[2], S[3], S[4]
+    S[0], S[1], S[2], S[3], S[4] = th, q, w, v, d
+    S[8] += T
+    return True
+
+
+@jit
+def advance(C, S, Q, tau, dt):
+    """Plant.advance: clamp, (delay queue), integrate, check. Q = [head, tail, tau_applied,
+    (time, torque) pairs...]. Returns a status code."""
+    if not (math.isfinite(tau) and dt > 0 and math.isfinite(dt)):
+        return BAD_TORQUE
+    limit = C[LIMIT]
+    tau = min(max(tau, -limit), limit)
+    t_end = S[8] + dt
+    if C[DELAY] <= 0.0:
+        if not integrate(C, S, tau, dt):
+            return CHATTER
+    else:
+        tail = int(Q[1])
+        Q[3 + 2 * tail] = S[8] + C[DELAY]
+        Q[4 + 2 * tail] = tau
+        Q[1] = tail + 1
+        while True:
+            while Q[0] < Q[1] and Q[3 + 2 * int(Q[0])] <= S[8] + 1e-12:
+                Q[2] = Q[4 + 2 * int(Q[0])]
+                Q[0] += 1
+            nxt = Q[3 + 2 * int(Q[0])] if Q[0] < Q[1] else math.inf
+            seg_end = min(nxt, t_end)
+            if seg_end - S[8] > 1e-12:
+                if not integrate(C, S, Q[2], seg_end - S[8]):
+                    return CHATTER
+                S[8] = seg_end
+            if seg_end >= t_end - 1e-12:
+                break
+    S[8] = t_end
+    if not (math.isfinite(S[0]) and math.isfinite(S[1]) and math.isfinite(S[2])
+            and math.isfinite(S[3])):
+        return INVALID
+    if abs(C[PHI_L] * (S[1] + 0.0)) > C[TIP_LIMIT]:
+        return INVALID
+    return OK
+
+
+# -- the closed loop (closed_loop.simulate_reference) -------------------------------------
+
+
+@jit
+def loop(C_array, cmd, noise, dist, theta0, dt, rows, counts, fail):
+    C = as_tuple(C_array)
+    n = cmd.size - 1
+    S = np.zeros(9)
+    S[0] = theta0
+    n_adv = n * max(1, dist.shape[1])
+    Q = np.zeros(3 + 2 * (n_adv + 1)) if C[DELAY] > 0.0 else np.zeros(3)
+    phi_L, kp, kd, limit, res = C[PHI_L], C[KP], C[KD], C[LIMIT], C[RES]
+    noisy = noise.shape[0] > 0
+    sub = dist.shape[1]
+    status = OK
+    for k in range(n + 1):
+        th, q, w, v = S[0], S[1], S[2], S[3]
+        tip, tip_rate = phi_L * (q + 0.0), phi_L * (v + 0.0)
+        tm, wm, tipm = th, w, tip
+        if noisy:
+            tm = th + noise[k, 0]
+            wm = w + noise[k, 1]
+            tipm = tip + noise[k, 2]
+        if res != 0.0:
+            tm = math.floor(tm / res + 0.5) * res
+        tau = kp * (cmd[k] - tm) - kd * wm
+        tau = max(-limit, min(limit, tau))
+        rows[0, k], rows[1, k], rows[2, k], rows[3, k] = th, w, q, v
+        rows[4, k], rows[5, k], rows[6, k], rows[7, k] = tip, tip_rate, tau, tm
+        rows[8, k], rows[9, k] = wm, tipm
+        rows[10, k] = 1.0 if S[4] == 0.0 else 0.0
+        if k < n:
+            if dist.shape[0] == 0:
+                status = advance(C, S, Q, tau, dt)
+            else:
+                for j in range(sub):
+                    status = advance(C, S, Q, tau + dist[k, j], dt / sub)
+                    if status != OK:
+                        break
+            if status != OK:
+                break
+    counts[0], counts[1], counts[2] = int(S[5]), int(S[6]), int(S[7])
+    fail[0], fail[1], fail[2], fail[3], fail[4] = S[8], S[0], S[1], S[2], S[3]
+    return status
+
+
+@jit
+def batch(Cb, cmd, dt, out, events, status, fail_tick):
+    """simulate_batch's loop, member by member: no noise, exact theta_dot, quantised theta."""
+    B, n1 = cmd.shape
+    n = n1 - 1
+    buf = np.zeros((6, n1))
+    for i in range(B):
+        C = as_tuple(Cb[i])
+        S = np.zeros(9)
+        Q = np.zeros(3 + 2 * (n + 1)) if C[DELAY] > 0.0 else np.zeros(3)
+        phi_L, kp, kd, limit, res = C[PHI_L], C[KP], C[KD], C[LIMIT], C[RES]
+        for k in range(n + 1):
+            th_m = math.floor(S[0] / res + 0.5) * res if res != 0.0 else S[0]
+            tau = kp * (cmd[i, k] - th_m) - kd * S[2]
+            tau = min(max(tau, -limit), limit)
+            buf[0, k], buf[1, k], buf[2, k] = S[0], S[2], S[1]
+            buf[3, k], buf[4, k], buf[5, k] = S[3], phi_L * S[1], tau
+            if k < n:
+                st = advance(C, S, Q, tau, dt)
+                if st != OK:
+                    status[i] = st
+                    fail_tick[i] = k + 1
+                    break
+        out[:, i, :] = buf  # one member's rows at once (scattered writes cost more)
+        events[i] = int(S[5] + S[6] + S[7])

@@ -1,0 +1,152 @@
+"""Compiled kernel of the closed loop: the same arithmetic as :mod:`.plant` and :func:`.simulate`.
+
+:class:`~.plant.Plant` and :func:`~.closed_loop.simulate_reference` stay the readable reference;
+this module repeats their hybrid RK4 step, the Illinois location of stick-slip events, the ZOH PD
+servo, the sensor model and the plant effects listed in :data:`KERNEL_EFFECTS`, operation for
+operation, compiled with numba (``cache=True``: compiled once per installed source, then loaded
+from numba's on-disk cache). Tests check agreement with the reference to 1e-12 rad on every
+event kind and every covered effect.
+
+Adding an effect to the kernel is a local change: give its parameters slots in the coefficient
+vector (:func:`pack_coefficients`), add its term where the reference has it (external torques
+in :func:`_forces`, torque limits or delays in :func:`_advance`), list it in
+:data:`KERNEL_EFFECTS` and add its case to the agreement test. An effect not listed there
+never runs in the kernel: :func:`covers` says no and the callers take the reference path.
+"""
+from __future__ import annotations
+
+import math
+import os
+import time
+
+import numpy as np
+
+#: Effects the kernel implements; any other effect in ``params.effects`` takes the reference.
+KERNEL_EFFECTS = frozenset({"stiction", "torque_saturation", "gravity", "cogging", "input_delay"})
+
+# Slots of the coefficient vector (one row per batch member).
+(J, MTQ, MQQ, KQQ, KC, CQ, BV, CD, S0, SPHI, GP, COG_A, COG_N, COG_PH, LAG, EXT, BRK, LIMIT,
+ DELAY, H_MAX, TIP_LIMIT, PHI_L, KP, KD, RES, N_COEF) = range(26)
+
+# Kernel status codes (0: ran to the end).
+OK, CHATTER, INVALID, BAD_TORQUE = 0, 1, 2, 3
+
+_compiled = None       # the jitted functions, once loaded
+_load_seconds = None   # wall time of the first load (compile or cache load)
+_disabled_reason = None
+
+
+def covers(params, torque_disturbance=None) -> bool:
+    """True when the kernel implements everything ``params`` switch on (flexible model)."""
+    if params.model.type != "flexible":
+        return False
+    if not set(params.effects) <= KERNEL_EFFECTS:
+        return False
+    return available()
+
+
+def available() -> bool:
+    """numba is importable and the kernel is not switched off (FLEXLINK_KERNEL=0)."""
+    if os.environ.get("FLEXLINK_KERNEL", "1") == "0":
+        return False
+    return _load() is not None
+
+
+def load_seconds() -> float | None:
+    """Wall time the first kernel load took in this process (compile or cache load), s."""
+    return _load_seconds
+
+
+def pack_coefficients(plant, kp: float, kd: float, resolution: float) -> np.ndarray:
+    """The coefficient vector of one :class:`~.plant.Plant` (slots above), float64."""
+    c = plant.coefficients
+    C = np.array([c.J, c.Mtq, c.Mqq, c.Kqq, c.Kc, c.cq, c.bv, c.cd, c.S0, c.Sphi, c.gp, c.cog_a,
+                  c.cog_n, c.cog_ph, 1.0 if c.lagrangian else 0.0,
+                  1.0 if (c.gp != 0.0 or c.cog_a != 0.0) else 0.0, plant.breakaway,
+                  plant.torque_limit, plant.delay, plant.h_max, plant.tip_limit,
+                  plant.model.integrals.phi_L, kp, kd, resolution], dtype=float)
+    assert C.size == N_COEF
+    return C
+
+
+_CACHE: dict[int, tuple[object, np.ndarray]] = {}  # id(params) -> (params, C); params are frozen
+
+
+def coefficients_for(params, plant_factory, resolution: float) -> np.ndarray:
+    """pack_coefficients of ``plant_factory(params)``, remembered for the last few params objects
+    (callers often simulate one parameter set with many commands)."""
+    hit = _CACHE.get(id(params))
+    if hit is not None and hit[0] is params:
+        return hit[1]
+    C = pack_coefficients(plant_factory(params), params.servo.kp, params.servo.kd, resolution)
+    if len(_CACHE) >= 16:
+        _CACHE.pop(next(iter(_CACHE)))
+    _CACHE[id(params)] = (params, C)
+    return C
+
+
+def run_single(C, cmd, noise, dist, theta0: float, dt: float):
+    """Run the closed loop of :func:`~.closed_loop.simulate` in the kernel.
+
+    Returns (status, rows (11, n + 1): SimResult's columns in order, counts [stick, slip,
+    reversals], fail [t, th, q, w, v]).
+    ``noise`` is (n + 1, 3) standard normal draws (or (0, 3): no noise), ``dist`` (n, sub) the
+    torque disturbance per sub-interval (or (0, 1): none).
+    """
+    k = _load()
+    n = cmd.size - 1
+    rows = np.empty((11, n + 1))
+    counts = np.zeros(3, dtype=np.int64)
+    fail = np.zeros(5)
+    status = k["loop"](C, cmd, noise, dist, theta0, dt, rows, counts, fail)
+    return status, rows, counts, fail
+
+
+def run_batch(Cb, cmd, dt: float):
+    """Every member of a batch (rows of Cb) through the noise-free loop of simulate_batch.
+
+    Returns (out (6, B, n + 1): theta, theta_dot, q, q_dot, tip, tau; events (B,), status (B,),
+    fail_tick (B,)): fail_tick is the tick after which a member left the validity range.
+    """
+    k = _load()
+    B, n1 = cmd.shape
+    out = np.empty((6, B, n1))
+    events = np.zeros(B, dtype=np.int64)
+    status = np.zeros(B, dtype=np.int64)
+    fail_tick = np.full(B, n1, dtype=np.int64)
+    k["batch"](Cb, cmd, dt, out, events, status, fail_tick)
+    return out, events, status, fail_tick
+
+
+def _load():
+    """Import numba and compile (or load from the cache) the kernel; None without numba."""
+    global _compiled, _load_seconds, _disabled_reason
+    if _compiled is not None or _disabled_reason is not None:
+        return _compiled
+    start = time.perf_counter()
+    try:
+        import numba  # noqa: F401  (heavy: imported only when a simulation needs it)
+    except ImportError as exc:  # the reference path still works
+        _disabled_reason = f"numba is not installed ({exc})"
+        return None
+    _compiled = _build()
+    _warm(_compiled)
+    _load_seconds = time.perf_counter() - start
+    return _compiled
+
+
+def _warm(k) -> None:
+    """Call each entry once on a tiny problem so compilation happens here, not mid-run."""
+    C = np.zeros(N_COEF)
+    C[[J, MQQ, KQQ, H_MAX, TIP_LIMIT, PHI_L, LIMIT]] = [1.0, 1.0, 1.0, 0.01, 1.0, 1.0, np.inf]
+    cmd = np.zeros(2)
+    k["loop"](C, cmd, np.zeros((0, 3)), np.zeros((0, 1)), 0.0, 0.02, np.empty((11, 2)),
+              np.zeros(3, np.int64), np.zeros(5))
+    k["batch"](C[None, :].copy(), cmd[None, :].copy(), 0.02, np.empty((6, 1, 2)),
+               np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(1, np.int64))
+
+
+def _build():
+    from . import _kernel_jit as kj  # compiles, or loads numba's on-disk cache
+
+    return {"loop": kj.loop, "batch": kj.batch}

@@ -1,0 +1,175 @@
+"""The compiled simulation kernel against the readable reference (Plant + simulate_reference).
+
+Agreement to 1e-12 rad on every event kind (stick, slip, reversal) and on every effect the
+kernel covers; effects it does not cover take the reference path, visibly.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from flexlink_ros.errors import SimulationError
+from flexlink_ros.params import EFFECT_SCHEMA, testbed_params
+from flexlink_ros.simulation import closed_loop, kernel, min_jerk, simulate, step
+from flexlink_ros.simulation.batch import simulate_batch, simulate_batch_reference
+from flexlink_ros.simulation.closed_loop import simulate_reference
+
+P = testbed_params()
+TOL = 1e-12  # rad (and the same number in every other unit compared)
+SIGNALS = ("theta", "theta_dot", "q", "q_dot", "tip", "tip_rate", "tau", "theta_meas",
+           "theta_dot_meas", "tip_meas")
+
+#: What the kernel covers and what takes the reference path. A new effect added to the
+#: schema lands in neither list and fails test_every_effect_is_classified: decide, then list it.
+COVERED = {"stiction", "torque_saturation", "gravity", "cogging", "input_delay"}
+REFERENCE_ONLY = {"backlash", "second_mode"}
+
+pytestmark = pytest.mark.skipif(not kernel.available(), reason="numba is not installed")
+
+
+def test_every_effect_is_classified():
+    assert kernel.KERNEL_EFFECTS == COVERED
+    assert COVERED | REFERENCE_ONLY == set(EFFECT_SCHEMA), (
+        "unclassified effects (they run on the reference path): "
+        f"{sorted(set(EFFECT_SCHEMA) - COVERED - REFERENCE_ONLY)}")
+    assert not COVERED & REFERENCE_ONLY
+
+
+def _assert_same(a, b, what):
+    for f in SIGNALS:
+        err = float(np.max(np.abs(getattr(a, f) - getattr(b, f))))
+        assert err <= TOL, (what, f, err)
+    assert np.array_equal(a.stuck, b.stuck), what
+    assert (a.stick_events, a.slip_events, a.reversals) == (
+        b.stick_events, b.slip_events, b.reversals), what
+
+
+SLEW = min_jerk(math.pi / 2, 2.0, 4.0)
+STEP = step(math.pi / 2, 6.0)
+CASES = {
+    "step (stick, slip, reversals)": ({}, STEP, {}),
+    "slew": ({}, SLEW, {}),
+    "stiction": ({"effects.stiction": {"breakaway": 0.035}}, STEP, {}),
+    "torque_saturation": ({"effects.torque_saturation": {"limit": 0.25}}, STEP, {}),
+    "gravity": ({"effects.gravity": {"tilt": 0.05}}, SLEW, {}),
+    "cogging": ({"effects.cogging": {"amplitude": 0.01, "cycles_per_rev": 12, "phase": 0.3}},
+                SLEW, {}),
+    "input_delay": ({"effects.input_delay": {"delay": 0.013}}, STEP, {}),
+    "input_delay over substeps": ({"effects.input_delay": {"delay": 0.007}}, SLEW,
+                                  {"torque_disturbance": lambda t: 0.003 * math.sin(9 * t)}),
+    "every covered effect": ({"effects.stiction": {"breakaway": 0.03},
+                              "effects.torque_saturation": {"limit": 0.4},
+                              "effects.gravity": {"tilt": -0.04},
+                              "effects.cogging": {"amplitude": 0.005, "cycles_per_rev": 8},
+                              "effects.input_delay": {"delay": 0.004}}, STEP, {}),
+    "sensor noise and encoder": ({"sensor.noise_theta": 2e-4, "sensor.noise_theta_dot": 1e-3,
+                                  "sensor.noise_tip": 2e-4, "sensor.encoder_counts": 4096,
+                                  "sensor.seed": 7}, STEP, {}),
+    "torque disturbance": ({}, SLEW, {"torque_disturbance": lambda t: 0.01 * math.sin(5 * t),
+                                      "disturbance_substeps": 3}),
+    "paper form, no stiffening, 3 substeps, theta0": (
+        {"model.form": "paper", "model.centrifugal_stiffening": False, "model.substeps": 3},
+        SLEW, {"theta0": 0.2}),
+    "frictionless": ({"actuator.coulomb": 0.0}, SLEW, {}),
+}
+
+
+@pytest.mark.parametrize("name", list(CASES))
+def test_kernel_agrees_with_reference(name):
+    upd, cmd, kw = CASES[name]
+    p = P.replace(upd)
+    assert kernel.covers(p)
+    _assert_same(simulate(p, cmd, **kw), simulate_reference(p, cmd, **kw), name)
+
+
+def test_cases_cover_every_event_kind_and_effect():
+    """The agreement cases above include stops, breakaways, reversals and each effect."""
+    r = simulate(P, STEP)
+    assert r.stick_events > 0 and r.slip_events > 0 and r.reversals > 0
+    switched_on = {k.split(".")[1] for upd, _, _ in CASES.values() for k in upd
+                   if k.startswith("effects.")}
+    assert switched_on == COVERED
+
+
+def test_kernel_result_is_bitwise_identical_on_the_testbed_slew():
+    # not required (1e-12 is), but the kernel repeats the reference's operations in order
+    a, b = simulate(P, SLEW), simulate_reference(P, SLEW)
+    assert np.array_equal(a.theta, b.theta) and np.array_equal(a.q, b.q)
+
+
+def test_errors_are_the_references():
+    p = P.replace({"model.max_tip_fraction": 0.1})
+    with pytest.raises(SimulationError) as ref:
+        simulate_reference(p, STEP)
+    with pytest.raises(SimulationError) as ker:
+        simulate(p, STEP)
+    assert str(ker.value) == str(ref.value) and ker.value.state == ref.value.state
+    with pytest.raises(SimulationError, match="bad torque"):
+        simulate(P, SLEW, torque_disturbance=lambda t: float("nan"))
+
+
+@pytest.mark.parametrize("effect", sorted(REFERENCE_ONLY))
+def test_uncovered_effects_take_the_reference_path(effect, monkeypatch):
+    upd = {"backlash": {"effects.backlash": {"width": 0.01}},
+           "second_mode": {"effects.second_mode": {"frequency": 60.0, "coupling": 0.2}}}[effect]
+    p = P.replace(upd)
+    assert not kernel.covers(p)
+    calls = []
+    real = closed_loop.simulate_reference
+    monkeypatch.setattr(closed_loop, "simulate_reference",
+                        lambda *a, **k: calls.append(1) or real(*a, **k))
+    closed_loop.simulate(p, SLEW)
+    assert calls == [1]
+
+
+def test_an_unknown_effect_never_runs_in_the_kernel():
+    p = P.replace({"effects.stiction": {"breakaway": 0.03}})
+    object.__setattr__(p, "effects", {**p.effects, "stribeck_from_the_future": {"v": 1.0}})
+    assert not kernel.covers(p)
+
+
+def test_switched_off_kernel_takes_the_reference(monkeypatch):
+    monkeypatch.setenv("FLEXLINK_KERNEL", "0")
+    assert not kernel.covers(P)
+
+
+BATCH_CASES = {
+    "friction, inertia, tip mass": ({}, {"actuator.coulomb": [0.0, 0.01, 0.02, 0.03],
+                                         "actuator.inertia": [0.05, 0.04, 0.06, 0.05],
+                                         "link.tip_mass": [0.05, 0.03, 0.07, 0.05]}),
+    "stiction, gravity, cogging, saturation, encoder": (
+        {"effects.stiction": {"breakaway": 0.03}, "effects.gravity": {"tilt": 0.03},
+         "effects.cogging": {"amplitude": 0.004, "cycles_per_rev": 6},
+         "effects.torque_saturation": {"limit": 0.5}, "sensor.encoder_counts": 2000},
+        {"effects.stiction.breakaway": [0.02, 0.03, 0.05], "effects.gravity.tilt": [0.0, 0.03, -0.05],
+         "servo.kp": [1.0, 1.2579, 1.5]}),
+}
+
+
+@pytest.mark.parametrize("name", list(BATCH_CASES))
+def test_batch_kernel_agrees_with_reference_batch(name):
+    upd, values = BATCH_CASES[name]
+    p = P.replace(upd)
+    a = simulate_batch(p, STEP, values=values)
+    b = simulate_batch_reference(p, STEP, values=values)
+    assert a.vectorized and b.vectorized
+    for f in ("theta", "theta_dot", "q", "q_dot", "tip", "tau"):
+        assert float(np.max(np.abs(getattr(a, f) - getattr(b, f)))) <= TOL, (name, f)
+    assert np.array_equal(a.events, b.events) and a.events.min() > 0
+
+
+def test_batch_errors_are_the_references():
+    p = P.replace({"model.max_tip_fraction": 0.1})
+    values = {"actuator.coulomb": [0.02, 0.0]}
+    with pytest.raises(SimulationError) as ref:
+        simulate_batch_reference(p, STEP, values=values)
+    with pytest.raises(SimulationError) as ker:
+        simulate_batch(p, STEP, values=values)
+    assert str(ker.value) == str(ref.value)
+
+
+def test_load_time_is_reported():
+    simulate(P, SLEW)
+    assert kernel.load_seconds() is not None and kernel.load_seconds() > 0
