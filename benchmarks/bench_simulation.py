@@ -1,61 +1,137 @@
-"""Speed of the offline simulator (issue: foundation). Prints JSON.
+"""Speed of the offline simulator: the compiled kernel against the reference, in one run. JSON.
 
-Targets: a 2 s maneuver with exact stick-slip >= 1000x faster than real time on one core;
-1000 parameter sets of a 2 s maneuver in <= 0.2 s with the batch API.
-Run: make bench, or .venv/bin/python benchmarks/bench_simulation.py
+Measured side by side in the same process (the baseline is the reference Python code the
+kernel is tested against, `simulate_reference` / `simulate_batch_reference`):
+
+* one 2 s 90 deg min-jerk slew (exact stick-slip, 2 RK4 steps per servo period) through
+  `simulate()` (kernel) and `simulate_reference()`: speed-up target >= 30x;
+* 1000 parameter sets of the same slew through `simulate_batch()` and
+  `simulate_batch_reference()`: speed-up target >= 10x;
+* agreement of kernel and reference (max |theta difference|, rad): target <= 1e-12;
+* the kernel's load time in a fresh process: compile (empty numba cache) and cached load.
+
+Times are the best of several repeats of CPU time (process_time) and of wall time; the
+speed-ups use CPU time, which other processes on a shared machine do not inflate.
+Run: make bench, or .venv/bin/python benchmarks/bench_simulation.py [--smoke]
 """
 from __future__ import annotations
 
+import argparse
 import json
 import math
+import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 
 import numpy as np
 
 from flexlink_ros.params import testbed_params
-from flexlink_ros.simulation import min_jerk, simulate, step
-from flexlink_ros.simulation.batch import simulate_batch
+from flexlink_ros.simulation import kernel, min_jerk
+from flexlink_ros.simulation.batch import simulate_batch, simulate_batch_reference
+from flexlink_ros.simulation.closed_loop import simulate, simulate_reference
+
+LOAD_PROBE = ("import time; t = time.perf_counter(); "
+              "from flexlink_ros.simulation import kernel; kernel._load(); "
+              "print(time.perf_counter() - t)")
 
 
-def best_of(fn, repeat: int) -> float:
-    best = math.inf
+def best_of(fn, repeat: int) -> dict:
+    """Best CPU and wall time of ``repeat`` calls, s."""
+    cpu = wall = math.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
-    return best
+        cpu = min(cpu, time.process_time() - c0)
+        wall = min(wall, time.perf_counter() - w0)
+    return {"cpu_s": cpu, "wall_s": wall}
 
 
-def main() -> None:
+def load_seconds(cache_dir: str | None) -> float:
+    """Kernel load time in a fresh interpreter; with ``cache_dir`` an empty numba cache there."""
+    env = dict(os.environ)
+    if cache_dir is not None:
+        env["NUMBA_CACHE_DIR"] = cache_dir
+    out = subprocess.run([sys.executable, "-c", LOAD_PROBE], env=env, capture_output=True,
+                         text=True, check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--smoke", action="store_true",
+                    help="a few seconds: 50 members, fewer repeats, no compile-time probe")
+    args = ap.parse_args()
     p = testbed_params()
     move = min_jerk(math.pi / 2, 2.0, 2.0)
-    single = best_of(lambda: simulate(p, move), 30)
-    events = simulate(p, move).events
-    step_cmd = step(math.pi / 2, 2.0)
-    single_step = best_of(lambda: simulate(p, step_cmd), 30)
+    first = best_of(lambda: simulate(p, move), 1)  # includes this process's kernel load
+    kernel_ok = kernel.covers(p)
+    reps = 5 if args.smoke else 30
+    single = best_of(lambda: simulate(p, move), reps)
+    single_ref = best_of(lambda: simulate_reference(p, move), max(3, reps // 3))
+    # a fresh parameter set per call (no coefficient reuse), as a fitting loop does
+    fresh = [p.replace({"actuator.coulomb": 0.02 + 1e-6 * i}) for i in range(reps + 1)]
+    it = iter(fresh)
+    single_fresh = best_of(lambda: simulate(next(it), move), reps)
+    a, b = simulate(p, move), simulate_reference(p, move)
+    single_err = float(np.max(np.abs(a.theta - b.theta)))
+
+    B = 50 if args.smoke else 1000
     rng = np.random.default_rng(0)
-    B = 1000
     values = {"actuator.coulomb": rng.uniform(0.0, 0.04, B),
               "actuator.inertia": rng.uniform(0.04, 0.06, B),
               "link.tip_mass": rng.uniform(0.03, 0.07, B)}
-    batch = best_of(lambda: simulate_batch(p, move, values=values), 3)
-    batch_events = float(simulate_batch(p, move, values=values).events.mean())
+    brep = 2 if args.smoke else 3
+    batch = best_of(lambda: simulate_batch(p, move, values=values), brep)
+    batch_ref = best_of(lambda: simulate_batch_reference(p, move, values=values), brep)
+    ba = simulate_batch(p, move, values=values)
+    bb = simulate_batch_reference(p, move, values=values)
+    batch_err = float(np.max(np.abs(ba.theta - bb.theta)))
+
+    compile_s = cached_s = None
+    if not args.smoke and kernel_ok:
+        with tempfile.TemporaryDirectory() as d:
+            compile_s = load_seconds(d)      # empty cache: numba compiles
+            cached_s = load_seconds(d)       # the cache just written
+    speedup = single_ref["cpu_s"] / single["cpu_s"]
+    speedup_fresh = single_ref["cpu_s"] / single_fresh["cpu_s"]
+    batch_speedup = batch_ref["cpu_s"] / batch["cpu_s"]
+    agreement = max(single_err, batch_err)
+    targets = {"single_speedup_min": 30.0, "batch_speedup_min": 10.0,
+               "agreement_rad_max": 1e-12}
+    met = {"single_speedup": speedup >= 30.0, "batch_speedup": batch_speedup >= 10.0,
+           "agreement": agreement <= 1e-12, "kernel_used": kernel_ok}
     print(json.dumps({
         "benchmark": "simulation",
-        "machine": platform.processor() or platform.machine(),
+        "smoke": args.smoke,
+        "machine": f"{platform.machine()} {os.cpu_count()} cores, "
+                   f"load average {os.getloadavg()[0]:.1f}",
+        "baseline": "simulate_reference / simulate_batch_reference (the Python reference), "
+                    "same process",
+        "kernel_used": kernel_ok,
+        "kernel_effects": sorted(kernel.KERNEL_EFFECTS),
         "substeps_per_servo_period": p.model.substeps,
-        "single_2s_min_jerk_wall_s": single,
-        "single_2s_min_jerk_realtime_factor": 2.0 / single,
-        "single_2s_min_jerk_stick_slip_events": events,
-        "single_2s_step_wall_s": single_step,
-        "single_2s_step_realtime_factor": 2.0 / single_step,
-        "batch_1000x2s_wall_s": batch,
-        "batch_mean_stick_slip_events": batch_events,
-        "targets": {"realtime_factor_min": 1000, "batch_1000_wall_s_max": 0.2},
-        "pass": bool(2.0 / single >= 1000 and batch <= 0.2),
+        "single_2s_min_jerk": {"kernel": single, "kernel_fresh_params": single_fresh,
+                               "reference": single_ref, "speedup_cpu": speedup,
+                               "speedup_cpu_fresh_params": speedup_fresh,
+                               "realtime_factor_wall": 2.0 / single["wall_s"],
+                               "stick_slip_events": a.events,
+                               "first_call_in_process_wall_s": first["wall_s"],
+                               "max_abs_theta_diff_rad": single_err},
+        f"batch_{B}x2s": {"members": B, "kernel": batch, "reference": batch_ref,
+                          "speedup_cpu": batch_speedup,
+                          "mean_stick_slip_events": float(ba.events.mean()),
+                          "max_abs_theta_diff_rad": batch_err},
+        "agreement_rad": agreement,
+        "kernel_compile_s": compile_s,
+        "kernel_cached_load_s": cached_s,
+        "targets": targets,
+        "met": met,
     }, indent=2))
+    return 0
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(main())

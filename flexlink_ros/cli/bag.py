@@ -6,8 +6,6 @@ import os
 import shlex
 import sys
 
-from ..bags import (bag_info, export_recording_csv, export_topic_csv, read_recording,
-                    repair_bag, write_bag_from_sim)
 from ..errors import ParameterError
 from ._common import add_params_argument, params_from_args, write_json
 
@@ -78,6 +76,7 @@ def register(sub) -> None:
 
 
 def run_info(args) -> int:
+    from ..bags import bag_info
     info = bag_info(args.bag)
     print(info.format())
     if args.json:
@@ -86,12 +85,14 @@ def run_info(args) -> int:
 
 
 def run_repair(args) -> int:
+    from ..bags import repair_bag
     report = repair_bag(args.bag, backup=not args.no_backup, force=args.force)
     print(report.summary())
     return 0
 
 
 def run_export(args) -> int:
+    from ..bags import export_recording_csv, export_topic_csv, read_recording
     try:
         if args.topic:
             rows = export_topic_csv(args.bag, args.topic, args.csv)
@@ -153,6 +154,7 @@ def _simulate_input(args, params):
 
 
 def run_simulate(args) -> int:
+    from ..bags import bag_info, write_bag_from_sim
     from ..simulation import playback_metrics, simulate
     params = params_from_args(args)
     cmd, target, tf = _simulate_input(args, params)

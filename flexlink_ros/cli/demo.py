@@ -5,7 +5,6 @@ import math
 import sys
 from pathlib import Path
 
-from ..workflow.main_job import PAPER, JobOptions, run_main_job
 
 DESCRIPTION = """The paper's whole workflow on the simulated testbed, through the real ROS 2 graph
 (lockstep simulation time, loopback-only DDS discovery, every run recorded to a bag):
@@ -45,6 +44,7 @@ class _Raw(__import__("argparse").RawDescriptionHelpFormatter):
 
 
 def run(args) -> int:
+    from ..workflow.main_job import JobOptions, run_main_job
     from ..errors import ParameterError
     from ..workflow.main_job import StepFailed
     for name in ("target_deg", "tf", "noise_theta", "noise_tip"):
@@ -70,6 +70,7 @@ def run(args) -> int:
 
 
 def _print_table(s: dict) -> None:
+    from ..workflow.main_job import PAPER
     sf, so, hf, dg = s["step_fit"], s["second_order_design"], s["high_fidelity_design"], s["diagnosis"]
     deg = math.degrees
     print()

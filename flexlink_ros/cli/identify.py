@@ -5,9 +5,8 @@ import math
 import shlex
 
 from ..errors import IdentificationError
-from ..identification import DEFAULT_FREE, fit_grey_box, fit_second_order
-from ..identification import report
 from ..params import default_params_path, dump_params, field_names, load_params
+from ._choices import GREY_BOX_DEFAULT_FREE
 from ._common import add_params_argument, params_from_args, write_json
 
 
@@ -64,7 +63,7 @@ def register(sub) -> None:
     p.add_argument("--model", choices=("second_order", "high_fidelity"), default="high_fidelity")
     p.add_argument("--free", metavar="NAMES",
                    help="comma-separated dotted parameters to estimate (high_fidelity; default "
-                   f"{','.join(DEFAULT_FREE)}); e.g. effects.stiction.breakaway")
+                   f"{','.join(GREY_BOX_DEFAULT_FREE)}); e.g. effects.stiction.breakaway")
     add_params_argument(p)
     p.add_argument("--out", metavar="YAML", help="write the identified parameter file")
     p.add_argument("--json", metavar="FILE", help="write the JSON summary")
@@ -115,6 +114,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from ..identification import DEFAULT_FREE, fit_grey_box, fit_second_order
+    from ..identification import report
     if args.list_fields:
         print("\n".join(field_names()))
         return 0
@@ -176,6 +177,7 @@ def _perturbed(params, items):
 
 
 def run_iterate(args) -> int:
+    from ..identification import DEFAULT_FREE
     from ..identification.iteration import SimulatedTestbed, iterate
     start = _perturbed(params_from_args(args), args.perturb)
     truth = load_params(args.truth if args.truth else default_params_path())

@@ -5,7 +5,7 @@ import math
 import shlex
 
 from ..errors import OptimizationError
-from ..optimization import MODELS, SlewProblem, optimize
+from ._choices import OPTIMIZATION_MODELS
 from ._common import add_params_argument, params_from_args, write_json
 
 WINDOW_S = 4.0  # default residual-vibration window after tf, s
@@ -24,6 +24,7 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
 
 def add_problem_arguments(p) -> None:
     """Options shared by `flexlink optimize` and `flexlink shape --compare`."""
+    from ..optimization.problem import SlewProblem
     d = SlewProblem()
     p.add_argument("--target-deg", type=float, default=math.degrees(d.target),
                    help="target hub angle, degrees (default %(default)g)")
@@ -60,6 +61,7 @@ def add_problem_arguments(p) -> None:
 
 
 def problem_from_args(args) -> SlewProblem:
+    from ..optimization.problem import SlewProblem
     if not math.isfinite(args.target_deg):
         raise OptimizationError(f"--target-deg {args.target_deg!r}: must be finite")
     if not (math.isfinite(args.window) and args.window > 0):
@@ -92,7 +94,7 @@ def register(sub) -> None:
         "Coulomb friction). The answer is played on the stick-slip plant of --params; "
         "--json writes the 50 Hz command the player sends and every figure.")
     add_params_argument(p)
-    p.add_argument("--model", choices=MODELS, default="high_fidelity",
+    p.add_argument("--model", choices=OPTIMIZATION_MODELS, default="high_fidelity",
                    help="design model and formulation (default %(default)s)")
     add_problem_arguments(p)
     p.add_argument("--finite-differences", action="store_true",
@@ -114,6 +116,7 @@ def optimize_command_line(args) -> str:
     The problem's size and target always appear; the tuning options only when they differ
     from their defaults, so the usual command stays short.
     """
+    from ..optimization.problem import SlewProblem
     d = SlewProblem()
     parts = ["flexlink", "optimize"]
     if args.params:
@@ -145,6 +148,7 @@ def optimize_command_line(args) -> str:
 
 
 def run(args) -> int:
+    from ..optimization import optimize
     params = params_from_args(args)
     problem = problem_from_args(args)
     gradient = "finite_difference" if args.finite_differences else "exact"

@@ -11,11 +11,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
-import yaml
 
-from ..bags import compare_recordings, read_recording, replay_offline, write_bag_from_sim
-from ..bags.writer import resolve_bag_path
 from ..errors import BagError, FlexlinkError
 from ..params import dump_params, load_params, params_from_dict
 from ._common import write_json
@@ -53,6 +49,7 @@ def register(sub) -> None:
 
 
 def _params_for(args, rec):
+    import yaml
     if args.params:
         return load_params(args.params), args.params
     if not rec.params_yaml:
@@ -82,6 +79,7 @@ def replay_graph(rec, params, out: Path, *, realtime: bool, namespace: str,
 
 def _replay_graph(rec, params, out: Path, work: Path, *, realtime: bool, namespace: str,
                   timeout: float) -> Path:
+    import numpy as np
     params_path = work / "params.yaml"
     dump_params(params, params_path, header=f"parameters of the replay of {rec.name}")
     traj = work / "theta_c.json"
@@ -118,6 +116,8 @@ def _replay_graph(rec, params, out: Path, work: Path, *, realtime: bool, namespa
 
 
 def run(args) -> int:
+    from ..bags import compare_recordings, read_recording, replay_offline, write_bag_from_sim
+    from ..bags.writer import resolve_bag_path
     rec = read_recording(args.bag, namespace=args.namespace)
     params, params_file = _params_for(args, rec)
     if args.rate is not None and not args.graph:

@@ -3,18 +3,16 @@ from __future__ import annotations
 
 import math
 
-import numpy as np
 
 from ..errors import FlexlinkError, OptimizationError
-from ..optimization.baselines import BASELINES, BASES, MODE_CHOICES, baseline, shaper_modes
-from ..optimization.compare import DEFAULT_ROWS, compare
-from ..optimization.insensitivity import insensitivity_curve
+from ._choices import SHAPE_BASELINES, SHAPE_BASES, SHAPE_MODE_CHOICES
 from ._common import add_params_argument, params_from_args, write_json
 from .optimize import add_problem_arguments, problem_from_args
 
 
 def _errors(text: str) -> np.ndarray:
     """'-0.3:0.3:0.05' (start:stop:step, inclusive) or '0.1,0.2' -> array."""
+    import numpy as np
     try:
         if ":" in text:
             a, b, s = (float(v) for v in text.split(":"))
@@ -38,14 +36,14 @@ def register(sub) -> None:
         "curves (flexible frequency off by --errors), and writes the table (--json) and a "
         "figure (--png).")
     add_params_argument(p)
-    p.add_argument("--shaper", choices=BASELINES, default="zvd",
+    p.add_argument("--shaper", choices=SHAPE_BASELINES, default="zvd",
                    help="baseline to design (default %(default)s)")
-    p.add_argument("--modes", choices=MODE_CHOICES, default="both",
+    p.add_argument("--modes", choices=SHAPE_MODE_CHOICES, default="both",
                    help="loop modes a shaper cancels (default %(default)s)")
     p.add_argument("--frequency", type=float, metavar="RAD_S",
                    help="shape for this natural frequency instead, rad/s")
     p.add_argument("--damping", type=float, default=0.0, help="its damping ratio (default 0)")
-    p.add_argument("--base", choices=BASES, default="step",
+    p.add_argument("--base", choices=SHAPE_BASES, default="step",
                    help="command the shaper is applied to (default %(default)s)")
     p.add_argument("--tolerance", type=float, default=0.05,
                    help="EI vibration tolerance at the design frequency (default %(default)g)")
@@ -64,6 +62,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from ..optimization.baselines import baseline, shaper_modes
+    from ..optimization.insensitivity import insensitivity_curve
     params = params_from_args(args)
     problem = problem_from_args(args)
     errors = _errors(args.errors)
@@ -97,6 +97,7 @@ def run(args) -> int:
 
 
 def _run_compare(args, params, problem, errors, modes) -> int:
+    from ..optimization.compare import DEFAULT_ROWS, compare
     comp = compare(params, problem, DEFAULT_ROWS, modes=modes, base=args.base, errors=errors,
                    window=args.window)
     print(f"{params.source}: {math.degrees(problem.target):g} deg, tf {problem.tf:g} s, "
@@ -118,6 +119,7 @@ def _run_compare(args, params, problem, errors, modes) -> int:
 
 def plot_comparison(comp, path: str) -> None:
     """Four panels: hub angle, hub error near the target (stiction band), tip, insensitivity."""
+    import numpy as np
     try:
         import matplotlib
         matplotlib.use("Agg")

@@ -3,8 +3,6 @@ from __future__ import annotations
 
 import math
 
-from ..simulation import playback_metrics, simulate
-from ..simulation.commands import named_command
 from ._common import add_params_argument, params_from_args, write_json
 
 
@@ -23,6 +21,8 @@ def register(sub) -> None:
 
 
 def run(args) -> int:
+    from ..simulation import playback_metrics, simulate
+    from ..simulation.commands import named_command
     params = params_from_args(args)
     target = math.radians(args.target_deg)
     cmd, tf = named_command(args.command, target, args.tf, args.duration, params.servo.rate)

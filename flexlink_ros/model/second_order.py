@@ -9,7 +9,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
 
 from ..params import Params
 from ..errors import ParameterError
@@ -35,6 +34,7 @@ class SecondOrderModel:
     def discretize(self, dt: float) -> tuple[np.ndarray, np.ndarray]:
         """Exact ZOH discretisation (Phi, Gamma) over dt."""
         A, B = self.matrices()
+        from scipy.linalg import expm  # scipy is slow to import; only this needs it
         E = expm(np.block([[A, B[:, None]], [np.zeros((1, 3))]]) * dt)
         return E[:2, :2], E[:2, 2]
 

@@ -3,13 +3,35 @@
 The paper's second-order and two-stage high-fidelity formulations solved by SLSQP with exact
 gradients, the ZV / ZVD / EI shaper, step and minimum-jerk baselines, and the figures a user
 judges a slew by (playback on the stick-slip plant, insensitivity to the flexible frequency).
-"""
-from .design_models import (HighFidelityDesignModel, Mode, SecondOrderDesignModel,
-                            closed_loop_modes, sampled_loop_matrices)
-from .problem import MODELS, SlewProblem, rate_at_ticks, rate_to_samples
-from .results import DesignResult, StageReport, playback
-from .solver import optimize, solve_stage
 
-__all__ = ["DesignResult", "HighFidelityDesignModel", "MODELS", "Mode", "SecondOrderDesignModel",
-           "SlewProblem", "StageReport", "closed_loop_modes", "optimize", "playback",
-           "rate_at_ticks", "rate_to_samples", "sampled_loop_matrices", "solve_stage"]
+The names below are imported on first use (PEP 562), so that importing one light submodule
+(e.g. ``optimization.problem`` for the command line's --help) does not import scipy.
+"""
+from __future__ import annotations
+
+import importlib
+
+_EXPORTS = {
+    "HighFidelityDesignModel": "design_models", "Mode": "design_models",
+    "SecondOrderDesignModel": "design_models", "closed_loop_modes": "design_models",
+    "sampled_loop_matrices": "design_models",
+    "MODELS": "problem", "SlewProblem": "problem", "rate_at_ticks": "problem",
+    "rate_to_samples": "problem",
+    "DesignResult": "results", "StageReport": "results", "playback": "results",
+    "optimize": "solver", "solve_stage": "solver",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str):
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(importlib.import_module(f".{module}", __name__), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS))

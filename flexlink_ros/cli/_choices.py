@@ -1,0 +1,12 @@
+"""Choices and defaults the parsers print in --help, kept here so that building the parser
+imports no numerics (numpy, scipy). Each mirrors its home, named beside it;
+test/test_cli_help.py checks that they agree."""
+from __future__ import annotations
+
+OPTIMIZATION_MODELS = ("second_order", "high_fidelity")     # optimization.problem.MODELS
+SHAPE_BASELINES = ("step", "min_jerk", "zv", "zvd", "ei")   # optimization.baselines.BASELINES
+SHAPE_BASES = ("step", "min_jerk")                          # optimization.baselines.BASES
+SHAPE_MODE_CHOICES = ("both", "flexible", "servo")          # optimization.baselines.MODE_CHOICES
+GREY_BOX_DEFAULT_FREE = ("actuator.inertia", "actuator.viscous", "actuator.coulomb",
+                         "link.tip_mass", "link.stiffness_scale",
+                         "link.structural_damping")         # identification.DEFAULT_FREE
