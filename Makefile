@@ -26,7 +26,7 @@ export ROS_LOG_DIR := $(abspath .ros_log)
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 unexport RMW_IMPLEMENTATION
 
-.PHONY: venv test demo bench clean
+.PHONY: venv test demo bench bench-smoke clean
 
 # Dependencies are slow to install, so they sit behind a stamp; the package
 # itself is reinstalled on every run (cheap) so the venv never runs stale code.
@@ -50,11 +50,23 @@ test: venv
 demo: venv
 	$(VENV)/bin/flexlink demo --out $(OUT)
 
+# Every benchmark runs (a missed target does not stop the others); each writes its JSON to
+# out/bench[-smoke]/NAME.json and its exit code to NAME.rc; the table at the end has one line
+# per benchmark, and the target fails only when a benchmark crashed.
+BENCH_OUT ?= out/bench
 bench: venv
-	@set -e; for f in benchmarks/*.py; do \
-	    [ -e "$$f" ] || continue; \
-	    echo "== $$f"; $(PY) "$$f"; \
-	done
+	@mkdir -p $(BENCH_OUT); rm -f $(BENCH_OUT)/*.json $(BENCH_OUT)/*.rc; \
+	for f in benchmarks/*.py; do \
+	    n=$$(basename $$f .py); echo "== $$f"; \
+	    $(PY) "$$f" $(BENCH_ARGS) > $(BENCH_OUT)/$$n.json; echo $$? > $(BENCH_OUT)/$$n.rc; \
+	    tail -c 2000 $(BENCH_OUT)/$$n.json | tail -n 15; \
+	done; \
+	$(PY) scripts/bench_table.py $(BENCH_OUT); rc=$$?; \
+	if [ -z "$(BENCH_ARGS)" ]; then $(PY) scripts/speed_table.py $(BENCH_OUT) docs/speed.md; fi; \
+	exit $$rc
+
+bench-smoke:
+	@$(MAKE) --no-print-directory bench BENCH_ARGS=--smoke BENCH_OUT=out/bench-smoke
 
 clean:
 	rm -rf $(VENV) out build install log .ros_log .pytest_cache *.egg-info

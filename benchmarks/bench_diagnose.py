@@ -1,12 +1,14 @@
 #!/usr/bin/env python3
 """Speed of the missing-physics finder: a full diagnosis of three 6 s bags, whole library.
 
-Target: at most 30 s on the 2-core development machine. Three cases are timed (a clean run, the
+Target (issue 13): at most 10 s on a quiet 2-core machine (the worst case). Three cases are timed (a clean run, the
 paper's case of a model without Coulomb friction, and a backlash case, which runs on the slower
 extended integrator), each end to end through rosbag2 bags: read the bags, diagnose with every
 candidate, write report.json, the HTML page and the improved model. Prints JSON.
 
-    PYTHONPATH=. python benchmarks/bench_diagnose.py [--repeat 1]
+    PYTHONPATH=. python benchmarks/bench_diagnose.py [--repeat 1] [--smoke]
+
+--smoke: the clean case, one bag, one candidate, few iterations (checks that it runs).
 """
 from __future__ import annotations
 
@@ -27,7 +29,7 @@ from flexlink_ros.params import testbed_params  # noqa: E402
 from flexlink_ros.simulation import min_jerk, simulate, step  # noqa: E402
 
 NOISE = {"sensor.noise_theta": 2e-4, "sensor.noise_theta_dot": 2e-3, "sensor.noise_tip": 3e-4}
-TARGET_S = 30.0
+TARGET_S = 10.0
 
 
 def make_bags(truth, folder: Path, seed: int) -> list[Path]:
@@ -42,12 +44,16 @@ def make_bags(truth, folder: Path, seed: int) -> list[Path]:
     return out
 
 
-def time_case(label, truth, nominal, folder: Path, seed: int) -> dict:
+def time_case(label, truth, nominal, folder: Path, seed: int, candidates=None) -> dict:
     bags = make_bags(truth, folder, seed)
+    kw = {}
+    if candidates is not None:  # smoke
+        bags, kw = bags[:1], {"n_bootstrap": 1, "max_iter": 2, "candidate_iter": 1}
     t0 = time.perf_counter()
     recs = [read_recording(b) for b in bags]
     t_read = time.perf_counter() - t0
-    rep = diagnose(nominal, recs, output_params=str(folder / "improved.yaml"))
+    rep = diagnose(nominal, recs, output_params=str(folder / "improved.yaml"),
+                   candidates=candidates, **kw)
     t_diag = time.perf_counter() - t0 - t_read
     rep.write_json(folder / "report.json")
     rep.write_html(folder / "report.html")
@@ -62,24 +68,33 @@ def time_case(label, truth, nominal, folder: Path, seed: int) -> dict:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--smoke", action="store_true", help="clean case, two candidates")
     args = ap.parse_args(argv)
     P = testbed_params()
     cases = [("clean", P, P),
              ("paper: nominal without Coulomb friction", P, P.replace({"actuator.coulomb": 0.0})),
              ("backlash 0.1 deg", P.replace({"effects.backlash": {"width": 0.1 * math.pi / 180}}), P)]
+    candidates = None
+    if args.smoke:
+        cases, candidates = cases[:1], list(CANDIDATE_NAMES)[:1]
     rows = []
     with tempfile.TemporaryDirectory(prefix="flexlink-bench-diag-") as tmp:
         for r in range(args.repeat):
             for k, (label, truth, nominal) in enumerate(cases):
                 folder = Path(tmp) / f"{r}-{k}"
                 folder.mkdir()
-                rows.append(time_case(label, truth, nominal, folder, seed=100 * r + 10 * k))
+                rows.append(time_case(label, truth, nominal, folder, seed=100 * r + 10 * k,
+                                      candidates=candidates))
                 print(f"{label}: {rows[-1]['total_s']:.1f} s", file=sys.stderr)
     worst = max(r["total_s"] for r in rows)
     print(json.dumps({"benchmark": "bench_diagnose", "bags": 3, "bag_duration_s": 6.0,
                       "candidates": list(CANDIDATE_NAMES), "cpu_count": os.cpu_count(),
                       "target_s": TARGET_S, "worst_total_s": worst,
-                      "within_target": worst <= TARGET_S, "runs": rows}, indent=2))
+                      "within_target": worst <= TARGET_S, "smoke": args.smoke,
+                      "machine": f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}",
+                      "targets": {"worst_total_s_max": TARGET_S},
+                      "met": {"worst_total_s": worst <= TARGET_S and not args.smoke},
+                      "runs": rows}, indent=2))
     return 0
 
 

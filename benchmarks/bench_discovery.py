@@ -1,6 +1,8 @@
 """How long a new ROS process takes to be discovered, with and without the flexlink profile.
 
-    python benchmarks/bench_discovery.py [--trials 8] [--first-domain 40]
+    python benchmarks/bench_discovery.py [--trials 8] [--first-domain 40] [--smoke]
+
+--smoke: one trial per variant. Target: no trial of the flexlink profile over 1 s.
 
 Per trial: a listener process (one subscription) starts, waits 1 s, then starts a talker
 process (one publisher) and measures the wall time from the talker's start until its
@@ -94,9 +96,12 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--trials", type=int, default=8, help="trials per variant")
     ap.add_argument("--first-domain", type=int, default=40)
+    ap.add_argument("--smoke", action="store_true", help="one trial per variant")
     ap.add_argument("--role", choices=("bench", "listener", "talker"), default="bench",
                     help=argparse.SUPPRESS)
     args = ap.parse_args()
+    if args.smoke:
+        args.trials = 1
     if args.role == "talker":
         return talker()
     if args.role == "listener":
@@ -111,7 +116,15 @@ def main() -> int:
     print(json.dumps({"benchmark": "discovery",
                       "latency_s": {k: [None if v is None else round(v, 3) for v in vals]
                                     for k, vals in results.items()},
-                      "summary": {k: summary(v) for k, v in results.items()}}, indent=2))
+                      "summary": {k: summary(v) for k, v in results.items()},
+                      "smoke": args.smoke,
+                      "machine": f"{os.cpu_count()} cores, load average "
+                                 f"{os.getloadavg()[0]:.1f}",
+                      "baseline": "Fast DDS defaults (the 'defaults' variant), same run",
+                      "targets": {"flexlink_profile_trials_over_1s_max": 0},
+                      "met": {"flexlink_profile_over_1s":
+                              summary(results["flexlink_profile"])["over_1s"] == 0}},
+                     indent=2))
     return 0
 
 

@@ -1,6 +1,8 @@
 """Speed of the ROS 2 graph: lockstep through three processes and in one, and real-time jitter.
 
-    python benchmarks/bench_graph.py [--repeat 3] [--realtime-duration 10] [--domain-id N]
+    python benchmarks/bench_graph.py [--repeat 3] [--realtime-duration 10] [--domain-id N] [--smoke]
+
+--smoke: one multi-process and one single-process lockstep run, no 1 kHz or real-time run.
 
 Prints one JSON document:
 
@@ -137,7 +139,10 @@ def main() -> int:
     ap.add_argument("--realtime-duration", type=float, default=10.0)
     ap.add_argument("--domain-id", type=int)
     ap.add_argument("--skip-realtime", action="store_true")
+    ap.add_argument("--smoke", action="store_true", help="one lockstep run of each kind")
     args = ap.parse_args()
+    if args.smoke:
+        args.repeat = 1
     env = dict(os.environ)
     env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
     env.pop("RMW_IMPLEMENTATION", None)
@@ -156,16 +161,22 @@ def main() -> int:
                                            args.repeat),
         "lockstep_single_process": lockstep("--single-process (one executor)",
                                             ["--single-process"], env, args.repeat),
-        "lockstep_multi_process_1khz_sensor": lockstep(
-            "three node processes, joint_states at 1 kHz", ["--sensor-rate", "1000"], env,
-            max(1, args.repeat - 1)),
     }
+    if args.smoke:
+        args.skip_realtime = True
+    else:
+        result["lockstep_multi_process_1khz_sensor"] = lockstep(
+            "three node processes, joint_states at 1 kHz", ["--sensor-rate", "1000"], env,
+            max(1, args.repeat - 1))
+    result["smoke"] = args.smoke
     if not args.skip_realtime:
         result["realtime"] = realtime(env, args.realtime_duration)
     result["targets"] = {
         "multi_process_speedup_min": 20.0, "single_process_speedup_min": 100.0,
         "multi_process_met": result["lockstep_multi_process"]["speedup_median"] >= 20.0,
         "single_process_met": result["lockstep_single_process"]["speedup_median"] >= 100.0}
+    result["met"] = {"multi_process_speedup": result["targets"]["multi_process_met"],
+                     "single_process_speedup": result["targets"]["single_process_met"]}
     result["machine"]["load_avg_1_5_15_after"] = os.getloadavg()
     print(json.dumps(result, indent=2))
     return 0

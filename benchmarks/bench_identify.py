@@ -79,7 +79,11 @@ def main() -> int:
     ap.add_argument("--no-extras", action="store_true")
     ap.add_argument("--calibration", type=int, default=0, metavar="SEEDS")
     ap.add_argument("--replicates", type=int, default=10)
+    ap.add_argument("--smoke", action="store_true",
+                    help="one 2-parameter fit on 2 s recordings, no extras (checks that it runs)")
     args = ap.parse_args()
+    if args.smoke:
+        return smoke()
     p = testbed_params()
     recs = recordings(p)
     runs = [timed_fit(p, recs) for _ in range(args.repeat)]
@@ -116,8 +120,25 @@ def main() -> int:
                                          for r in it.rounds]}
     if args.calibration:
         out["stderr_calibration"] = calibration(p, args.calibration, args.replicates)
+    out["targets"] = {"high_fidelity_6_params_3x6s_wall_s_max": TARGET_S}
+    out["met"] = {"high_fidelity_6_params_3x6s": out["high_fidelity_6_params_3x6s"]["meets_target"]}
     print(json.dumps(out, indent=2))
-    return 0 if out["high_fidelity_6_params_3x6s"]["meets_target"] else 1
+    return 0
+
+
+def smoke() -> int:
+    """A few seconds: the same path on a small problem; the target is not judged."""
+    p = testbed_params()
+    truth = p.replace({"sensor.noise_theta": 2e-4, "sensor.seed": 3})
+    rec = Recording.from_sim(simulate(truth, step(math.pi / 2, 2.0)), "step")
+    start = p.replace({"actuator.inertia": 0.045, "actuator.coulomb": 0.025})
+    t0 = time.perf_counter()
+    fit = fit_grey_box(start, [rec], free=["actuator.inertia", "actuator.coulomb"])
+    print(json.dumps({"benchmark": "identification", "smoke": True,
+                      "machine": {"cpus": os.cpu_count(), "load_1min": os.getloadavg()[0]},
+                      "smoke_fit_2_params_1x2s_wall_s": time.perf_counter() - t0,
+                      "success": bool(fit.success), "targets": {}, "met": {}}, indent=2))
+    return 0
 
 
 if __name__ == "__main__":

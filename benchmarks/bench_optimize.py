@@ -1,6 +1,8 @@
 """Speed of the optimized designs (issue 4): prints one JSON document.
 
-    python benchmarks/bench_optimize.py [--repeats 5] [--skip-plain]
+    python benchmarks/bench_optimize.py [--repeats 5] [--skip-plain] [--smoke]
+
+--smoke: one run of each exact-gradient design, no comparison rows (checks that it runs).
 
 Targets: the high-fidelity two-stage design (20 intervals, tf 2 s) in at most 1 s wall on this
 machine, the second-order design in milliseconds; both against plain SLSQP with
@@ -24,7 +26,7 @@ import numpy as np  # noqa: E402
 
 from flexlink_ros.optimization import (HighFidelityDesignModel, SlewProblem,  # noqa: E402
                                        optimize)
-from flexlink_ros.optimization._blas import single_blas_thread  # noqa: E402
+from flexlink_ros.blas import single_blas_thread  # noqa: E402
 from flexlink_ros.params import testbed_params  # noqa: E402
 
 
@@ -71,6 +73,7 @@ def model_run_times(params, repeats=20):
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
+    ap.add_argument("--smoke", action="store_true", help="a few seconds: exact gradients only")
     ap.add_argument("--skip-plain", action="store_true",
                     help="skip plain SLSQP + finite differences without preconditioning (slow)")
     args = ap.parse_args()
@@ -78,10 +81,15 @@ def main() -> int:
     report = {"benchmark": "bench_optimize", "python": platform.python_version(),
               "cpus": os.cpu_count(), "load_average": os.getloadavg(),
               "problem": {"target_deg": 90.0, "tf_s": 2.0, "intervals": 20}}
-    report["design_model_run"] = model_run_times(params)
+    report["smoke"] = args.smoke
+    report["design_model_run"] = model_run_times(params, repeats=3 if args.smoke else 20)
     rows = {}
     for model in ("high_fidelity", "second_order"):
         reps = args.repeats if model == "high_fidelity" else 4 * args.repeats
+        if args.smoke:
+            rows[model] = {"exact_gradients": run(params, model, 1)}
+            rows[model]["exact_gradients"].pop("u")
+            continue
         rows[model] = {"exact_gradients": run(params, model, reps)}
         rows[model]["exact_gradients_unpreconditioned"] = run(
             params, model, max(1, args.repeats // 2), precondition=False)
@@ -101,8 +109,9 @@ def main() -> int:
     report["designs"] = rows
     hf = rows["high_fidelity"]["exact_gradients"]["wall_s_median"]
     so = rows["second_order"]["exact_gradients"]["wall_s_median"]
-    report["targets"] = {"high_fidelity_at_most_1_s": hf <= 1.0, "high_fidelity_s": hf,
-                         "second_order_milliseconds": so < 0.05, "second_order_ms": 1000 * so}
+    report["high_fidelity_s"], report["second_order_ms"] = hf, 1000 * so
+    report["targets"] = {"high_fidelity_s_max": 1.0, "second_order_s_max": 0.05}
+    report["met"] = {"high_fidelity_s": hf <= 1.0, "second_order_s": so < 0.05}
     print(json.dumps(report, indent=2))
     return 0
 

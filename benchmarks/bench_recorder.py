@@ -227,7 +227,11 @@ def main() -> int:
                     "time)")
     ap.add_argument("--no-graph", action="store_true", help="skip the real-graph run")
     ap.add_argument("--domain", type=int, default=int(os.environ.get("ROS_DOMAIN_ID", 39)))
+    ap.add_argument("--smoke", action="store_true",
+                    help="2 s of simulation time, the real-time speed only, no graph run")
     args = ap.parse_args()
+    if args.smoke:
+        args.sim_seconds, args.speeds, args.no_graph = 2.0, [1.0], True
     os.environ["ROS_DOMAIN_ID"] = str(args.domain)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ.pop("RMW_IMPLEMENTATION", None)
@@ -263,6 +267,10 @@ def main() -> int:
         "no_drops_up_to_msgs_per_s": max((r["publish_rate_msgs_per_s"] for r in ok),
                                          default=0.0),
         "target": "0 dropped at 1 kHz sensor rate (2000 msgs/s with /clock)",
+        "smoke": args.smoke,
+        "targets": {"dropped_at_1khz_max": 0},
+        "met": {"no_drops_at_1khz": any(r in ok for r in runs
+                                        if r["speed_x_realtime"] == 1.0)},
         "workdir": str(workdir),
     }
     print(json.dumps(out, indent=2))

@@ -295,6 +295,8 @@ def main(argv=None) -> int:
                     help="seed of the magnitudes and the noise; a comma list runs the suite once "
                     "per seed and summarises all of them")
     ap.add_argument("--quick", action="store_true", help="fewer clean runs, no effect pairs")
+    ap.add_argument("--smoke", action="store_true",
+                    help="the first quick case only, no bags (checks that the suite runs)")
     ap.add_argument("--no-bags", action="store_true", help="skip the bag round trip")
     ap.add_argument("--only", default="", help="run only cases whose label contains this")
     ap.add_argument("--json", metavar="FILE", help="also write the JSON here")
@@ -302,6 +304,8 @@ def main(argv=None) -> int:
     ap.add_argument("--paper-case", action="store_true",
                     help="work the paper's case through (diagnose, redesign, play) instead")
     args = ap.parse_args(argv)
+    if args.smoke:
+        args.quick, args.no_bags = True, True
     seeds = [int(x) for x in str(args.seed).split(",") if x.strip()]
     if args.paper_case:
         with tempfile.TemporaryDirectory(prefix="flexlink-paper-") as tmpdir:
@@ -315,6 +319,8 @@ def main(argv=None) -> int:
         return 0
     cases = [(seed, i, c) for seed in seeds
              for i, c in enumerate(build_cases(seed, args.quick), 1) if args.only in c["label"]]
+    if args.smoke:
+        cases = cases[:1]
     rows = []
     t0 = time.perf_counter()
     with tempfile.TemporaryDirectory(prefix="flexlink-concealed-") as tmpdir:
@@ -331,7 +337,12 @@ def main(argv=None) -> int:
             rows.append(row)
     out = {"benchmark": "concealed_suite", "seeds": seeds, "bags": not args.no_bags,
            "noise": NOISE, "summary": summarise(rows), "cases": rows,
-           "wall_time_s": time.perf_counter() - t0}
+           "wall_time_s": time.perf_counter() - t0, "smoke": args.smoke}
+    s = out["summary"]
+    out["targets"] = {"named_exactly": "all library cases", "false_alarm_rate_clean_max": 0.0}
+    num, den = s["named_exactly"].split("/")
+    out["met"] = {"named_exactly": num == den,
+                  "no_false_alarm": s["false_alarm_rate_clean"] in (None, 0.0)}
     text = json.dumps(out, indent=2, default=lambda o: None)
     print(text)
     if args.json:
