@@ -8,7 +8,8 @@ kernel is tested against, `simulate_reference` / `simulate_batch_reference`):
 * 1000 parameter sets of the same slew through `simulate_batch()` and
   `simulate_batch_reference()`: speed-up target >= 10x;
 * agreement of kernel and reference (max |theta difference|, rad): target <= 1e-12;
-* the kernel's load time in a fresh process: compile (empty numba cache) and cached load.
+* the first simulate() and simulate_batch() call in a fresh process: with an empty numba
+  cache (they compile) and with the cache that run wrote (they load it).
 
 Times are the best of several repeats of CPU time (process_time) and of wall time; the
 speed-ups use CPU time, which other processes on a shared machine do not inflate.
@@ -33,9 +34,20 @@ from flexlink_ros.simulation import kernel, min_jerk
 from flexlink_ros.simulation.batch import simulate_batch, simulate_batch_reference
 from flexlink_ros.simulation.closed_loop import simulate, simulate_reference
 
-LOAD_PROBE = ("import time; t = time.perf_counter(); "
-              "from flexlink_ros.simulation import kernel; kernel._load(); "
-              "print(time.perf_counter() - t)")
+FIRST_CALL_PROBE = """
+import math, time
+t = time.perf_counter()
+from flexlink_ros.params import testbed_params
+from flexlink_ros.simulation import min_jerk, simulate
+from flexlink_ros.simulation.batch import simulate_batch
+p, cmd = testbed_params(), min_jerk(math.pi / 2, 2.0, 2.0)
+t0 = time.perf_counter()
+simulate(p, cmd)
+t1 = time.perf_counter()
+simulate_batch(p, cmd, values={"actuator.coulomb": [0.01, 0.02]})
+t2 = time.perf_counter()
+print(t0 - t, t1 - t0, t2 - t1)
+"""
 
 
 def best_of(fn, repeat: int) -> dict:
@@ -49,14 +61,15 @@ def best_of(fn, repeat: int) -> dict:
     return {"cpu_s": cpu, "wall_s": wall}
 
 
-def load_seconds(cache_dir: str | None) -> float:
-    """Kernel load time in a fresh interpreter; with ``cache_dir`` an empty numba cache there."""
-    env = dict(os.environ)
-    if cache_dir is not None:
-        env["NUMBA_CACHE_DIR"] = cache_dir
-    out = subprocess.run([sys.executable, "-c", LOAD_PROBE], env=env, capture_output=True,
-                         text=True, check=True)
-    return float(out.stdout.strip().splitlines()[-1])
+def first_calls(cache_dir: str) -> dict:
+    """First simulate() and first simulate_batch() call in a fresh interpreter, numba's cache
+    in ``cache_dir`` (empty: they compile; filled: they load it), wall s."""
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    out = subprocess.run([sys.executable, "-c", FIRST_CALL_PROBE], env=env,
+                         capture_output=True, text=True, check=True)
+    imports, single, batch = map(float, out.stdout.strip().splitlines()[-1].split())
+    return {"imports_wall_s": imports, "first_simulate_wall_s": single,
+            "first_simulate_batch_wall_s": batch}
 
 
 def main() -> int:
@@ -93,8 +106,8 @@ def main() -> int:
     compile_s = cached_s = None
     if not args.smoke and kernel_ok:
         with tempfile.TemporaryDirectory() as d:
-            compile_s = load_seconds(d)      # empty cache: numba compiles
-            cached_s = load_seconds(d)       # the cache just written
+            compile_s = first_calls(d)      # empty cache: numba compiles
+            cached_s = first_calls(d)       # the cache just written
     speedup = single_ref["cpu_s"] / single["cpu_s"]
     speedup_fresh = single_ref["cpu_s"] / single_fresh["cpu_s"]
     batch_speedup = batch_ref["cpu_s"] / batch["cpu_s"]
@@ -125,8 +138,8 @@ def main() -> int:
                           "mean_stick_slip_events": float(ba.events.mean()),
                           "max_abs_theta_diff_rad": batch_err},
         "agreement_rad": agreement,
-        "kernel_compile_s": compile_s,
-        "kernel_cached_load_s": cached_s,
+        "kernel_compile": compile_s,
+        "kernel_cached_load": cached_s,
         "targets": targets,
         "met": met,
     }, indent=2))

@@ -56,11 +56,15 @@ def table(folder: Path) -> str:
                      f"{yes(sim['met']['batch_speedup'])} |")
         lines.append(f"| agreement kernel vs reference, max abs theta | {sim['agreement_rad']:.1g} rad "
                      f"| | | <= 1e-12 rad | {yes(sim['met']['agreement'])} |")
-        if sim.get("kernel_compile_s") is not None:
-            lines.append(f"| kernel compile (empty numba cache, fresh process) | "
-                         f"{sim['kernel_compile_s']:.1f} s | | | reported | |")
-            lines.append(f"| kernel load from the on-disk cache (fresh process) | "
-                         f"{sim['kernel_cached_load_s']:.2f} s | | | reported | |")
+        if sim.get("kernel_compile") is not None:
+            c, k = sim["kernel_compile"], sim["kernel_cached_load"]
+            lines.append(f"| first `simulate()` in a fresh process, empty numba cache (compiles) | "
+                         f"{c['first_simulate_wall_s']:.1f} s | | | reported | |")
+            lines.append(f"| first `simulate_batch()` after that, empty cache (compiles) | "
+                         f"{c['first_simulate_batch_wall_s']:.1f} s | | | reported | |")
+            lines.append(f"| first `simulate()` / `simulate_batch()`, cache on disk | "
+                         f"{k['first_simulate_wall_s']:.2f} s / "
+                         f"{k['first_simulate_batch_wall_s']:.2f} s | | | reported | |")
     else:
         notes.append("bench_simulation: no full run in the folder")
     cli = load(folder, "bench_cli_help")

@@ -53,7 +53,8 @@ def available() -> bool:
 
 
 def load_seconds() -> float | None:
-    """Wall time the first kernel load took in this process (compile or cache load), s."""
+    """Wall time of importing numba and the kernel module in this process, s (compiling or
+    loading the cache happens at each entry's first call: see benchmarks/bench_simulation.py)."""
     return _load_seconds
 
 
@@ -129,21 +130,9 @@ def _load():
     except ImportError as exc:  # the reference path still works
         _disabled_reason = f"numba is not installed ({exc})"
         return None
-    _compiled = _build()
-    _warm(_compiled)
+    _compiled = _build()  # each entry compiles (or loads its cache) at its first call
     _load_seconds = time.perf_counter() - start
     return _compiled
-
-
-def _warm(k) -> None:
-    """Call each entry once on a tiny problem so compilation happens here, not mid-run."""
-    C = np.zeros(N_COEF)
-    C[[J, MQQ, KQQ, H_MAX, TIP_LIMIT, PHI_L, LIMIT]] = [1.0, 1.0, 1.0, 0.01, 1.0, 1.0, np.inf]
-    cmd = np.zeros(2)
-    k["loop"](C, cmd, np.zeros((0, 3)), np.zeros((0, 1)), 0.0, 0.02, np.empty((11, 2)),
-              np.zeros(3, np.int64), np.zeros(5))
-    k["batch"](C[None, :].copy(), cmd[None, :].copy(), 0.02, np.empty((6, 1, 2)),
-               np.zeros(1, np.int64), np.zeros(1, np.int64), np.zeros(1, np.int64))
 
 
 def _build():
