@@ -3,9 +3,13 @@ from __future__ import annotations
 
 import math
 import shlex
+from typing import TYPE_CHECKING
 
 from ..errors import OptimizationError
 from ._choices import OPTIMIZATION_MODELS
+
+if TYPE_CHECKING:  # imported inside the functions: --help must not import numpy's users
+    from ..optimization.problem import SlewProblem
 from ._common import add_params_argument, params_from_args, write_json
 
 WINDOW_S = 4.0  # default residual-vibration window after tf, s

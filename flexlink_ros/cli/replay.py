@@ -11,7 +11,6 @@ import sys
 import tempfile
 from pathlib import Path
 
-
 from ..errors import BagError, FlexlinkError
 from ..params import dump_params, load_params, params_from_dict
 from ._common import write_json

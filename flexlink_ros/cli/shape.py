@@ -2,12 +2,15 @@
 from __future__ import annotations
 
 import math
-
+from typing import TYPE_CHECKING
 
 from ..errors import FlexlinkError, OptimizationError
 from ._choices import SHAPE_BASELINES, SHAPE_BASES, SHAPE_MODE_CHOICES
 from ._common import add_params_argument, params_from_args, write_json
 from .optimize import add_problem_arguments, problem_from_args
+
+if TYPE_CHECKING:  # numpy is imported inside the functions (--help must stay light)
+    import numpy as np
 
 
 def _errors(text: str) -> np.ndarray:

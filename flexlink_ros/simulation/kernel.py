@@ -15,7 +15,6 @@ never runs in the kernel: :func:`covers` says no and the callers take the refere
 """
 from __future__ import annotations
 
-import math
 import os
 import time
 
