@@ -1,6 +1,7 @@
 """How long `flexlink --help` and `flexlink <cmd> --help` take to print. Prints one JSON.
 
 Target (issue 13): every one within 0.5 s (wall, best of --repeat runs, a fresh process each).
+The CPU time of each process is reported too: on a loaded machine wall time is mostly waiting.
 Measured in the same run as baselines: the bare interpreter start (`python -c pass`, which
 includes the ROS wheels' start-up re-exec) and a process that imports the modules the command
 line imported eagerly before it was made lazy (identification, optimization, diagnosis,
@@ -15,6 +16,7 @@ import json
 import math
 import os
 import platform
+import resource
 import subprocess
 import sys
 import time
@@ -25,13 +27,20 @@ EAGER = ("import flexlink_ros.identification, flexlink_ros.optimization.solver, 
          "flexlink_ros.diagnosis, flexlink_ros.bags, flexlink_ros.workflow.main_job")
 
 
-def best_wall(argv: list[str], repeat: int) -> float:
-    best = math.inf
+def _children_cpu() -> float:
+    r = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return r.ru_utime + r.ru_stime
+
+
+def best_of(argv: list[str], repeat: int) -> tuple[float, float]:
+    """(best wall time, best CPU time) of ``repeat`` fresh processes running ``argv``, s."""
+    wall = cpu = math.inf
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        c0, t0 = _children_cpu(), time.perf_counter()
         subprocess.run(argv, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, check=True)
-        best = min(best, time.perf_counter() - t0)
-    return best
+        wall = min(wall, time.perf_counter() - t0)
+        cpu = min(cpu, _children_cpu() - c0)
+    return wall, cpu
 
 
 def subcommands() -> list[str]:
@@ -51,11 +60,13 @@ def main() -> int:
     repeat = args.repeat
     if args.smoke:
         cmds, repeat = cmds[:2], 1
-    times = {"flexlink --help": best_wall(flexlink + ["--help"], repeat)}
+    runs = {"flexlink --help": best_of(flexlink + ["--help"], repeat)}
     for c in cmds:
-        times[f"flexlink {c} --help"] = best_wall(flexlink + [c, "--help"], repeat)
-    interpreter = best_wall([sys.executable, "-c", "pass"], repeat)
-    eager = best_wall([sys.executable, "-c", EAGER], repeat)
+        runs[f"flexlink {c} --help"] = best_of(flexlink + [c, "--help"], repeat)
+    interpreter = best_of([sys.executable, "-c", "pass"], repeat)
+    eager = best_of([sys.executable, "-c", EAGER], repeat)
+    times = {k: w for k, (w, _) in runs.items()}
+    cpu = {k: c for k, (_, c) in runs.items()}
     worst = max(times.values())
     print(json.dumps({
         "benchmark": "cli_help", "smoke": args.smoke,
@@ -63,7 +74,9 @@ def main() -> int:
                    f"load average {os.getloadavg()[0]:.1f}",
         "baseline": "interpreter start and the former eager imports, same run",
         "help_wall_s": times, "worst_help_wall_s": worst,
-        "interpreter_start_wall_s": interpreter, "former_eager_imports_wall_s": eager,
+        "help_cpu_s": cpu, "worst_help_cpu_s": max(cpu.values()),
+        "interpreter_start_wall_s": interpreter[0], "interpreter_start_cpu_s": interpreter[1],
+        "former_eager_imports_wall_s": eager[0], "former_eager_imports_cpu_s": eager[1],
         "targets": {"worst_help_wall_s_max": TARGET_S},
         "met": {"worst_help_wall_s": worst <= TARGET_S},
     }, indent=2))

@@ -75,6 +75,12 @@ def table(folder: Path) -> str:
                      f"{cli['interpreter_start_wall_s']:.2f} s (bare interpreter) | "
                      f"{cli['former_eager_imports_wall_s'] / cli['worst_help_wall_s']:.1f}x | "
                      f"<= 0.5 s | {yes(cli['met']['worst_help_wall_s'])} |")
+        if "worst_help_cpu_s" in cli:
+            lines.append(f"| same, CPU time of the process | {cli['worst_help_cpu_s']:.2f} s | "
+                         f"{cli['former_eager_imports_cpu_s']:.2f} s (former eager imports); "
+                         f"{cli['interpreter_start_cpu_s']:.2f} s (bare interpreter) | "
+                         f"{cli['former_eager_imports_cpu_s'] / cli['worst_help_cpu_s']:.1f}x | "
+                         f"| |")
     else:
         notes.append("bench_cli_help: no full run in the folder")
     dia = load(folder, "bench_diagnose")
