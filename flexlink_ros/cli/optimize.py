@@ -4,10 +4,13 @@ from __future__ import annotations
 import json
 import math
 import shlex
+from typing import TYPE_CHECKING
 
 from ..errors import OptimizationError
-from ..optimization import MODELS, SlewProblem, optimize
-from ..optimization.robust import DEFAULT_COVERAGE, FIELDS, Uncertainty
+from ._choices import OPTIMIZATION_MODELS, ROBUST_DEFAULT_COVERAGE
+
+if TYPE_CHECKING:  # imported inside the functions: --help must not import numpy's users
+    from ..optimization.problem import SlewProblem
 from ._common import add_params_argument, params_from_args, write_json
 
 WINDOW_S = 4.0  # default residual-vibration window after tf, s
@@ -26,6 +29,7 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
 
 def add_problem_arguments(p) -> None:
     """Options shared by `flexlink optimize` and `flexlink shape --compare`."""
+    from ..optimization.problem import SlewProblem
     d = SlewProblem()
     p.add_argument("--target-deg", type=float, default=math.degrees(d.target),
                    help="target hub angle, degrees (default %(default)g)")
@@ -62,7 +66,7 @@ def add_problem_arguments(p) -> None:
     p.add_argument("--robust-inertia", type=float, default=None, metavar="J",
                    help="robust design: hub inertia uncertain by -+J (relative)")
     p.add_argument("--robust-from", metavar="JSON", default=None,
-                   help=f"robust design: ranges of {DEFAULT_COVERAGE:g} standard errors from an "
+                   help=f"robust design: ranges of {ROBUST_DEFAULT_COVERAGE:g} standard errors from an "
                    "identification summary (`flexlink identify ... --json`); a --robust-* "
                    "option given as well overrides its range")
     p.add_argument("--robust-weight", type=float, default=d.robust_weight, metavar="W",
@@ -76,6 +80,7 @@ def add_problem_arguments(p) -> None:
 
 
 def problem_from_args(args) -> SlewProblem:
+    from ..optimization.problem import SlewProblem
     if not math.isfinite(args.target_deg):
         raise OptimizationError(f"--target-deg {args.target_deg!r}: must be finite")
     if not (math.isfinite(args.window) and args.window > 0):
@@ -107,6 +112,7 @@ def problem_from_args(args) -> SlewProblem:
 
 def robust_ranges(args) -> dict[str, float]:
     """{quantity: relative half-width} from --robust-from and the --robust-* options."""
+    from ..optimization.robust import FIELDS, Uncertainty
     ranges = {name: 0.0 for name in FIELDS}
     source = getattr(args, "robust_from", None)
     if source:
@@ -138,7 +144,7 @@ def register(sub) -> None:
         "Coulomb friction). The answer is played on the stick-slip plant of --params; "
         "--json writes the 50 Hz command the player sends and every figure.")
     add_params_argument(p)
-    p.add_argument("--model", choices=MODELS, default="high_fidelity",
+    p.add_argument("--model", choices=OPTIMIZATION_MODELS, default="high_fidelity",
                    help="design model and formulation (default %(default)s)")
     add_problem_arguments(p)
     p.add_argument("--finite-differences", action="store_true",
@@ -160,6 +166,7 @@ def optimize_command_line(args) -> str:
     The problem's size and target always appear; the tuning options only when they differ
     from their defaults, so the usual command stays short.
     """
+    from ..optimization.problem import SlewProblem
     d = SlewProblem()
     parts = ["flexlink", "optimize"]
     if args.params:
@@ -197,6 +204,7 @@ def optimize_command_line(args) -> str:
 
 
 def run(args) -> int:
+    from ..optimization import optimize
     params = params_from_args(args)
     problem = problem_from_args(args)
     gradient = "finite_difference" if args.finite_differences else "exact"
