@@ -3,7 +3,7 @@
 Prints: clamped and hub-free frequencies of the modal model (flexlink_ros.hardware.modes)
 against the beam finite-element model (flexlink_ros.hardware.fem) and eq. 3's single mode; the
 order of convergence of both integrators under step halving on an event-free run; the energy
-drift without losses. Writes docs/figures/hardware_modes.png.
+drift without losses. Writes docs/figures/hardware_validation_modes.png.
 Run: .venv/bin/python scripts/figures/hardware_validation.py
 """
 from __future__ import annotations
@@ -82,7 +82,7 @@ def mode_figure(p) -> None:
     ax.set_title("clamped-free modes with the 50 g tip mass")
     ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(REPO / "docs" / "figures" / "hardware_modes.png", dpi=90)
+    fig.savefig(REPO / "docs" / "figures" / "hardware_validation_modes.png", dpi=90)
     plt.close(fig)
 
 
