@@ -22,8 +22,9 @@ Exit code 0 when every step ran, 1 when a step failed (it is named), 2 for bad o
 def register(sub) -> None:
     p = sub.add_parser("demo", help="run the main job: the paper's workflow through the graph",
                        description=DESCRIPTION, formatter_class=_Raw)
-    p.add_argument("--out", default="out/demo", help="output folder (bags, models, report); "
-                   "its bags/ must be empty (default out/demo)")
+    p.add_argument("--out", default="out/demo", help="output folder (bags, models, report): "
+                   "empty, new, or the output of an earlier run, which moves to "
+                   "<OUT>.previous (default out/demo in the current directory)")
     p.add_argument("--params", metavar="YAML", help="testbed parameter file (default: the "
                    "shipped config/testbed.yaml)")
     p.add_argument("--target-deg", type=float, default=90.0, help="slew angle, deg (90)")
@@ -37,6 +38,8 @@ def register(sub) -> None:
                    "environment's, else one derived from the process id)")
     p.add_argument("--quick", action="store_true", help="short mode for CI: a smaller "
                    "candidate library in the diagnosis")
+    p.add_argument("--no-animation", action="store_true", help="skip the animated GIF of the "
+                   "two slews in the report (saves a few seconds)")
     p.set_defaults(func=run)
 
 
@@ -45,18 +48,13 @@ class _Raw(__import__("argparse").RawDescriptionHelpFormatter):
 
 
 def run(args) -> int:
-    from ..errors import ParameterError
     from ..workflow.main_job import StepFailed
-    for name in ("target_deg", "tf", "noise_theta", "noise_tip"):
-        value = getattr(args, name)
-        if not math.isfinite(value):
-            raise ParameterError("must be finite", field=f"--{name.replace('_', '-')}", value=value)
-    if args.domain_id is not None and not 0 < args.domain_id <= 101:
-        raise ParameterError("must be in 1..101", field="--domain-id", value=args.domain_id)
     opts = JobOptions(out=Path(args.out), target_deg=args.target_deg, tf=args.tf,
                       intervals=args.intervals, params=Path(args.params) if args.params else None,
                       noise_theta=args.noise_theta, noise_tip=args.noise_tip, seed=args.seed,
-                      domain_id=args.domain_id, quick=args.quick)
+                      domain_id=args.domain_id, quick=args.quick,
+                      animation=not args.no_animation)
+    opts.check()  # every option before any work: a bad one is exit 2 at once
     print(f"flexlink demo: output in {opts.out.resolve()}", flush=True)
     try:
         summary = run_main_job(opts, log=lambda line: print(line, flush=True))
@@ -89,5 +87,7 @@ def _print_table(s: dict) -> None:
     for st in s["steps"]:
         print(f"  step {st['number']}: {st['name']:<62} {st['seconds']:6.1f} s")
     print(f"  total {s['wall_time_s']:.1f} s")
-    print(f"report:  {s['report']['html']}")
     print(f"summary: {Path(s['output']) / 'summary.json'}")
+    print(f"report:  {s['report']['html']}")
+    print(f"open it: xdg-open {s['report']['html']}   (or file://{s['report']['html']} in a "
+          "browser)")

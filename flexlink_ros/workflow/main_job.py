@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 import os
+import shutil
 import time
 import traceback
 from dataclasses import dataclass, field
@@ -21,11 +22,15 @@ from typing import Callable
 
 import numpy as np
 
-from ..errors import FlexlinkError
+from ..errors import FlexlinkError, ParameterError
+from ..jsonsafe import write_json
 from ..params import Params, dump_params, load_params, default_params_path
 from ..recording import Recording
 
 PAPER = {"wn": 4.147, "zeta": 0.145}
+# Written first into every output folder of the main job: a folder holding it is the job's own
+# output and a new run may replace it; any other non-empty folder is refused.
+OUTPUT_MARKER = ".flexlink-main-job"
 
 
 @dataclass
@@ -42,6 +47,36 @@ class JobOptions:
     step_duration: float = 6.0
     settle_window: float = 4.0     # s recorded after tf
     quick: bool = False            # CI: a smaller candidate library and fewer refits
+    animation: bool = True         # the animated GIF of the two optimized slews
+
+    def check(self) -> None:
+        """Raise ParameterError naming the first bad option (before any work starts)."""
+        def bad(option: str, value, why: str):
+            raise ParameterError(why, field=option, value=value)
+
+        for option, value in (("--target-deg", self.target_deg), ("--tf", self.tf),
+                              ("--noise-theta", self.noise_theta),
+                              ("--noise-tip", self.noise_tip)):
+            if not math.isfinite(value):
+                bad(option, value, "must be a finite number")
+        if not 0.0 < abs(self.target_deg) <= 180.0:
+            bad("--target-deg", self.target_deg, "the slew must be non-zero and within "
+                "+-180 deg (the testbed's range)")
+        rate = load_params(self.params or default_params_path()).servo.rate  # a bad file: here
+        ticks = self.tf * rate
+        if not self.tf > 0.0 or abs(ticks - round(ticks)) > 1e-6:
+            bad("--tf", self.tf, f"the slew time must be > 0 s and a whole number of servo "
+                f"periods ({1.0 / rate:g} s)")
+        if isinstance(self.intervals, bool) or not isinstance(self.intervals, int) \
+                or not 1 <= self.intervals <= round(ticks):
+            bad("--intervals", self.intervals, f"needs 1 to {round(ticks)} rate intervals "
+                f"(the servo ticks in --tf {self.tf:g} s)")
+        for option, value in (("--noise-theta", self.noise_theta),
+                              ("--noise-tip", self.noise_tip)):
+            if value < 0.0:
+                bad(option, value, "noise must be >= 0")
+        if self.domain_id is not None and not 0 < self.domain_id <= 101:
+            bad("--domain-id", self.domain_id, "must be in 1..101")
 
 
 @dataclass
@@ -74,6 +109,36 @@ def _tail_mean(x: np.ndarray, n: int = 10) -> float:
     return float(np.mean(x[-n:]))
 
 
+def prepare_output(out: Path) -> Path | None:
+    """Make ``out`` ready for a run; returns where the previous run was moved, if any.
+
+    An empty or missing folder is used as is. A folder holding OUTPUT_MARKER is a previous run
+    of the main job: it moves to ``<out>.previous`` (replacing an older previous run, never
+    anything else), so a second run in the same place works and the last one is kept. Any
+    other non-empty folder is refused: it is not ours to replace.
+    """
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise ParameterError("exists and is not a folder", field="--out", value=str(out))
+    previous = None
+    if out.is_dir() and any(out.iterdir()):
+        if not (out / OUTPUT_MARKER).is_file():
+            raise ParameterError(f"{out} is not empty and not the output of an earlier main "
+                                 "job; give another --out (or an empty folder)", field="--out")
+        previous = out.with_name(out.name + ".previous")
+        if previous.exists():
+            if not (previous / OUTPUT_MARKER).is_file():
+                raise ParameterError(f"{previous} exists and is not an earlier main job's "
+                                     "output: move it away, or give another --out",
+                                     field="--out")
+            shutil.rmtree(previous)
+        os.replace(out, previous)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / OUTPUT_MARKER).write_text("output folder of `flexlink demo` (the main job); a new "
+                                     "run moves it to <folder>.previous\n")
+    return previous
+
+
 def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
     """Run the whole workflow; returns the summary (also written to summary.json).
 
@@ -84,15 +149,16 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
     from ..diagnosis import diagnose
     from ..simulation import simulate
     from .graph import Graph
-    from .report import write_report
+    from .report import write_html, write_plots
 
+    opts.check()
     out = Path(opts.out).resolve()
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "bags").mkdir(exist_ok=True)
+    previous = prepare_output(out)
+    if previous is not None:
+        log(f"previous run moved to {previous}")
+    (out / "bags").mkdir()
     models = out / "models"
-    models.mkdir(exist_ok=True)
-    for old in (out / "bags").iterdir():  # a bag is never overwritten: refuse a used folder
-        raise FlexlinkError(f"{out / 'bags'} is not empty ({old.name}); give another --out")
+    models.mkdir()
     target = math.radians(opts.target_deg)
     steps: list[Step] = []
     summary: dict = {"output": str(out), "target_rad": target, "tf_s": opts.tf,
@@ -160,7 +226,9 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
                         trajectory_file=models / "design_second_order.json",
                         duration=opts.tf + opts.settle_window)
         m_so = _measured_metrics(rec_so, target, opts.tf, phi_L)
-        state.update(rec_so=rec_so, design_so=design_so)
+        # what the design model says of the same command: the residual panels of the report
+        model_so = simulate(so.params, rec_so.theta_c, rec_so.duration)
+        state.update(rec_so=rec_so, design_so=design_so, model_so=model_so)
         step.figures = {**m_so, "solve_time_s": design_so["solve_time_s"],
                         "iterations": design_so["iterations"],
                         "constraint_residuals": design_so["constraint_residuals"]}
@@ -175,6 +243,7 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
         nominal_file = models / "nominal_friction_free.yaml"
         dump_params(nominal, nominal_file, header="the model the paper started from: no Coulomb "
                     "friction")
+        nominal = load_params(nominal_file)  # its source now names the file the report cites
         diag_dir = out / "diagnosis"
         diag_dir.mkdir(exist_ok=True)
         kwargs = {"candidates": ("coulomb_friction", "stiction", "input_delay", "gravity",
@@ -230,10 +299,14 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
 
         # 6 -----------------------------------------------------------------------------------
         step = begin("write the report")
-        paths = write_report(out, summary, state, base, plant)
+        paths = write_plots(out, summary, state, plant, animation=opts.animation)
+        paths["html"] = out / "report.html"
         step.figures = {k: str(v) for k, v in paths.items()}
         summary["report"] = step.figures
         end(step, f"report: {paths['html']}")
+        summary["steps"] = _steps_table(steps)
+        summary["wall_time_s"] = time.perf_counter() - t_job
+        write_html(paths["html"], summary, state, plant, paths)
     except FlexlinkError as exc:
         failing = steps[-1] if steps else Step(0, "set-up")
         failing.error = str(exc)
@@ -245,12 +318,15 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
     finally:
         if graph is not None:
             graph.close()
-        summary["steps"] = [{"number": s.number, "name": s.name, "ok": s.ok,
-                             "seconds": round(s.seconds, 3), "error": s.error} for s in steps]
+        summary["steps"] = _steps_table(steps)
         summary["wall_time_s"] = time.perf_counter() - t_job
-        from ..cli._common import write_json
         write_json(out / "summary.json", summary)
     return summary
+
+
+def _steps_table(steps: list[Step]) -> list[dict]:
+    return [{"number": s.number, "name": s.name, "ok": s.ok, "seconds": round(s.seconds, 3),
+             "error": s.error} for s in steps]
 
 
 def _has_field(p: Params, name: str) -> bool:
