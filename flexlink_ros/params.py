@@ -381,6 +381,9 @@ def load_params(path: str | os.PathLike) -> Params:
         text = path.read_text()
     except FileNotFoundError:
         raise ParameterError("file not found", file=str(path)) from None
+    except UnicodeDecodeError as exc:
+        raise ParameterError(f"not a text file (byte {exc.start} is not UTF-8): expected a "
+                             "YAML parameter file", file=str(path)) from None
     except OSError as exc:
         raise ParameterError(f"cannot read: {exc.strerror}", file=str(path)) from None
     try:

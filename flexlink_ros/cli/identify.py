@@ -96,19 +96,32 @@ def register(sub) -> None:
                    help="parameters of the simulated testbed that plays (default: the shipped testbed)")
     q.add_argument("--noise-theta", type=float, default=2e-4, help="encoder noise, rad (1 sigma), "
                    "used when the truth file has none")
-    q.add_argument("--noise-tip", type=float, default=2e-4, help="tip sensor noise, m")
+    q.add_argument("--noise-tip", type=float, default=2e-4, help="tip sensor noise, m (1 "
+                   "sigma; default %(default)g), used when the truth file has none")
     q.add_argument("--seed", type=int, default=0, help="sensor noise seed of the first run")
     q.add_argument("--step-bag", action="append", metavar="BAG",
                    help="use this recorded identification experiment instead of playing a step")
-    q.add_argument("--free", metavar="NAMES", help="comma-separated dotted parameters")
-    q.add_argument("--target-deg", type=float, default=90.0)
-    q.add_argument("--tf", type=float, default=2.0, help="move time, s")
-    q.add_argument("--intervals", type=int, default=20)
-    q.add_argument("--rounds", type=int, default=4)
-    q.add_argument("--window", type=float, default=4.0, help="residual window after tf, s")
-    q.add_argument("--tol-param", type=float, default=0.01)
-    q.add_argument("--tol-vibration", type=float, default=0.1)
-    q.add_argument("--json", metavar="FILE")
+    q.add_argument("--free", metavar="NAMES", help="comma-separated dotted parameters "
+                   "identified each round (default: the grey-box defaults; see "
+                   "`flexlink identify --list-fields`)")
+    q.add_argument("--target-deg", type=float, default=90.0,
+                   help="slew angle of the designs, deg (default %(default)g)")
+    q.add_argument("--tf", type=float, default=2.0,
+                   help="move time of the designs, s (default %(default)g)")
+    q.add_argument("--intervals", type=int, default=20,
+                   help="piecewise-constant rate intervals N of the designs (default "
+                   "%(default)d)")
+    q.add_argument("--rounds", type=int, default=4,
+                   help="most identify-design-play rounds after round 0 (default %(default)d)")
+    q.add_argument("--window", type=float, default=4.0,
+                   help="residual-vibration window after tf, s (default %(default)g)")
+    q.add_argument("--tol-param", type=float, default=0.01,
+                   help="stop when every identified parameter changes by less than this "
+                   "fraction between rounds (default %(default)g = 1 %%)")
+    q.add_argument("--tol-vibration", type=float, default=0.1,
+                   help="... and the residual tip vibration improves by less than this "
+                   "fraction (default %(default)g = 10 %%)")
+    q.add_argument("--json", metavar="FILE", help="write every round's figures as JSON")
     q.add_argument("--out", metavar="YAML", help="write the final identified parameter file")
     q.add_argument("--plot", metavar="PNG", help="plot vibration and model error per round")
     q.set_defaults(func=run_iterate)

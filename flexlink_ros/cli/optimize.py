@@ -59,9 +59,12 @@ def add_problem_arguments(p) -> None:
                    help="residual-vibration window after tf, s (default %(default)g)")
 
 
-def problem_from_args(args) -> SlewProblem:
-    if not math.isfinite(args.target_deg):
-        raise OptimizationError(f"--target-deg {args.target_deg!r}: must be finite")
+def problem_from_args(args, rate: float = 50.0) -> SlewProblem:
+    """The problem the options describe; the options are checked here, in their own units."""
+    from . import _checks
+    _checks.target_deg(args.target_deg, nonzero=True)
+    _checks.servo_periods("--tf", args.tf, rate)
+    _checks.whole("--intervals", args.intervals, 1, round(args.tf * rate))
     if not (math.isfinite(args.window) and args.window > 0):
         raise OptimizationError(f"--window {args.window!r}: must be > 0 s")
     r, w = args.robust_frequency, args.robust_weight
@@ -146,7 +149,7 @@ def optimize_command_line(args) -> str:
 
 def run(args) -> int:
     params = params_from_args(args)
-    problem = problem_from_args(args)
+    problem = problem_from_args(args, params.servo.rate)
     gradient = "finite_difference" if args.finite_differences else "exact"
     try:
         result = optimize(params, problem, args.model, gradient=gradient, window=args.window)

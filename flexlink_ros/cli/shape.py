@@ -65,7 +65,7 @@ def register(sub) -> None:
 
 def run(args) -> int:
     params = params_from_args(args)
-    problem = problem_from_args(args)
+    problem = problem_from_args(args, params.servo.rate)
     errors = _errors(args.errors)
     modes = (shaper_modes(params, frequency=args.frequency, damping=args.damping)
              if args.frequency is not None else args.modes)
@@ -90,19 +90,22 @@ def run(args) -> int:
                                     args.window)
         d["insensitivity"] = curve.to_dict()
         for e, r in zip(curve.errors, curve.residual_tip_max_m):
-            print(f"  frequency {e:+.0%}: residual tip {r * 1000:.2f} mm")
+            tip = "out of range" if not np.isfinite(r) else f"{r * 1000:.2f} mm"
+            print(f"  frequency {round(100 * e):+d} %: residual tip {tip}")
     if args.json:
         write_json(args.json, d)
     return 0
 
 
 def _run_compare(args, params, problem, errors, modes) -> int:
+    import sys
     comp = compare(params, problem, DEFAULT_ROWS, modes=modes, base=args.base, errors=errors,
-                   window=args.window)
+                   window=args.window,
+                   progress=lambda line: print(line, file=sys.stderr, flush=True))
     print(f"{params.source}: {math.degrees(problem.target):g} deg, tf {problem.tf:g} s, "
           f"{problem.intervals} intervals; played on the stick-slip plant; residuals over "
           f"[tf, tf + {args.window:g} s]; worst residual tip over flexible-frequency errors "
-          f"{errors[0]:+.0%}..{errors[-1]:+.0%}")
+          f"{round(100 * errors[0]):+d} %..{round(100 * errors[-1]):+d} %")
     print(comp.markdown())
     if args.json:
         d = comp.to_dict()

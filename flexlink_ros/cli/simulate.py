@@ -14,15 +14,27 @@ def register(sub) -> None:
                        "and the stick-slip plant; print final error, overshoot, peak tip "
                        "deflection, stick-slip events and wall time.")
     add_params_argument(p)
-    p.add_argument("--command", choices=("step", "min_jerk"), default="step")
-    p.add_argument("--target-deg", type=float, default=90.0, help="target angle, degrees")
-    p.add_argument("--tf", type=float, default=2.0, help="move time of min_jerk, s")
-    p.add_argument("--duration", type=float, default=6.0, help="simulated time, s")
+    p.add_argument("--command", choices=("step", "min_jerk"), default="step",
+                   help="step, or a minimum-jerk move of --tf seconds (default %(default)s)")
+    p.add_argument("--target-deg", type=float, default=90.0,
+                   help="target angle, deg, within +-180 (default %(default)g)")
+    p.add_argument("--tf", type=float, default=2.0,
+                   help="move time of min_jerk, s, at most --duration (default %(default)g)")
+    p.add_argument("--duration", type=float, default=6.0,
+                   help="simulated time, s (default %(default)g)")
     p.add_argument("--json", metavar="FILE", help="also write the figures and time series")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
+    from . import _checks
+    _checks.target_deg(args.target_deg)
+    _checks.positive("--duration", args.duration)
+    if args.command == "min_jerk":
+        _checks.positive("--tf", args.tf)
+        if args.tf > args.duration:
+            raise _checks.bad("--tf", args.tf, f"the move must fit in --duration "
+                              f"{args.duration:g} s")
     params = params_from_args(args)
     target = math.radians(args.target_deg)
     cmd, tf = named_command(args.command, target, args.tf, args.duration, params.servo.rate)

@@ -55,30 +55,34 @@ class Comparison:
         return rows
 
     def markdown(self) -> str:
-        """The table as GitHub markdown, then residual tip vs frequency error (if computed)."""
+        """The table as GitHub markdown, then residual tip vs frequency error (if computed).
+
+        A point the plant could not play (the one-mode model's tip bound) shows as
+        "out of range", never as nan.
+        """
         errs = [c.errors for c in self.curves.values()]
-        span = (f"freq. {100 * errs[0][0]:+.0f}..{100 * errs[0][-1]:+.0f} %" if errs
+        span = (f"freq. {_percent(errs[0][0])}..{_percent(errs[0][-1])}" if errs
                 else "freq. errors")
         head = ("| design | move time s | final error deg | overshoot deg | peak torque N m | "
                 f"peak tip mm | residual tip mm | residual hub deg | worst residual tip mm, "
                 f"{span} | design time ms |")
         lines = [head, "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
         for r in self.table():
-            worst = r.get("worst_residual_tip_mm_pm30", float("nan"))
+            worst = r.get("worst_residual_tip_mm_pm30")
             lines.append(f"| {r['design']} | {r['tf_s']:.2f} | {r['final_error_deg']:+.3f} | "
                          f"{r['overshoot_deg']:.3f} | {r['peak_torque_nm']:.3f} | "
                          f"{r['peak_tip_mm']:.2f} | {r['residual_tip_mm']:.3f} | "
-                         f"{r['residual_hub_deg']:.3f} | {worst:.2f} | "
+                         f"{r['residual_hub_deg']:.3f} | {_mm_cell(worst)} | "
                          f"{1000 * r['solve_time_s']:.1f} |")
         if errs and all(np.array_equal(e, errs[0]) for e in errs):
             lines += ["", "| residual tip mm at flexible-frequency error | "
-                      + " | ".join(f"{100 * e:+.0f} %" for e in errs[0]) + " |",
+                      + " | ".join(_percent(e) for e in errs[0]) + " |",
                       "|---|" + "---:|" * len(errs[0])]
             for d in self.designs:
                 c = self.curves.get(d.model)
                 if c is not None:
                     lines.append(f"| {d.model} | " + " | ".join(
-                        f"{1000 * x:.2f}" for x in c.residual_tip_max_m) + " |")
+                        _mm_cell(1000 * x) for x in c.residual_tip_max_m) + " |")
         return "\n".join(lines)
 
     def to_dict(self) -> dict:
@@ -91,9 +95,19 @@ class Comparison:
                 "insensitivity": {k: c.to_dict() for k, c in self.curves.items()}}
 
 
+def _percent(e: float) -> str:
+    """A relative error as '+10 %' ('0 %', never '-0 %')."""
+    v = round(100 * float(e))
+    return f"{v:+d} %" if v else "0 %"
+
+
+def _mm_cell(x) -> str:
+    return "out of range" if x is None or not math.isfinite(x) else f"{x:.2f}"
+
+
 def compare(params: Params, problem: SlewProblem | None = None, rows=DEFAULT_ROWS, *,
             modes="both", base: str = "step", errors=None, window: float = 4.0,
-            insensitivity: bool = True) -> Comparison:
+            insensitivity: bool = True, progress=None) -> Comparison:
     """Design every row (baselines and both optimized designs) and play each on the plant.
 
     Parameters
@@ -105,6 +119,8 @@ def compare(params: Params, problem: SlewProblem | None = None, rows=DEFAULT_ROW
         optimized rows are then designed without it).
     errors : array-like, optional
         Flexible-frequency errors of the insensitivity curves (default -30 %..+30 %).
+    progress : callable, optional
+        Called with one line of text before each design and each curve.
     """
     problem = problem or SlewProblem()
     start = time.perf_counter()
@@ -113,7 +129,9 @@ def compare(params: Params, problem: SlewProblem | None = None, rows=DEFAULT_ROW
     if problem.robust_frequency > 0 and ROBUST_ROW not in rows:
         rows = rows + (ROBUST_ROW,)
     standard = problem.with_(robust_frequency=0.0, robust_weight=SlewProblem().robust_weight)
-    for kind in rows:
+    say = progress or (lambda line: None)
+    for i, kind in enumerate(rows):
+        say(f"[{time.perf_counter() - start:5.1f} s] design {i + 1}/{len(rows)}: {kind}")
         if kind in ("second_order", "high_fidelity"):
             designs.append(optimize(params, standard, kind, window=window))
         elif kind == ROBUST_ROW:
@@ -127,7 +145,9 @@ def compare(params: Params, problem: SlewProblem | None = None, rows=DEFAULT_ROW
                                     base=base, play=True, window=window))
     curves = {}
     if insensitivity:
-        for d in designs:
+        for i, d in enumerate(designs):
+            say(f"[{time.perf_counter() - start:5.1f} s] insensitivity {i + 1}/{len(designs)}: "
+                f"{d.model}")
             curves[d.model] = insensitivity_curve(params, d.theta_c, d.target, d.tf, errors,
                                                   window)
     breakaway = max(params.actuator.coulomb,

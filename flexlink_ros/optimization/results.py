@@ -113,10 +113,11 @@ class DesignResult:
             lines.append(f"  on the plant: final error {math.degrees(m.final_error_rad):+.3f} deg, "
                          f"overshoot {math.degrees(m.overshoot_rad):.3f} deg, peak torque "
                          f"{m.peak_torque_nm:.3f} N m")
+            # no "settle time": the hub's 2 % band says nothing of a link that still rings
             lines.append(f"  residual after tf: tip {m.residual_tip_max_m * 1000:.3f} mm, hub "
                          f"{math.degrees(m.residual_hub_max_rad):.3f} deg; peak tip "
-                         f"{m.peak_tip_m * 1000:.2f} mm; settle "
-                         f"{m.settle_time_s:.2f} s; {m.stick_slip_events} stick-slip events")
+                         f"{m.peak_tip_m * 1000:.2f} mm; {m.stick_slip_events} stick-slip "
+                         "events")
         return "\n".join(lines)
 
 

@@ -52,7 +52,8 @@ class JobOptions:
     def check(self) -> None:
         """Raise ParameterError naming the first bad option (before any work starts)."""
         def bad(option: str, value, why: str):
-            raise ParameterError(why, field=option, value=value)
+            shown = f"{value:g}" if isinstance(value, float) else str(value)
+            raise ParameterError(f"{option} {shown}: {why}")
 
         for option, value in (("--target-deg", self.target_deg), ("--tf", self.tf),
                               ("--noise-theta", self.noise_theta),

@@ -18,6 +18,7 @@ DPI = 96
 WIDTH_IN = 10.0
 ANIMATION_SCALE = 10.0   # the link's deflection is drawn this many times larger
 ANIMATION_FPS = 12.5     # every 4th servo tick at 50 Hz
+ANIMATION_DPI = 72       # 720 px wide
 # measured: light and thick, so a model drawn over it in a dark dashed line stays visible
 MEASURED = dict(color="0.55", lw=2.4, label="measured (bag)")
 COLORS = {"second_order": "tab:orange", "high_fidelity": "tab:blue"}
@@ -299,18 +300,20 @@ def write_animation(path: Path, runs: list[tuple[str, object]], length: float, p
     """An animated GIF of the optimized slews: each link bending (top view) beside the hub angle.
 
     The link is drawn as the one-mode shape y(x) = tip phi(x) / phi(L), phi = 3 L x^2 - x^3,
-    rotated by the hub angle; the deflection is exaggerated ANIMATION_SCALE times. Returns None
-    when matplotlib cannot write GIFs (no Pillow).
+    rotated by the hub angle; the deflection is exaggerated ANIMATION_SCALE times. The static
+    parts are drawn once and only the moving artists per frame (blitting), then Pillow writes
+    the GIF. Returns None without Pillow.
     """
-    plt = _pyplot()
-    from matplotlib import animation
-    if not animation.writers.is_available("pillow"):
+    try:
+        from PIL import Image
+    except ImportError:  # pragma: no cover - Pillow comes with matplotlib
         return None
-    fig = plt.figure(figsize=(WIDTH_IN, 3.9))
+    plt = _pyplot()
+    fig = plt.figure(figsize=(WIDTH_IN, 3.9), dpi=ANIMATION_DPI)
     grid = fig.add_gridspec(1, len(runs) + 2)
     x = np.linspace(0.0, length, 30)
     shape = (3 * length * x ** 2 - x ** 3) / (2 * length ** 3)
-    links, marks, series = [], [], []
+    moving, links, marks, series = [], [], [], []
     stride = max(1, int(round(runs[0][1].rate / ANIMATION_FPS)))
     for k, (key, rec) in enumerate(runs):
         a = fig.add_subplot(grid[0, k])
@@ -324,9 +327,10 @@ def write_animation(path: Path, runs: list[tuple[str, object]], length: float, p
         for ang in (0.0, target):
             a.plot([0, lim * math.cos(ang)], [0, lim * math.sin(ang)], color="0.8", lw=0.8)
         a.add_patch(plt.Circle((0, 0), 0.05 * length, color="0.3"))
-        line, = a.plot([], [], color=COLORS[key], lw=3)
-        tipdot, = a.plot([], [], "o", color="k", ms=5)
+        line, = a.plot([], [], color=COLORS[key], lw=3, animated=True)
+        tipdot, = a.plot([], [], "o", color="k", ms=5, animated=True)
         links.append((line, tipdot))
+        moving += [(a, line), (a, tipdot)]
         tip = _true_tip(rec, phi_L)
         if tip is None:
             tip = rec.tip if rec.tip is not None else np.zeros(len(rec))
@@ -334,21 +338,26 @@ def write_animation(path: Path, runs: list[tuple[str, object]], length: float, p
         theta = np.asarray(true["theta"], dtype=float) if len(true.get("theta", ())) == len(rec) \
             else rec.theta
         series.append((_t(rec), theta, tip))
-    fig.text(0.02, 0.03, f"deflection drawn x{ANIMATION_SCALE:g}", fontsize=9)
+    fig.text(0.01, 0.03, f"deflection drawn x{ANIMATION_SCALE:g}", fontsize=9)
     a = fig.add_subplot(grid[0, len(runs):])
     for (key, _), (t, theta, _) in zip(runs, series):
         a.plot(t, np.degrees(theta), color=COLORS[key], lw=1.5, label=LABELS[key])
-        mark, = a.plot([], [], "o", color=COLORS[key], ms=7)
+        mark, = a.plot([], [], "o", color=COLORS[key], ms=7, animated=True)
         marks.append(mark)
+        moving.append((a, mark))
     a.set_xlabel("time, s")
     a.set_ylabel("hub angle, deg")
     a.grid(alpha=0.3)
     a.legend(loc="lower right")
-    clock = a.set_title("t = 0.00 s")
+    fig.tight_layout(rect=(0, 0.0, 1, 0.92))
+    clock = fig.text(0.5, 0.95, "", ha="center", fontsize=11, animated=True)
+    moving.append((None, clock))
+    fig.canvas.draw()
+    background = fig.canvas.copy_from_bbox(fig.bbox)
     n = min(len(s[0]) for s in series)
-    frames = list(range(0, n, stride))
-
-    def draw(i):
+    frames, palette = [], None
+    for i in range(0, n, stride):
+        fig.canvas.restore_region(background)
         for (line, tipdot), mark, (t, theta, tip) in zip(links, marks, series):
             th = theta[i]
             y = ANIMATION_SCALE * tip[i] * shape
@@ -358,12 +367,15 @@ def write_animation(path: Path, runs: list[tuple[str, object]], length: float, p
             tipdot.set_data([xs[-1]], [ys[-1]])
             mark.set_data([t[i]], [math.degrees(th)])
         clock.set_text(f"t = {series[0][0][i]:.2f} s")
-        return []
-
-    fig.tight_layout()
-    anim = animation.FuncAnimation(fig, draw, frames=frames, blit=False)
-    anim.save(path, writer=animation.PillowWriter(fps=ANIMATION_FPS), dpi=64)
+        for ax, artist in moving:
+            (ax or fig).draw_artist(artist)
+        frame = Image.fromarray(np.asarray(fig.canvas.buffer_rgba())[..., :3].copy())
+        if palette is None:  # one palette for every frame: the colours do not change
+            palette = frame.quantize(colors=64, method=Image.Quantize.MEDIANCUT)
+        frames.append(frame.quantize(palette=palette, dither=Image.Dither.NONE))
     plt.close(fig)
+    frames[0].save(path, save_all=True, append_images=frames[1:],
+                   duration=int(round(1000 / ANIMATION_FPS)), loop=0)
     return path
 
 
