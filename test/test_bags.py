@@ -532,9 +532,10 @@ def test_export_csv_round_trip(tmp_path, step_bag):
     n = export_topic_csv(step_bag, "/flexlink/joint_states", tmp_path / "js.csv")
     lines = (tmp_path / "js.csv").read_text().splitlines()
     assert n == 151 and len(lines) == 152
-    assert lines[0] == ("log_time_ns,publish_time_ns,sequence,header.stamp,header.frame_id,name,"
+    # an offline bag has no publisher sequence numbers: no sequence column (not a column of 0)
+    assert lines[0] == ("log_time_ns,publish_time_ns,header.stamp,header.frame_id,name,"
                         "position[0],position[1],velocity[0],velocity[1],effort[0],effort[1]")
-    assert lines[2].startswith("20000000,20000000,0,0.02,,hub;tip,")
+    assert lines[2].startswith("20000000,20000000,0.02,,hub;tip,")
 
 
 def test_replay_offline_reproduces_and_detects_a_different_model(step_bag, noisy_params):

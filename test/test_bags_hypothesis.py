@@ -77,7 +77,7 @@ def test_truncated_files(tmp_path, original, cut):
     scan = scan_mcap(mcap, strict=False)
     assert scan.problem and not scan.complete
     _assert_prefix(scan, topics)
-    if scan.valid_end == 0 or (not scan.profile and not scan.messages):
+    if not scan.messages:  # not one complete chunk: repair refuses and changes nothing
         with pytest.raises(BagError, match="nothing recoverable"):
             repair_bag(case, fsync=False)
         return

@@ -67,9 +67,14 @@ def _cell(value) -> str:
 def export_topic_csv(bag, topic: str, out: str | Path) -> int:
     """One row per message of ``topic``: log_time_ns, publish_time_ns, sequence and every
     field (numeric sequences spread over ``field[i]`` columns; string lists joined by ';';
-    sequences of messages as JSON). Returns the number of rows."""
+    sequences of messages as JSON). Returns the number of rows.
+
+    The sequence column is the publisher's sequence number the recorder stored; it is left
+    out when the bag has none (all 0, e.g. bags written offline by ``bag simulate``).
+    """
     data = read_topics(bag, [topic])[topic]
-    header = ["log_time_ns", "publish_time_ns", "sequence"]
+    with_sequence = bool(np.any(data.sequence))
+    header = ["log_time_ns", "publish_time_ns"] + (["sequence"] if with_sequence else [])
     cols = []
     for key, col in data.fields.items():
         if isinstance(col, np.ndarray) and col.ndim == 2:
@@ -82,8 +87,9 @@ def export_topic_csv(bag, topic: str, out: str | Path) -> int:
         w = csv.writer(f, lineterminator="\n")
         w.writerow(header)
         for i in range(data.count):
-            row = [str(int(data.log_time[i])), str(int(data.publish_time[i])),
-                   str(int(data.sequence[i]))]
+            row = [str(int(data.log_time[i])), str(int(data.publish_time[i]))]
+            if with_sequence:
+                row.append(str(int(data.sequence[i])))
             for col in cols:
                 if isinstance(col, np.ndarray) and col.ndim == 2:
                     row += [_num(v) for v in col[i]]

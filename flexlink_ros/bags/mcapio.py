@@ -107,6 +107,11 @@ class ScanResult:
     problem_kind: str | None = None  # 'truncated', 'corrupted' or 'unsupported'
     problem_offset: int | None = None
     valid_end: int = 0              # offset just after the last record kept
+    # salvage (scan_mcap(salvage=True)): byte ranges [start, end) skipped over damage, chunks
+    # kept after the first damage, messages dropped because their channel was in lost bytes
+    skipped: list[tuple[int, int]] = field(default_factory=list)
+    salvaged_chunks: int = 0
+    dropped_messages: int = 0
 
     def metadata_dict(self, name: str) -> dict | None:
         """The last metadata record called ``name`` (as a dict), or None."""
@@ -198,6 +203,7 @@ class _Scanner:
         self.data = data
         self.buf = memoryview(data)
         self.res = ScanResult(path=path, size=len(data))
+        self.lenient = False  # salvage: a message on an unknown channel is dropped, not fatal
 
     # -- one record ------------------------------------------------------------------------
     def _schema(self, c: _Cursor, into: dict) -> None:
@@ -220,6 +226,9 @@ class _Scanner:
         log_time = c.u64()
         pub_time = c.u64()
         if cid not in channels:
+            if self.lenient:  # its Channel record was in the damaged bytes
+                self.res.dropped_messages += 1
+                return None
             raise _Bad(f"message on unknown channel id {cid}")
         return Message(cid, seq, log_time, pub_time, c.rest())
 
@@ -254,7 +263,9 @@ class _Scanner:
             elif op == OP_CHANNEL:
                 self._channel(rc, schemas, channels)
             elif op == OP_MESSAGE:
-                messages.append(self._message(rc, channels))
+                m = self._message(rc, channels)
+                if m is not None:
+                    messages.append(m)
             elif op < 0x80:
                 raise _Bad(f"record type 0x{op:02x} is not allowed inside a chunk")
             pos = stop
@@ -293,9 +304,13 @@ class _Scanner:
                                   "MCAP magic")
             return self._fail("corrupted", 0, "not an MCAP file (the first 8 bytes are not the "
                               "MCAP magic)")
-        pos = len(MAGIC)
+        return self._walk(len(MAGIC), first=True)
+
+    def _walk(self, pos: int, first: bool) -> ScanResult:
+        """Read records from ``pos`` to the footer, or to the first problem."""
+        data, buf, res = self.data, self.buf, self.res
+        n = len(data)
         res.valid_end = pos
-        first = True
         while True:
             if pos >= n:
                 return self._fail("truncated", pos, f"the file ends at byte {pos} without a "
@@ -327,7 +342,9 @@ class _Scanner:
                 elif op == OP_CHANNEL:
                     self._channel(c, res.schemas, res.channels)
                 elif op == OP_MESSAGE:
-                    res.messages.append(self._message(c, res.channels))
+                    m = self._message(c, res.channels)
+                    if m is not None:
+                        res.messages.append(m)
                 elif op == OP_ATTACHMENT:
                     self._attachment(c, pos + 9)
                 elif op == OP_METADATA:
@@ -341,7 +358,8 @@ class _Scanner:
                     # into a skipped "index" and silently drop its messages
                     cid = c.u16()
                     length = c.u32()
-                    if length % 16 or c.pos + length != stop or cid not in res.channels:
+                    if length % 16 or c.pos + length != stop or \
+                            (cid not in res.channels and not self.lenient):
                         raise _Bad("malformed MessageIndex record")
                 elif op == OP_FOOTER:
                     raise _Bad("Footer before DataEnd")
@@ -356,6 +374,64 @@ class _Scanner:
             if op == OP_DATA_END:
                 break
         return self._summary(pos)
+
+    def _next_chunk(self, pos: int) -> int | None:
+        """Offset of the next byte from ``pos`` on that starts a plausible Chunk record.
+
+        Plausible: the record fits in the file, its compression is one MCAP names, its
+        records length matches the record length and it carries a CRC (every flexlink chunk
+        does), so the chunk's own CRC check decides. None if there is none.
+        """
+        data, n = self.data, len(self.data)
+        while True:
+            at = data.find(bytes([OP_CHUNK]), pos)
+            if at < 0 or at + 9 + 40 > n:
+                return None
+            pos = at + 1
+            (length,) = struct.unpack_from("<Q", data, at + 1)
+            body = at + 9
+            if length < 40 or body + length > n:
+                continue
+            _size, crc, name_len = struct.unpack_from("<QII", data, body + 16)
+            if not crc or name_len > 4 or body + 32 + name_len + 8 > n:
+                continue
+            if data[body + 32:body + 32 + name_len] not in (b"", b"zstd", b"lz4"):
+                continue
+            (stored,) = struct.unpack_from("<Q", data, body + 32 + name_len)
+            if 32 + name_len + 8 + stored == length:
+                return at
+
+    def salvage(self) -> ScanResult:
+        """After the first problem, keep every sound chunk further on (chunks are independent).
+
+        The first problem stays the one reported; the bytes skipped are listed in
+        ``skipped``. Messages whose Channel record was lost are dropped and counted.
+        """
+        res = self.res
+        if res.problem_offset is None or res.complete or not res.profile:
+            return res
+        first = (res.problem_kind, res.problem_offset, res.problem)
+        self.lenient = True
+        skip_from = res.problem_offset
+        pos = skip_from + 1
+        while True:
+            at = self._next_chunk(pos)
+            if at is None:
+                res.skipped.append((skip_from, res.size))
+                break
+            res.skipped.append((skip_from, at))
+            chunks = res.chunks
+            res.problem = None
+            self._walk(at, first=False)
+            res.salvaged_chunks += res.chunks - chunks
+            if res.problem is None:  # reached a sound footer (a data-section CRC of 0)
+                break
+            skip_from = res.problem_offset
+            pos = max(skip_from, at) + 1
+        res.skipped = [(a, b) for a, b in res.skipped if b > a]
+        res.problem_kind, res.problem_offset, res.problem = first
+        res.complete = False
+        return res
 
     def _summary(self, start: int) -> ScanResult:
         data, n = self.data, len(self.data)
@@ -407,7 +483,7 @@ class _Scanner:
         return self.res
 
 
-def scan_mcap(path: str | Path, *, strict: bool = True) -> ScanResult:
+def scan_mcap(path: str | Path, *, strict: bool = True, salvage: bool = False) -> ScanResult:
     """Read every record of an MCAP file, checking lengths and CRCs.
 
     Parameters
@@ -417,6 +493,9 @@ def scan_mcap(path: str | Path, *, strict: bool = True) -> ScanResult:
     strict : bool
         Raise on the first problem (default). With False, return what was read before it;
         ``result.problem`` then says what is wrong and where.
+    salvage : bool
+        With strict=False: also keep every sound chunk after the damage (MCAP chunks are
+        independent; `flexlink bag repair` does this), not only what comes before it.
 
     Returns
     -------
@@ -437,7 +516,10 @@ def scan_mcap(path: str | Path, *, strict: bool = True) -> ScanResult:
         raise BagError(f"{path}: is a directory, not an .mcap file") from None
     except OSError as exc:
         raise BagError(f"{path}: cannot read: {exc.strerror}") from None
-    res = _Scanner(path, data).run()
+    scanner = _Scanner(path, data)
+    res = scanner.run()
+    if salvage and not strict and res.problem:
+        res = scanner.salvage()
     if strict and res.problem:
         hint = ""
         if res.problem_kind in ("truncated", "corrupted") and res.size > 0:

@@ -2,9 +2,12 @@
 
 A recorder killed with SIGKILL leaves complete chunks (one at least every second of wall time)
 followed by at most one partial chunk, and no summary, footer or metadata.yaml. Repair keeps
-every complete, CRC-checked record up to the first damaged byte, rewrites the file with a fresh
-summary (so every reader can seek in it again), keeps the damaged original next to it as
-``<file>.damaged`` (unless told not to) and writes metadata.yaml.
+every complete, CRC-checked record, also the chunks after a damaged stretch (MCAP chunks are
+independent: only messages whose Channel record was lost with the damage are dropped),
+rewrites the file with a fresh summary (so every reader can seek in it again), keeps the
+damaged original next to it as ``<file>.damaged`` and a replaced metadata.yaml as
+``metadata.yaml.orig`` (unless told not to) and writes metadata.yaml. When not one message
+can be recovered it changes nothing and raises BagError.
 """
 from __future__ import annotations
 
@@ -36,6 +39,9 @@ class RepairReport:
     end_s: float | None = None
     bytes_discarded: int = 0
     backup: Path | None = None
+    metadata_backup: Path | None = None
+    chunks_after_damage: int = 0    # sound chunks kept beyond the first damaged byte
+    dropped_messages: int = 0       # in kept chunks, but on a channel lost with the damage
 
     def summary(self) -> str:
         if self.action == "none":
@@ -47,12 +53,18 @@ class RepairReport:
         if self.problem:
             lines.append(f"  damage: {self.problem}")
         if self.bytes_discarded:
-            lines.append(f"  discarded {self.bytes_discarded} bytes after the last complete "
-                         "record")
+            lines.append(f"  discarded {self.bytes_discarded} damaged or incomplete bytes")
+        if self.chunks_after_damage:
+            lines.append(f"  kept {self.chunks_after_damage} sound chunk(s) after the damage")
+        if self.dropped_messages:
+            lines.append(f"  dropped {self.dropped_messages} message(s) whose channel "
+                         "definition was in the damaged bytes")
         for topic, count in self.topics.items():
             lines.append(f"  {topic}: {count}")
         if self.backup:
             lines.append(f"  original kept as {self.backup}")
+        if self.metadata_backup:
+            lines.append(f"  previous metadata.yaml kept as {self.metadata_backup}")
         return "\n".join(lines)
 
 
@@ -74,6 +86,27 @@ def _find_mcap(bag_dir: Path) -> tuple[Path, bool]:
         raise BagError(f"{bag_dir}: {len(mcaps)} .mcap files and no usable metadata.yaml; "
                        "move the extra files out first")
     return mcaps[0], False
+
+
+def _backup_path(path: Path, suffix: str) -> Path:
+    """``path`` + suffix, numbered (suffix2, suffix3, ...) if taken: a backup never replaces one."""
+    dest = path.with_name(path.name + suffix)
+    k = 2
+    while dest.exists():
+        dest = path.with_name(f"{path.name}{suffix}{k}")
+        k += 1
+    return dest
+
+
+def _write_metadata(bag_dir: Path, info: dict, backup: bool) -> Path | None:
+    """Write metadata.yaml; an existing one moves to metadata.yaml.orig first (if backup)."""
+    meta = bag_dir / "metadata.yaml"
+    kept = None
+    if backup and meta.exists():
+        kept = _backup_path(meta, ".orig")
+        os.replace(meta, kept)
+    write_metadata_yaml(bag_dir, info)
+    return kept
 
 
 def _topics_and_counts(scan: ScanResult):
@@ -138,7 +171,8 @@ def repair_bag(path: str | Path, *, backup: bool = True, force: bool = False,
     path : str or Path
         The bag directory.
     backup : bool
-        Keep the damaged original as ``<file>.damaged`` (default); else delete it.
+        Keep the damaged original as ``<file>.damaged`` and a replaced metadata.yaml as
+        ``metadata.yaml.orig`` (default); else delete them.
     force : bool
         Rewrite the file even if it is sound.
     fsync : bool
@@ -151,7 +185,7 @@ def repair_bag(path: str | Path, *, backup: bool = True, force: bool = False,
     Raises
     ------
     BagError
-        No bag, no .mcap file, or nothing readable in it (not even the MCAP header).
+        No bag, no .mcap file, or not one message recoverable from it (nothing is changed).
     """
     bag_dir = Path(path)
     if bag_dir.is_file():
@@ -159,9 +193,12 @@ def repair_bag(path: str | Path, *, backup: bool = True, force: bool = False,
     if not bag_dir.is_dir():
         raise BagError(f"{bag_dir}: no such bag directory")
     mcap, meta_ok = _find_mcap(bag_dir)
-    scan = scan_mcap(mcap, strict=False)
+    scan = scan_mcap(mcap, strict=False, salvage=True)
     if scan.valid_end == 0 or scan.profile == "" and not scan.messages:
         raise BagError(f"{mcap}: nothing recoverable: {scan.problem or 'no MCAP header'}")
+    if not scan.complete and not scan.messages:
+        raise BagError(f"{mcap}: nothing recoverable: not one complete chunk of messages "
+                       f"({scan.problem_kind}: {scan.problem}); the bag is left as it was")
     _, counts = _topics_and_counts(scan)
     times = [m.log_time for m in scan.messages]
     report = RepairReport(bag=bag_dir, mcap=mcap, action="none", problem=scan.problem,
@@ -191,14 +228,17 @@ def repair_bag(path: str | Path, *, backup: bool = True, force: bool = False,
                                            **info["custom_data"]}
                 except Exception:
                     pass
-            write_metadata_yaml(bag_dir, info)
+            report.metadata_backup = _write_metadata(bag_dir, info, backup)
             report.action = "metadata"
         return report
     problem = f"{scan.problem_kind}: {scan.problem}" if scan.problem else "rewritten on request"
     info = _metadata_for(scan, mcap.name, problem)
+    discarded = sum(b - a for a, b in scan.skipped) if scan.skipped else \
+        scan.size - scan.valid_end
     note = {"repaired_utc": datetime.now(timezone.utc).isoformat(timespec="seconds"),
             "problem": problem, "original_size": str(scan.size),
-            "bytes_discarded": str(scan.size - scan.valid_end)}
+            "bytes_discarded": str(discarded),
+            "chunks_after_damage": str(scan.salvaged_chunks)}
     tmp = mcap.with_name(f".{mcap.name}.repairing.{os.getpid()}.{int(time.time())}")
     try:
         _rewrite(scan, tmp, info, note, fsync)
@@ -206,15 +246,15 @@ def repair_bag(path: str | Path, *, backup: bool = True, force: bool = False,
         tmp.unlink(missing_ok=True)
         raise
     if backup:
-        dest = mcap.with_name(mcap.name + ".damaged")
-        k = 2
-        while dest.exists():
-            dest = mcap.with_name(f"{mcap.name}.damaged{k}")
-            k += 1
+        dest = _backup_path(mcap, ".damaged")
         os.replace(mcap, dest)
         report.backup = dest
     os.replace(tmp, mcap)
-    write_metadata_yaml(bag_dir, info)
+    report.metadata_backup = _write_metadata(bag_dir, info, backup)
     report.action = "rebuilt"
-    report.bytes_discarded = scan.size - scan.valid_end if not scan.complete else 0
+    if not scan.complete:
+        report.bytes_discarded = sum(b - a for a, b in scan.skipped) if scan.skipped \
+            else scan.size - scan.valid_end
+    report.chunks_after_damage = scan.salvaged_chunks
+    report.dropped_messages = scan.dropped_messages
     return report
