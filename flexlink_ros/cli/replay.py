@@ -35,8 +35,9 @@ def register(sub) -> None:
     p.add_argument("--params", metavar="YAML",
                    help="parameter file (default: the one stored in the bag)")
     p.add_argument("--output", metavar="BAG",
-                   help="bag to write the replay to (default: BAG_replay_{stamp}; never "
-                   "overwritten)")
+                   help="bag to write the replay to; '{stamp}' allowed, never overwritten "
+                   "(default: out/replay/NAME_replay_{stamp} in the current directory, NAME "
+                   "the recorded bag's folder name: never beside the recording)")
     p.add_argument("--no-output", action="store_true",
                    help="offline replay: compare only, write no bag")
     p.add_argument("--graph", action="store_true",
@@ -126,7 +127,10 @@ def run(args) -> int:
         raise FlexlinkError(f"--rate {args.rate:g}: the graph plays in real time (--rate 1) or "
                             "in lockstep as fast as it can (no --rate); other speeds would "
                             "change the physics the timers emulate")
-    out_pattern = args.output or f"{os.fspath(Path(args.bag)).rstrip('/')}_replay_{{stamp}}"
+    name = Path(os.fspath(args.bag).rstrip("/")).name
+    if name.endswith(".mcap"):
+        name = Path(os.fspath(args.bag)).parent.name or Path(name).stem
+    out_pattern = args.output or os.path.join("out", "replay", f"{name}_replay_{{stamp}}")
     out_path = None
     if args.graph:
         out_path = resolve_bag_path(out_pattern)
