@@ -147,8 +147,8 @@ class DiagnosisReport:
         if self.mismatch:
             lines.append(f"where: {len(self.mismatch)} window(s), mostly {self.mismatch_regime}")
             for w in self.mismatch[:6]:
-                lines.append(f"  {w['bag']} {w['signal']} {w['t_start']:.2f}-{w['t_end']:.2f} s: "
-                             f"{w['regime']}")
+                lines.append(f"  {Path(str(w['bag'])).name} {w['signal']} "
+                             f"{w['t_start']:.2f}-{w['t_end']:.2f} s: {w['regime']}")
             if len(self.mismatch) > 6:
                 lines.append(f"  ... {len(self.mismatch) - 6} more")
         for f in self.findings:
@@ -160,18 +160,29 @@ class DiagnosisReport:
             lines.append(f"found: {f['effect']} ({ps}); delta BIC {f['delta_bic']:+.0f}, held-out "
                          f"{'n/a' if ho is None or not math.isfinite(ho) else f'{100 * ho:+.1f} %'}")
         for u in self.unexplained[:6]:
-            lines.append(f"unexplained: {u['bag']} {u['t_start']:.2f}-{u['t_end']:.2f} s: "
+            lines.append(f"unexplained: {Path(str(u['bag'])).name} "
+                         f"{u['t_start']:.2f}-{u['t_end']:.2f} s: "
                          f"{u['description']}")
-        lines.append("fit (RMSE; NRMSE %)        nominal        refitted       improved")
-        for a, b, c in zip(self.fit_nominal, self.fit_refitted, self.fit_improved):
-            lines.append(f"  {a['bag'][-18:]:>18} {a['signal']:<5} "
-                         f"{a['rmse']:9.3g} {a['nrmse']:5.2f}  {b['rmse']:9.3g} {b['nrmse']:5.2f}  "
-                         f"{c['rmse']:9.3g} {c['nrmse']:5.2f}")
+        from .html import UNITS, bag_name  # deg and mm, whole bag names, as on the page
+        rows = list(zip(self.fit_nominal, self.fit_refitted, self.fit_improved))
+        width = max([len(bag_name(a["bag"])) for a, _, _ in rows] + [4])
+
+        def cell(fit: dict) -> str:
+            scale, unit, _ = UNITS.get(fit["signal"], (1.0, "", ""))
+            return f"{scale * fit['rmse']:8.3f} {unit:<3} {fit['nrmse']:6.2f} %"
+
+        lines.append(f"  {'fit: RMSE, NRMSE':<{width + 6}}{'nominal':>21}  {'refitted':>21}  "
+                     f"{'improved':>21}")
+        for a, b, c in rows:
+            lines.append(f"  {bag_name(a['bag']):<{width}} {a['signal']:<5} {cell(a)}  "
+                         f"{cell(b)}  {cell(c)}")
         if self.heldout:
             lines.append("held-out RMSE   before -> after")
             for h in self.heldout:
-                lines.append(f"  {h['bag'][-18:]:>18} {h['signal']:<5} {h['rmse_before']:9.3g} -> "
-                             f"{h['rmse_after']:9.3g}")
+                scale, unit, _ = UNITS.get(h["signal"], (1.0, "", ""))
+                lines.append(f"  {bag_name(h['bag']):<{width}} {h['signal']:<5} "
+                             f"{scale * h['rmse_before']:8.3f} -> {scale * h['rmse_after']:8.3f} "
+                             f"{unit}")
         if self.params_file:
             lines.append(f"improved model: {self.params_file}")
         lines.append(f"({self.simulations} simulations, {self.wall_time_s:.1f} s)")

@@ -398,7 +398,9 @@ def _deg(r) -> str:
 
 
 def _pct(x) -> str:
-    return "-" if x is None or not math.isfinite(x) else f"{100 * x:+.1f} %"
+    if x is None or not math.isfinite(x):
+        return "-"
+    return f"{100 * x:+.1f} %" if round(100 * x, 1) else "0.0 %"  # never "-0.0 %"
 
 
 #: Units of the parameters the identification frees (the parameter file is SI).
