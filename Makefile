@@ -47,8 +47,10 @@ $(VENV)/.deps-stamp: Makefile
 test: venv
 	FLEXLINK_REQUIRE_INSTALLED=1 $(PY) -P -m pytest $(PYTEST_ARGS) test
 
+# A second run moves the previous output to $(OUT).previous (never a folder it did not write).
 demo: venv
 	$(VENV)/bin/flexlink demo --out $(OUT)
+	@echo "the flexlink command: $(VENV)/bin/flexlink (or run: . $(VENV)/bin/activate)"
 
 bench: venv
 	@set -e; for f in benchmarks/*.py; do \

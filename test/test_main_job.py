@@ -77,9 +77,12 @@ def test_main_job_runs_twice_every_step_and_reports_it(tmp_path, spawn, ros_env,
     with Image.open(out / "slews.gif") as gif:
         assert gif.n_frames > 20
     figs = summary["report_figures"]
-    # the second-order design rings at the loop's flexible mode; the text says so
+    # after the second-order slew friction holds the hub: the link rings at its clamped
+    # frequency (10.4 rad/s, 1.66 Hz), not at the loop's flexible mode (2.0 Hz)
+    assert figs["clamped_link_hz"] == pytest.approx(10.42 / (2 * math.pi), abs=0.02)
     assert figs["second_order"]["tip_spectrum_peak_hz"] == pytest.approx(
-        figs["flexible_mode_hz"], abs=0.3)
+        figs["clamped_link_hz"], abs=0.15)
+    assert "the clamped link's frequency" in html
     assert "What differs is the link" in html
 
     diag = (out / "diagnosis" / "report.html").read_text()

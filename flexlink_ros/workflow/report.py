@@ -109,7 +109,7 @@ def plot_step(path: Path, rec, so) -> None:
 
 
 def plot_design(path: Path, key: str, rec, model, model_name: str, tf: float, phi_L: float,
-                flexible_hz: float | None) -> dict:
+                modes_hz: dict[str, float]) -> dict:
     """Steps 3 and 5: one design's command, response, torque, tip, residual and tip spectrum.
 
     ``model`` is the simulation of the recorded command with the design's own model; the
@@ -176,14 +176,13 @@ def plot_design(path: Path, key: str, rec, model, model_name: str, tf: float, ph
     if true_tip is not None:
         f2, amp2 = tip_spectrum(t, true_tip, tf)
         a.plot(f2, amp2 * 1000, color="k", lw=0.9, label="true tip after the slew")
-    if flexible_hz:
-        a.axvline(flexible_hz, color="k", ls=":", lw=1.0,
-                  label=f"flexible mode of the loop {flexible_hz:.2f} Hz")
+    for (label, hz), ls in zip(modes_hz.items(), (":", "--")):
+        a.axvline(hz, color="k", ls=ls, lw=1.0, label=f"{label} {hz:.2f} Hz")
     a.set_xlim(0, 6)
     a.set_xlabel("frequency, Hz")
     a.set_ylabel("amplitude, mm")
     a.set_title("tip spectrum after the slew")
-    a.legend(loc="upper right")
+    a.legend(loc="upper right", fontsize=8)
     for a in ax.flat:
         a.grid(alpha=0.3)
     for a in ax[:2, 0]:
@@ -473,6 +472,7 @@ def write_plots(out: Path, summary: dict, state: dict, plant: Params, *,
     Figures computed here (RMS residuals, spectrum peaks, robustness curves) are added to
     ``summary['report_figures']``.
     """
+    from ..model.flexible import FlexibleLinkModel
     from ..optimization.design_models import closed_loop_modes
     from ..optimization.insensitivity import insensitivity_curve
 
@@ -480,6 +480,12 @@ def write_plots(out: Path, summary: dict, state: dict, plant: Params, *,
     target, tf = summary["target_rad"], summary["tf_s"]
     flex = [m.wn / (2 * math.pi) for m in closed_loop_modes(plant) if m.name == "flexible"]
     flexible_hz = flex[0] if flex else None
+    # a hub held by friction leaves the link ringing at its clamped frequency, a moving hub
+    # at the servo loop's flexible mode
+    clamped_hz = FlexibleLinkModel.from_params(plant).clamped_frequency / (2 * math.pi)
+    modes_hz = {"link clamped (hub stuck)": clamped_hz}
+    if flexible_hz:
+        modes_hz["loop flexible mode (hub free)"] = flexible_hz
     paths = {"step_png": out / "step.png",
              "design_second_order_png": out / "design_second_order.png",
              "design_high_fidelity_png": out / "design_high_fidelity.png",
@@ -489,10 +495,10 @@ def write_plots(out: Path, summary: dict, state: dict, plant: Params, *,
     plot_step(paths["step_png"], state["rec_step"], state["so"])
     figures["second_order"] = plot_design(
         paths["design_second_order_png"], "second_order", state["rec_so"], state["model_so"],
-        "second-order model", tf, phi_L, flexible_hz)
+        "second-order model", tf, phi_L, modes_hz)
     figures["high_fidelity"] = plot_design(
         paths["design_high_fidelity_png"], "high_fidelity", state["rec_hf"],
-        state["predicted_hf"], "high-fidelity model", tf, phi_L, flexible_hz)
+        state["predicted_hf"], "high-fidelity model", tf, phi_L, modes_hz)
     figures["diagnosis_rms"] = plot_diagnosis(paths["diagnosis_png"], state["diagnosis"])
     figures["heldout"] = plot_predicted(paths["predicted_png"], state["rec_hf"],
                                         state["predicted_hf"])
@@ -505,6 +511,7 @@ def write_plots(out: Path, summary: dict, state: dict, plant: Params, *,
     figures["robustness"] = {k: {"errors": c.errors, "residual_tip_max_m": c.residual_tip_max_m}
                              for k, c in curves.items()}
     figures["flexible_mode_hz"] = flexible_hz
+    figures["clamped_link_hz"] = clamped_hz
     if animation:
         gif = write_animation(out / "slews.gif", [("second_order", state["rec_so"]),
                                                   ("high_fidelity", state["rec_hf"])],
@@ -537,6 +544,18 @@ def _rmse_rows(report) -> list[str]:
         rows.append(_row(_short(a["bag"]), "hub angle" if a["signal"] == "theta" else "tip",
                          *(f"{scale * r['rmse']:.3f} {unit}" for r in (a, b, c))))
     return rows
+
+
+def _ringing(figs: dict) -> str:
+    """Which mode the second-order design's ringing is (the nearer of the two)."""
+    peak = figs.get("second_order", {}).get("tip_spectrum_peak_hz")
+    clamped, loop = figs.get("clamped_link_hz"), figs.get("flexible_mode_hz")
+    if peak is None or clamped is None:
+        return "the link's vibration"
+    if loop is None or abs(peak - clamped) <= abs(peak - loop):
+        return (f"the clamped link's frequency ({clamped:.2f} Hz): friction holds the hub, so "
+                "the link swings about a fixed root")
+    return f"the servo loop's flexible mode ({loop:.2f} Hz): the hub moves with the link"
 
 
 def write_html(path: Path, summary: dict, state: dict, plant: Params, paths: dict) -> None:
@@ -600,9 +619,9 @@ leaves out.</p>
 {so.get('iterations', '-')} iterations); the player played it. Final error
 {_deg(so.get('final_error_rad'))}, residual tip vibration up to {_mm(so.get('residual_tip_max_m'))}
 measured ({_mm(so.get('residual_tip_true_m'))} true). Residual against the second-order model:
-RMS {d_so.get('rms_residual_hub_deg', float('nan')):.3f} deg at the hub; the tip rings at
-{d_so.get('tip_spectrum_peak_hz', float('nan')):.2f} Hz (spectrum peak
-{d_so.get('tip_spectrum_peak_mm', float('nan')):.2f} mm), the loop's flexible mode.</p>
+RMS {d_so.get('rms_residual_hub_deg', float('nan')):.3f} deg at the hub. After the slew the tip
+rings at {d_so.get('tip_spectrum_peak_hz', float('nan')):.2f} Hz (spectrum peak
+{d_so.get('tip_spectrum_peak_mm', float('nan')):.2f} mm): {_ringing(figs)}.</p>
 {_img(paths, "design_second_order_png", "second-order design")}
 
 <h2>Step 4. Diagnosis against the friction-free model: verdict <b>{html.escape(diag.verdict)}</b></h2>
