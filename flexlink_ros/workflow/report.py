@@ -136,10 +136,11 @@ def plot_design(path: Path, key: str, rec, model, model_name: str, tf: float, ph
 
     a = ax[0, 1]
     a.plot(t, rec.tau, **MEASURED)
-    if tau_model is not None:
+    has_torque = tau_model is not None and np.any(tau_model != 0.0)
+    if has_torque:
         a.plot(t, tau_model, color=color, ls="--", lw=1.6, label=model_name)
     a.set_ylabel("torque, N m")
-    a.set_title("servo torque")
+    a.set_title("servo torque" + ("" if has_torque else f" (the {model_name} has none)"))
     a.legend(loc="upper right")
 
     a = ax[1, 0]
