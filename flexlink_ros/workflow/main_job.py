@@ -183,7 +183,16 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
     def record(name: str, **run) -> Recording:
         bag = graph.run(name, bag=out / "bags" / name, **run)
         summary["bags"].append(str(bag))
-        return read_recording(bag)
+        rec = read_recording(bag)
+        if run.get("trajectory_file") is not None:
+            # the story is only true if the player played the whole design: check the bag
+            last = float(rec.theta_c[-1])
+            if abs(last - target) > 1e-6:
+                raise FlexlinkError(f"{bag}: the recorded command ends at "
+                                    f"{math.degrees(last):.2f} deg, the design at "
+                                    f"{opts.target_deg:g} deg: the player did not play the "
+                                    "whole trajectory")
+        return rec
 
     try:
         # 1 -----------------------------------------------------------------------------------
