@@ -279,7 +279,7 @@ def plot_predicted(path: Path, rec, predicted) -> dict:
         r_tip = rec.tip - tip
     ax[1, 0].plot(t, tip * 1000, color="tab:blue", ls="--", lw=1.6, label=label)
     ax[1, 0].set_ylabel("tip deflection, mm")
-    ax[1, 0].legend(loc="upper right")
+    ax[1, 0].legend(loc="lower right")  # the slew's peak is at the top
     ax[1, 1].plot(t, r_tip * 1000, color="tab:blue", lw=1.2)
     ax[1, 1].set_ylabel("tip residual, mm")
     for a in ax.flat:
