@@ -109,8 +109,11 @@ class Graph:
 
     # -- the optimizer service ----------------------------------------------------------------
     def start_optimizer(self) -> None:
+        # publish:=false: each run's player plays the design from its result file. A design
+        # also published on the latched trajectory topic reaches a player late under load
+        # (discovery) and, loaded mid-play, stops it: playing it would jump from where it is.
         argv = [*_script("flexlink-optimizer"), "--ros-args", "-r", "__ns:=/flexlink",
-                "-p", "publish:=true"]
+                "-p", "publish:=false"]
         log = (self.logs / "optimizer.log").open("w")
         self.optimizer = subprocess.Popen(argv, env=self.env, stdout=log, stderr=subprocess.STDOUT,
                                           stdin=subprocess.DEVNULL, start_new_session=True)
