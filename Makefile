@@ -47,8 +47,10 @@ $(VENV)/.deps-stamp: Makefile
 test: venv
 	FLEXLINK_REQUIRE_INSTALLED=1 $(PY) -P -m pytest $(PYTEST_ARGS) test
 
+# A second run moves the previous output to $(OUT).previous (never a folder it did not write).
 demo: venv
 	$(VENV)/bin/flexlink demo --out $(OUT)
+	@echo "the flexlink command: $(VENV)/bin/flexlink (or run: . $(VENV)/bin/activate)"
 
 # Every benchmark runs (a missed target does not stop the others); each writes its JSON to
 # out/bench[-smoke]/NAME.json and its exit code to NAME.rc; the table at the end has one line

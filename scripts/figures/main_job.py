@@ -1,54 +1,50 @@
-"""docs/figures/main_job_*.png: the plots of the main job's report (`make demo`).
+"""Figures of docs/main_job.md: one short main job (`flexlink demo --quick`) and its report.
 
-    .venv/bin/python scripts/figures/main_job.py [--out DIR] [--domain-id N]
-
-Runs `flexlink demo` (the whole ROS 2 graph in lockstep, loopback-only discovery) into a
-temporary folder and copies every PNG of its report.html as main_job_<name>.png. The ROS
-environment comes from the caller (`make figures` sets it); the graph gets a free
-ROS_DOMAIN_ID unless --domain-id is given.
+Runs the main job through the ROS graph into a temporary folder and copies its report figures
+to docs/figures/main_job_*.png (and the animation, main_job_slews.gif). Run with the venv
+python from the repository root: .venv/bin/python scripts/figures/main_job.py
 """
 from __future__ import annotations
 
-import argparse
+import os
 import shutil
 import subprocess
 import sys
 import tempfile
 from pathlib import Path
 
-DOCS_FIGURES = Path(__file__).resolve().parents[2] / "docs" / "figures"
+ROOT = Path(__file__).resolve().parents[2]
+FIGURES = ROOT / "docs" / "figures"
+COPIES = {"step.png": "main_job_step.png",
+          "design_second_order.png": "main_job_second_order.png",
+          "design_high_fidelity.png": "main_job_high_fidelity.png",
+          "diagnosis.png": "main_job_diagnosis.png",
+          "robustness.png": "main_job_robustness.png",
+          "predicted.png": "main_job_predicted.png",
+          "slews.gif": "main_job_slews.gif"}
 
 
-def main(argv: list[str]) -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", type=Path, default=DOCS_FIGURES, help="folder for the PNGs")
-    ap.add_argument("--domain-id", type=int, help="ROS_DOMAIN_ID of the demo's graph")
-    args = ap.parse_args(argv)
-    args.out.mkdir(parents=True, exist_ok=True)
+def main() -> int:
+    env = dict(os.environ)
+    env.pop("RMW_IMPLEMENTATION", None)  # the wheels have one RMW; any other value exits 102
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     flexlink = Path(sys.executable).with_name("flexlink")
-    with tempfile.TemporaryDirectory(prefix="flexlink_main_job_") as tmp:
-        job = Path(tmp) / "demo"
-        cmd = [str(flexlink), "demo", "--out", str(job)]
-        if args.domain_id is not None:
-            cmd += ["--domain-id", str(args.domain_id)]
-        rc = subprocess.call(cmd)
-        if rc != 0:
-            print(f"main_job.py: flexlink demo exited with {rc}", file=sys.stderr)
-            return rc
-        # the main report's own plots (the shallowest report.html; the diagnosis report
-        # below it embeds its plots in its page)
-        reports = sorted(job.rglob("report.html"), key=lambda p: len(p.parts))
-        folder = reports[0].parent if reports else job
-        pngs = sorted(folder.glob("*.png"))
-        if not pngs:
-            print("main_job.py: flexlink demo wrote no PNG beside its report.html", file=sys.stderr)
-            return 1
-        for p in pngs:
-            dest = args.out / f"main_job_{p.name}"
-            shutil.copyfile(p, dest)
-            print(f"wrote {dest}")
+    with tempfile.TemporaryDirectory(prefix="flexlink-figures-") as tmp:
+        env.setdefault("ROS_LOG_DIR", str(Path(tmp) / "ros_log"))
+        env.setdefault("AMENT_PREFIX_PATH", str(Path(sys.executable).parents[1]))
+        out = Path(tmp) / "demo"
+        argv = [str(flexlink) if flexlink.is_file() else sys.executable, *(
+            [] if flexlink.is_file() else ["-m", "flexlink_ros.cli.main"]),
+            "demo", "--quick", "--out", str(out)]
+        done = subprocess.run(argv, env=env, stdin=subprocess.DEVNULL)
+        if done.returncode != 0:
+            return done.returncode
+        FIGURES.mkdir(parents=True, exist_ok=True)
+        for src, dst in COPIES.items():
+            shutil.copyfile(out / src, FIGURES / dst)
+            print(f"wrote docs/figures/{dst}")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main(sys.argv[1:]))
+    sys.exit(main())
