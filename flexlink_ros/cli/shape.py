@@ -93,7 +93,7 @@ def run(args) -> int:
                                     args.window)
         d["insensitivity"] = curve.to_dict()
         for e, r in zip(curve.errors, curve.residual_tip_max_m):
-            tip = "out of range" if not np.isfinite(r) else f"{r * 1000:.2f} mm"
+            tip = "out of range" if not math.isfinite(r) else f"{r * 1000:.2f} mm"
             print(f"  frequency {round(100 * e):+d} %: residual tip {tip}")
     if args.json:
         write_json(args.json, d)

@@ -435,8 +435,9 @@ def paper_table(summary: dict) -> list[tuple[str, str, str]]:
     ]
     rb = summary.get("robust_design")
     if rb:  # `flexlink demo --robust`
-        rows += [("robust design: final error", "-", deg(rb["final_error_rad"])),
-                 ("robust design: residual tip vibration (measured / true)", "-", _tip(rb))]
+        rows += [("robust design: final error", "-", _deg(rb.get("final_error_rad"))),
+                 ("robust design: residual tip vibration, measured / true", "-",
+                  f"{_mm(rb.get('residual_tip_max_m'))} / {_mm(rb.get('residual_tip_true_m'))}")]
     return rows
 
 
