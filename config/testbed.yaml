@@ -15,6 +15,8 @@ actuator:
   inertia: 0.050            # kg m^2, Jm (motor, hub and clamp)
   viscous: 0.005            # N m s/rad, bv
   coulomb: 0.020            # N m, cd (sliding friction)
+  torque_limit: 2.5         # N m, amplifier peak torque (plant node, always on): above the
+                            # 1.98 N m peak of the paper's 90 deg step, so that step is unclipped
 servo:
   kp: 1.2579                # N m/rad
   kd: 0.08551               # N m s/rad

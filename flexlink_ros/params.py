@@ -69,6 +69,10 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "inertia": Spec("float", check="positive", unit="kg m^2", doc="Jm, motor + hub"),
         "viscous": Spec("float", check="nonneg", unit="N m s/rad", doc="bv"),
         "coulomb": Spec("float", check="nonneg", unit="N m", doc="cd, sliding friction level"),
+        "torque_limit": Spec("float", 2.5, check="positive", unit="N m",
+                             doc="amplifier peak torque: the plant node clamps every command "
+                             "to +-torque_limit (always on; simulate() applies it only as the "
+                             "torque_saturation effect)"),
     },
     "servo": {
         "kp": Spec("float", check="positive", unit="N m/rad"),
@@ -208,6 +212,7 @@ class ActuatorParams:
     inertia: float
     viscous: float
     coulomb: float
+    torque_limit: float = 2.5
 
 
 @dataclass(frozen=True)

@@ -1,9 +1,10 @@
 """Numerical safety of the plant node, and bad parameter files given to every node.
 
 The simulator raises SimulationError when the tip deflection leaves model.max_tip_fraction
-of L (or the state is not finite); the plant NODE must then log where and why, stop
-advancing, publish nothing more (no garbage), and exit with code 3 while the servo and player
-stay up and report the lost input.
+of L (or the state is not finite). By default (on_model_limit: rest) the plant node puts the
+link at rest and runs on (test_nodes_robust.py); with on_model_limit:=stop it must log where
+and why, stop advancing, publish nothing more (no garbage), and exit with code 3 while the
+servo and player stay up and report the lost input.
 """
 from __future__ import annotations
 
@@ -31,7 +32,7 @@ def test_plant_stops_cleanly_when_the_tip_leaves_the_validity_range(spawn, ros_c
     col = Collector(expect=LOOP_WITH_STATE)
     pf = f"params_file:={path}"
     plant = spawn(node_cmd("plant", "-p", pf, "-p", "wait_for_observers:=1",
-                           "-p", "duration:=6.0"))
+                           "-p", "duration:=6.0", "-p", "on_model_limit:=stop"))
     servo = spawn(node_cmd("servo", "-p", pf))
     player = spawn(node_cmd("player", "-p", pf, "-p", f"hold_position:={math.pi / 2}"))
     rc = col.spin_until_exit(plant, timeout=60, drain=1.5)

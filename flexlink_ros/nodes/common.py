@@ -49,20 +49,36 @@ CLOCK = "/clock"                     # plant: simulation time (lockstep)
 HUB = "hub"
 MODES = ("lockstep", "realtime")
 
-#: The loop's topics (joint_states, effort_command, command, plant/state, /clock): reliable
-#: and transient-local with a deep history, so a subscriber that matches a writer late (DDS
-#: discovery finishes at different times for different pairs of processes) still gets every
-#: sample from t = 0, and a recorder lagging by seconds at 50 Hz (~1 s at 1 kHz) loses
-#: nothing. The loop nodes ignore history published before they started (see
-#: :meth:`FlexlinkNode.is_history`). rclpy's best-effort /clock time source is compatible.
-DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
+#: What the loop's writers offer (joint_states, effort_command, command, plant/state, /clock):
+#: reliable and transient-local, so a recorder that matches late (DDS discovery finishes at
+#: different times for different pairs of processes) still gets the recent samples, with a
+#: history of WRITER_DEPTH samples: a lockstep plant with observers waits every ACK_EVERY
+#: samples until they acknowledged what they have (flexlink_ros.nodes.plant), so a sample never
+#: leaves the history before a reader has it. No deeper: ``ros2 topic echo`` (which adopts
+#: transient-local from the writer) replays the whole history when it starts.
+WRITER_DEPTH = 100
+DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=WRITER_DEPTH,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 CLOCK_QOS = DATA_QOS
+#: What the loop nodes subscribe with: reliable and VOLATILE, so a default publisher
+#: (``ros2 topic pub``, ``create_publisher(Msg, topic, 10)``: reliable, volatile) is matched,
+#: and so are the transient-local writers of the graph. The nodes act only on samples
+#: published after they started (:meth:`FlexlinkNode.is_history`), so history would be
+#: dropped anyway. A best-effort publisher is not matched (it cannot keep the lockstep).
+INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=WRITER_DEPTH,
+                       reliability=ReliabilityPolicy.RELIABLE,
+                       durability=DurabilityPolicy.VOLATILE)
 #: The optimizer's trajectory: latched, so a player started later still gets the last one.
 TRAJECTORY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
                             reliability=ReliabilityPolicy.RELIABLE,
                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
+#: The player subscribes the trajectory twice: transient-local (the optimizer's latched design
+#: reaches a player started later) and volatile (a default publisher's design is played too);
+#: a design both deliver is taken once (same source timestamp and sequence number).
+TRAJECTORY_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
+                                  reliability=ReliabilityPolicy.RELIABLE,
+                                  durability=DurabilityPolicy.VOLATILE)
 
 
 def steady_clock() -> Clock:
@@ -174,10 +190,25 @@ def load_node_params(node: Node) -> tuple[Params, str]:
     return params, mode
 
 
-def use_sim_time(node: Node) -> None:
-    """Lockstep: make the node follow /clock (sets use_sim_time if the user did not)."""
-    if not node.get_parameter("use_sim_time").value:
-        node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+def apply_time_rules(node: Node, mode: str) -> None:
+    """The clock a loop node stamps with follows from its mode, whatever use_sim_time says.
+
+    lockstep: simulation time (/clock from the plant), so use_sim_time is forced true (and
+    logged: the plant's /clock is the only time of a lockstep run).
+    realtime: the wall clock. Nothing publishes /clock in real time, so with
+    use_sim_time:=true every stamp would be 0; it is set false with a warning.
+    """
+    requested = bool(node.get_parameter("use_sim_time").value)
+    wanted = mode == "lockstep"
+    if requested == wanted:
+        return
+    node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, wanted)])
+    if wanted:
+        node.get_logger().info("lockstep runs on the plant's /clock: use_sim_time forced to "
+                               "true")
+    else:
+        node.get_logger().warning("real-time mode stamps with the wall clock and nothing "
+                                  "publishes /clock: use_sim_time:=true overridden (set false)")
 
 
 # --------------------------------------------------------------------------------------------

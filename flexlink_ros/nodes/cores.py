@@ -20,7 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..errors import ParameterError, SimulationError
 from ..params import Params
 from ..simulation import Plant, Sensor, pd_torque
 from ..simulation.closed_loop import command_samples
@@ -147,11 +147,30 @@ class PlantCore:
         Seconds of plant time without an effort command after which the torque is zero.
     theta0 : float
         Initial hub angle, rad.
+    on_model_limit : {"rest", "stop"}
+        What happens when the model leaves its validity range (tip beyond
+        ``model.max_tip_fraction`` of L, or a state that is not finite): "rest" puts the link
+        at rest at the hub's last finite angle with the torque off until the next command
+        (:meth:`rest`; counted in ``model_faults``, the reason in ``last_fault``), so no
+        input can end the plant; "stop" raises the SimulationError.
+
+    The amplifier's peak torque ``params.actuator.torque_limit`` is always applied: every
+    command is clamped to +-torque_limit (:meth:`set_command`).
     """
 
     def __init__(self, params: Params, sensor_rate: float | None = None,
-                 watchdog_timeout: float = 0.1, theta0: float = 0.0):
+                 watchdog_timeout: float = 0.1, theta0: float = 0.0,
+                 on_model_limit: str = "rest"):
+        if on_model_limit not in ("rest", "stop"):
+            raise ParameterError("must be rest or stop", field="on_model_limit",
+                                 value=on_model_limit)
         self.params = params
+        self.on_model_limit = on_model_limit
+        self.torque_limit = float(params.actuator.torque_limit)
+        self.saturations = 0          # commands clamped to the torque limit
+        self.model_faults = 0         # times the model left its validity range (rest)
+        self.last_fault = ""
+        self._finite_theta = float(theta0)
         self.plant = Plant(params, theta=theta0)
         self.sensor = Sensor(params)
         self._measure = self.sensor.measure if (self.sensor.active or self.sensor.resolution) \
@@ -190,12 +209,40 @@ class PlantCore:
         self._watchdog_ns = int(round(timeout * NS_PER_S))
 
     # -- commands ---------------------------------------------------------------------------
-    def set_command(self, tau: float) -> None:
-        """A new torque command from the servo (held until the next one)."""
-        self.command = float(tau)
+    def set_command(self, tau: float) -> bool:
+        """A new torque command (N m, finite), held until the next one; the amplifier clamps
+        it to +-torque_limit. Returns True if it was clamped."""
+        tau = float(tau)
+        applied = min(max(tau, -self.torque_limit), self.torque_limit)
+        self.command = applied
         self.command_ns = self.now_ns
         self.commands += 1
         self.watchdog_tripped = False
+        if applied != tau:
+            self.saturations += 1
+            return True
+        return False
+
+    def rest(self, reason: str) -> None:
+        """The model left its validity range: start it again at rest at the hub's last finite
+        angle, torque off (no held command) until the next command arrives. The run after
+        this is not physics; ``model_faults`` counts it and ``last_fault`` says why."""
+        theta = self.plant.theta if math.isfinite(self.plant.theta) else self._finite_theta
+        self.plant = Plant(self.params, theta=theta)
+        self.commands = 0
+        self.command = 0.0
+        self.watchdog_tripped = False
+        self.model_faults += 1
+        self.last_fault = reason
+
+    def _advance(self, tau: float, dt: float) -> None:
+        try:
+            self.plant.advance(tau, dt)
+        except SimulationError as exc:
+            if self.on_model_limit == "stop":
+                raise
+            self.rest(str(exc))
+            self.plant.advance(0.0, dt)
 
     def torque_for(self, interval_ns: int) -> tuple[float, bool]:
         """(torque to apply over the next ``interval_ns``, watchdog newly tripped).
@@ -216,6 +263,8 @@ class PlantCore:
         """The sensor sample of the current state (one noise draw per call, as simulate())."""
         p = self.plant
         th, q, w, v = p.theta, p.q, p.theta_dot, p.q_dot
+        if math.isfinite(th):
+            self._finite_theta = th
         # q2, q2_dot: the second_mode effect (zero without it); the tip sees both modes
         tip, tip_rate = self.phi_L * (q + p.q2), self.phi_L * (v + p.q2_dot)
         if self._measure is not None:
@@ -229,7 +278,7 @@ class PlantCore:
     def step(self) -> bool:
         """Advance one sensor period (lockstep). Returns True if the watchdog just tripped."""
         tau, newly = self.torque_for(self.sample_ns)
-        self.plant.advance(tau, self.sample_period)
+        self._advance(tau, self.sample_period)
         self.now_ns += self.sample_ns
         return newly
 
@@ -238,7 +287,7 @@ class PlantCore:
         if elapsed_ns <= 0:
             return False
         tau, newly = self.torque_for(elapsed_ns)
-        self.plant.advance(tau, elapsed_ns / NS_PER_S)
+        self._advance(tau, elapsed_ns / NS_PER_S)
         self.now_ns += elapsed_ns
         return newly
 

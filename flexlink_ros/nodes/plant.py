@@ -23,10 +23,10 @@ import time
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 
-from .common import (ACK_WAIT, CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, EFFORT_COMMAND, HUB,
+from .common import (ACK_WAIT, CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, EFFORT_COMMAND, INPUT_QOS, HUB,
                      JOINT_STATES, MODE, PARAMS_FILE, PLANT_STATE, FlexlinkNode, RosParam,
-                     Throttle, await_acks, check_parameter_update, declare_parameters, joint_state, load_node_params,
-                     msg_stamp_ns, node_main, steady_clock, use_sim_time)
+                     Throttle, WRITER_DEPTH, await_acks, check_parameter_update, declare_parameters, joint_state, load_node_params,
+                     msg_stamp_ns, node_main, steady_clock, apply_time_rules)
 from ..errors import SimulationError
 from .cores import NS_PER_S, BadMessage, PlantCore, Sample, joint_values
 
@@ -48,13 +48,22 @@ PARAMETERS = [
              "joint_states (and the loop's other topics) before t = 0; in lockstep they also get to "
              "acknowledge every sample", 0, 100),
     RosParam("initial_theta", 0.0, "hub angle at t = 0, rad", -100.0, 100.0, read_only=True),
+    RosParam("on_model_limit", "rest", "when the model leaves its validity range (tip beyond "
+             "model.max_tip_fraction of L, state not finite): rest = put the link at rest at "
+             "the hub's angle, torque off until the next command, and run on (no message can "
+             "end the plant); stop = stop and exit with code 3", read_only=True,
+             choices=("rest", "stop")),
 ]
+
+#: Real time: an effort stamped further than this from the plant's clock is refused (a stamp
+#: of 0, as ``ros2 topic pub`` sends, means "now" and is taken).
+STAMP_TOLERANCE_NS = NS_PER_S
 
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # an endpoint discovered before its node's name
 OBSERVER_PATIENCE_S = 3.0  # an observer that records only some loop topics is not waited for
 STARTUP_GRACE_S = 0.1    # wall time between "graph complete" and t = 0
 FIRST_ANSWER_WARN_S = 5.0  # no answer to t = 0 for this long: say what may be wrong
-ACK_EVERY = 250          # lockstep samples between waits for observers: 1/4 of the history
+ACK_EVERY = WRITER_DEPTH // 4  # lockstep samples between waits for observers
 
 
 class PlantNode(FlexlinkNode):
@@ -65,7 +74,11 @@ class PlantNode(FlexlinkNode):
         self.params, self.mode = load_node_params(self)
         v = declare_parameters(self, PARAMETERS[2:], self.params)
         self.core = PlantCore(self.params, v["sensor_rate"], v["watchdog_timeout"],
-                              v["initial_theta"])
+                              v["initial_theta"], v["on_model_limit"])
+        self._faults_reported = 0
+        self._fault_log = Throttle(1.0)
+        self._saturation_log = Throttle(1.0)
+        self._saturations_reported = 0
         self.lockstep = self.mode == "lockstep"
         self.local = local
         self.publish_state = v["publish_state"]
@@ -75,8 +88,7 @@ class PlantNode(FlexlinkNode):
         self.add_on_set_parameters_callback(
             lambda ps: check_parameter_update(PARAMETERS, ps, self._check_update))
         self.add_post_set_parameters_callback(self._apply_update)
-        if self.lockstep:
-            use_sim_time(self)
+        apply_time_rules(self, self.mode)
 
         self.js_pub = self.create_publisher(JointState, JOINT_STATES, DATA_QOS)
         self.state_pub = self.create_publisher(JointState, PLANT_STATE, DATA_QOS)
@@ -84,7 +96,7 @@ class PlantNode(FlexlinkNode):
         self.effort_sub = None
         if not local:
             self.effort_sub = self.create_subscription(JointState, EFFORT_COMMAND,
-                                                       self.on_effort, DATA_QOS)
+                                                       self.on_effort, INPUT_QOS)
             if self.lockstep:
                 self.hot_subscriptions = [self.effort_sub]
         self._watchdog_warn = Throttle(1.0)
@@ -178,8 +190,20 @@ class PlantNode(FlexlinkNode):
                 return None
             if tripped:
                 self._warn_watchdog()
+            self._report_faults()
             s = self._emit()
         return s
+
+    def _report_faults(self) -> None:
+        """Throttled: the model left its validity range and the link was put at rest."""
+        n = self.core.model_faults
+        if n != self._faults_reported and self._fault_log():
+            self.get_logger().error(
+                f"the model left its validity range {n - self._faults_reported} time(s) "
+                f"({n} in total): {self.core.last_fault}; the link was put at rest at "
+                f"theta = {self.core.plant.theta:.6g} rad with the torque off until the next "
+                "command (on_model_limit: rest); the samples around it are not physics")
+            self._faults_reported = n
 
     def _fail(self, exc: SimulationError) -> None:
         """The model left its validity range (or diverged): stop, say why, exit with 3."""
@@ -266,7 +290,7 @@ class PlantNode(FlexlinkNode):
             self.free_run = False
             self.get_logger().info(f"servo answered tick t = {self.awaiting / NS_PER_S:.3f} s: "
                                    "lockstep resumed")
-        self.core.set_command(tau)
+        self._command(tau)
         if self.end_ns is not None and self.awaiting >= self.end_ns:
             self._finish()
             return None
@@ -296,14 +320,40 @@ class PlantNode(FlexlinkNode):
         except BadMessage as exc:
             self.drops.drop(self.effort_sub.topic_name, str(exc))
             return
+        topic = self.effort_sub.topic_name
         if not self.lockstep:
-            self.core.set_command(tau)
+            now = self.get_clock().now().nanoseconds
+            if stamp and abs(stamp - now) > STAMP_TOLERANCE_NS:
+                self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is more than "
+                                f"{STAMP_TOLERANCE_NS / NS_PER_S:g} s from the plant's clock "
+                                f"({now / NS_PER_S:.3f} s)")
+                return
+            self._command(tau)
         elif stamp == self.awaiting:
             self.answer(tau)
         elif self.free_run and self.awaiting is not None:
-            self.core.set_command(tau)  # the servo is back but behind: hold its torque
+            # the servo is back but behind: hold its torque if it is recent
+            if not self.awaiting - int(self.core.watchdog_timeout * NS_PER_S) <= stamp <= self.awaiting:
+                self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is not within the "
+                                f"watchdog time before the plant's t = "
+                                f"{self.awaiting / NS_PER_S:.3f} s")
+                return
+            self._command(tau)
         else:
             self.stale += 1
+            if self.awaiting is not None and self.answered and stamp > self.awaiting:
+                self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is ahead of the "
+                                f"tick the plant waits for ({self.awaiting / NS_PER_S:.3f} s)")
+
+    def _command(self, tau: float) -> None:
+        """Hand a torque to the amplifier; say (throttled) when it had to clamp."""
+        if self.core.set_command(tau) and self._saturation_log():
+            n = self.core.saturations
+            self.get_logger().warning(
+                f"{n - self._saturations_reported} effort command(s) beyond the amplifier's "
+                f"torque limit +-{self.core.torque_limit:g} N m ({n} in total, last "
+                f"{tau:.6g} N m): clamped")
+            self._saturations_reported = n
 
     def _supervise(self) -> None:
         """Lockstep housekeeping at the servo rate (wall clock): start, stalls, free-run."""
@@ -376,6 +426,7 @@ class PlantNode(FlexlinkNode):
             return
         if tripped:
             self._warn_watchdog()
+        self._report_faults()
         self._emit()
         if self.end_ns is not None and self.core.now_ns >= self.end_ns:
             self._finish()

@@ -35,11 +35,11 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ..errors import ParameterError
-from .common import (CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, HUB, JOINT_STATES, MODE,
+from .common import (CLOCK, COMMAND, DATA_QOS, HUB, INPUT_QOS, TRAJECTORY_INPUT_QOS, JOINT_STATES, MODE,
                      LAST_SETPOINT, PARAMS_FILE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode,
                      InputMonitor, RosParam, check_parameter_update, declare_parameters,
                      joint_state, load_node_params, msg_stamp_ns, node_main, steady_clock,
-                     use_sim_time)
+                     apply_time_rules)
 from .cores import (BadMessage, PlayerCore, joint_values, load_trajectory_file, period_ns,
                     stamp_ns,
                     trajectory_from_samples)
@@ -135,23 +135,26 @@ class PlayerNode(FlexlinkNode):
         self.add_on_set_parameters_callback(
             lambda ps: check_parameter_update(PARAMETERS, ps, self._check_update))
         self.add_post_set_parameters_callback(self._apply_update)
-        if self.lockstep:
-            use_sim_time(self)
+        apply_time_rules(self, self.mode)
         self._ensure_publisher()
         self.next_tick: int | None = None   # lockstep: first tick not yet published
         self._rejoin: _Rejoin | None = None  # joining a running loop: what to hold, pending
         self._can_rejoin = self.lockstep and not local
         if self.lockstep and not local:
             self.hot_subscriptions = [self.create_subscription(Clock, CLOCK, self.on_clock,
-                                                               CLOCK_QOS)]
+                                                               INPUT_QOS)]
             self.inputs = InputMonitor(self, "no command is sent until the clock is back")
         elif not self.lockstep:
             self.create_timer(1.0 / self.rate, self._realtime_tick, clock=steady_clock())
             self.join_wait = v["join_wait"]
             if not local and self.join_wait > 0:
                 self._start_rejoin(None)
+        # latched designs (the optimizer's) and default volatile publishers both reach it
         self.traj_sub = self.create_subscription(JointTrajectory, TRAJECTORY, self.on_trajectory,
                                                  TRAJECTORY_QOS)
+        self.traj_sub_volatile = self.create_subscription(
+            JointTrajectory, TRAJECTORY, self.on_trajectory, TRAJECTORY_INPUT_QOS)
+        self._seen_trajectories: list[tuple[int, int]] = []
         self.create_service(Trigger, "~/start", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_service(SetBool, "~/play", self._srv_play)
@@ -179,7 +182,12 @@ class PlayerNode(FlexlinkNode):
         if self.cmd_pub is None and (self.core.traj is not None or not self.wait_for_trajectory):
             self.cmd_pub = self.create_publisher(JointState, COMMAND, DATA_QOS)
 
-    def on_trajectory(self, msg: JointTrajectory) -> None:
+    def on_trajectory(self, msg: JointTrajectory, info: dict | None = None) -> None:
+        if info is not None:   # the same sample through both subscriptions: take it once
+            key = (info.get("source_timestamp", 0), info.get("publication_sequence_number", 0))
+            if key in self._seen_trajectories:
+                return
+            self._seen_trajectories = self._seen_trajectories[-15:] + [key]
         try:
             t, pos, vel = trajectory_message_samples(msg)
             traj = trajectory_from_samples(t, pos, self.rate, vel, source=self.traj_sub.topic_name)
@@ -274,7 +282,7 @@ class PlayerNode(FlexlinkNode):
         if ns is None:
             return   # _realtime_tick decides
         # Subscribed only now: before t = 0 the plant would count this reader as an observer.
-        r.hub_sub = self.create_subscription(JointState, JOINT_STATES, self._on_hub, DATA_QOS)
+        r.hub_sub = self.create_subscription(JointState, JOINT_STATES, self._on_hub, INPUT_QOS)
         r.timer = self.create_timer(0.05, self._rejoin_tick, clock=steady_clock())
         self.get_logger().info(f"the loop is running (t = {ns / 1e9:.3f} s): asking "
                                f"{r.client.srv_name} for the servo's last setpoint")

@@ -21,10 +21,10 @@ import time
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from .common import (COMMAND, DATA_QOS, EFFORT_COMMAND, HUB, JOINT_STATES, MODE, PARAMS_FILE,
+from .common import (COMMAND, DATA_QOS, INPUT_QOS, EFFORT_COMMAND, HUB, JOINT_STATES, MODE, PARAMS_FILE,
                      FlexlinkNode, InputMonitor, RosParam, check_parameter_update,
                      declare_parameters, joint_state, load_node_params, msg_stamp_ns, node_main,
-                     steady_clock, use_sim_time)
+                     steady_clock, apply_time_rules)
 from .cores import BadMessage, PeriodStats, ServoCore, joint_values, period_ns
 from ..errors import ParameterError
 
@@ -61,8 +61,7 @@ class ServoNode(FlexlinkNode):
         self.add_on_set_parameters_callback(
             lambda ps: check_parameter_update(PARAMETERS, ps, self._check_update))
         self.add_post_set_parameters_callback(self._apply_update)
-        if self.lockstep:
-            use_sim_time(self)
+        apply_time_rules(self, self.mode)
         self.effort_pub = self.create_publisher(JointState, EFFORT_COMMAND, DATA_QOS)
         self._setpoint_stamp: int | None = None
         self.create_service(Trigger, "~/last_setpoint", self._srv_last_setpoint)
@@ -70,9 +69,9 @@ class ServoNode(FlexlinkNode):
         self._js_seq: int | None = None   # last joint_states publication sequence number
         if not local:
             self.js_sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
-                                                   DATA_QOS)
+                                                   INPUT_QOS)
             self.cmd_sub = self.create_subscription(JointState, COMMAND, self.on_command,
-                                                    DATA_QOS)
+                                                    INPUT_QOS)
             if self.lockstep:
                 self.hot_subscriptions = [self.js_sub, self.cmd_sub]
         self.timing = PeriodStats(1.0 / self.rate)
