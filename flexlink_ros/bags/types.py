@@ -14,14 +14,16 @@ from pathlib import Path
 
 import yaml
 
+from .. import contract as C
 from ..errors import BagError
 
 ROS_DISTRO = "jazzy"
 SERIALIZATION = "cdr"
 
-JOINT_STATE = "sensor_msgs/msg/JointState"
-CLOCK = "rosgraph_msgs/msg/Clock"
-JOINT_TRAJECTORY = "trajectory_msgs/msg/JointTrajectory"
+JOINT_STATE = C.JOINT_STATE
+CLOCK = C.CLOCK_TYPE
+JOINT_TRAJECTORY = C.JOINT_TRAJECTORY
+MARKER = C.MARKER
 
 # rmw's RMW_DURATION_INFINITE as rosbag2 writes it into metadata.yaml
 INFINITE = {"sec": 9223372036, "nsec": 854775807}
@@ -88,36 +90,35 @@ class TopicSpec:
     qos: dict
     doc: str = ""
 
-    def full_name(self, namespace: str = "/flexlink") -> str:
+    def full_name(self, namespace: str = C.NAMESPACE) -> str:
         if self.name.startswith("/"):
             return self.name
         ns = "/" + namespace.strip("/") if namespace.strip("/") else ""
         return f"{ns}/{self.name}"
 
 
-# The topics of the graph, in the order a lockstep tick publishes them, with the QoS their
-# publishers offer (flexlink_ros.nodes.common: DATA_QOS, CLOCK_QOS, TRAJECTORY_QOS) in the
-# form the live recorder finds it in the graph: Fast DDS does not report history and depth
-# ("unknown", 0), exactly as ``ros2 bag record`` writes them.
+# The topics of the graph (flexlink_ros.contract), in the order a lockstep tick publishes
+# them, with the QoS their publishers offer in the form the live recorder finds it in the
+# graph: Fast DDS does not report history and depth ("unknown", 0), exactly as
+# ``ros2 bag record`` writes them.
 DISCOVERED = {"history": "unknown", "depth": 0}
-# The loop's topics are reliable and transient local (a subscriber that matches late still
-# gets every sample from t = 0); the trajectory is latched the same way.
-LOOP = {"durability": "transient_local", **DISCOVERED}
-CLOCK_TOPIC = TopicSpec("/clock", CLOCK, qos_profile(**LOOP), "sim time, one per "
-                        "sensor sample")
-JOINT_STATES = TopicSpec("joint_states", JOINT_STATE, qos_profile(**LOOP),
-                         "['hub','tip']: position [theta rad, tip m], velocity [theta_dot, "
-                         "tip rate], effort [applied torque N m, 0]")
-PLANT_STATE = TopicSpec("plant/state", JOINT_STATE, qos_profile(**LOOP),
-                        "['hub','mode_1']: true [theta, q1], [theta_dot, q1_dot]")
-COMMAND = TopicSpec("command", JOINT_STATE, qos_profile(**LOOP),
-                    "['hub']: position [theta_c rad], velocity [theta_c_dot rad/s]")
-EFFORT_COMMAND = TopicSpec("effort_command", JOINT_STATE, qos_profile(**LOOP),
-                           "['hub']: effort [tau N m], the servo output for the tick")
-TRAJECTORY = TopicSpec("trajectory", JOINT_TRAJECTORY,
-                       qos_profile(durability="transient_local", **DISCOVERED),
-                       "the commanded trajectory (latched)")
-TOPICS = (CLOCK_TOPIC, JOINT_STATES, PLANT_STATE, COMMAND, EFFORT_COMMAND, TRAJECTORY)
+
+
+def _spec(topic: C.Topic) -> TopicSpec:
+    return TopicSpec(topic.name, topic.msgtype,
+                     qos_profile(reliability=topic.writer.reliability,
+                                 durability=topic.writer.durability, **DISCOVERED), topic.doc)
+
+
+CLOCK_TOPIC = _spec(C.CLOCK)
+JOINT_STATES = _spec(C.JOINT_STATES)
+PLANT_STATE = _spec(C.PLANT_STATE)
+COMMAND = _spec(C.COMMAND)
+EFFORT_COMMAND = _spec(C.EFFORT_COMMAND)
+TRAJECTORY = _spec(C.TRAJECTORY)
+LINK_SHAPE = _spec(C.LINK_SHAPE)
+TOPICS = (CLOCK_TOPIC, JOINT_STATES, PLANT_STATE, COMMAND, EFFORT_COMMAND, TRAJECTORY,
+          LINK_SHAPE)
 
 
 @functools.lru_cache(maxsize=1)

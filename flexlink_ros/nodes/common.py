@@ -37,48 +37,45 @@ from ..params import Params, default_params_path, load_params
 from .cores import NS_PER_S, stamp_ns
 from .dds import dds_profile_env
 
-NAMESPACE = "/flexlink"
-JOINT_STATES = "joint_states"        # plant -> servo: measured hub and tip
-EFFORT_COMMAND = "effort_command"    # servo -> plant: motor torque
-COMMAND = "command"                  # player -> servo: theta_c
-TRAJECTORY = "trajectory"            # optimizer -> player: JointTrajectory
-PLANT_STATE = "plant/state"          # plant: true state [theta, q1]
-LAST_SETPOINT = "servo/last_setpoint"  # servo service: the theta_c of its last torque
-CLOCK = "/clock"                     # plant: simulation time (lockstep)
+from .. import contract as C
 
-HUB = "hub"
+NAMESPACE = C.NAMESPACE
+JOINT_STATES = C.JOINT_STATES.name     # plant -> servo: measured hub and tip
+EFFORT_COMMAND = C.EFFORT_COMMAND.name  # servo -> plant: motor torque
+COMMAND = C.COMMAND.name               # player -> servo: theta_c
+TRAJECTORY = C.TRAJECTORY.name         # optimizer -> player: JointTrajectory
+PLANT_STATE = C.PLANT_STATE.name       # plant: true state [theta, q1]
+LINK_SHAPE = C.LINK_SHAPE.name         # plant: deflected shape (visualization_msgs/Marker)
+LAST_SETPOINT = C.LAST_SETPOINT        # servo service: the theta_c of its last torque
+CLOCK = C.CLOCK.name                   # plant: simulation time (lockstep)
+
+HUB = C.HUB
 MODES = ("lockstep", "realtime")
 
-#: What the loop's writers offer (joint_states, effort_command, command, plant/state, /clock):
-#: reliable and transient-local, so a recorder that matches late (DDS discovery finishes at
-#: different times for different pairs of processes) still gets the recent samples, with a
-#: history of WRITER_DEPTH samples: a lockstep plant with observers waits every ACK_EVERY
-#: samples until they acknowledged what they have (flexlink_ros.nodes.plant), so a sample never
-#: leaves the history before a reader has it. No deeper: ``ros2 topic echo`` (which adopts
-#: transient-local from the writer) replays the whole history when it starts.
-WRITER_DEPTH = 100
-DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=WRITER_DEPTH,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+def qos_profile(q: C.Qos) -> QoSProfile:
+    """The rclpy QoSProfile of a contract :class:`flexlink_ros.contract.Qos` (keep-last)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=q.depth,
+                      reliability=ReliabilityPolicy.RELIABLE if q.reliability == "reliable"
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL
+                      if q.durability == "transient_local" else DurabilityPolicy.VOLATILE)
+
+
+#: Writers (reliable, transient-local, WRITER_DEPTH) and input subscriptions (reliable,
+#: volatile: a default ``ros2 topic pub`` or ``create_publisher(Msg, topic, 10)`` matches, and
+#: so do the transient-local writers); see flexlink_ros.contract and docs/ros_graph.md. The
+#: nodes act only on samples published after they started (:meth:`FlexlinkNode.is_history`).
+WRITER_DEPTH = C.WRITER_DEPTH
+DATA_QOS = qos_profile(C.WRITER_QOS)
 CLOCK_QOS = DATA_QOS
-#: What the loop nodes subscribe with: reliable and VOLATILE, so a default publisher
-#: (``ros2 topic pub``, ``create_publisher(Msg, topic, 10)``: reliable, volatile) is matched,
-#: and so are the transient-local writers of the graph. The nodes act only on samples
-#: published after they started (:meth:`FlexlinkNode.is_history`), so history would be
-#: dropped anyway. A best-effort publisher is not matched (it cannot keep the lockstep).
-INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=WRITER_DEPTH,
-                       reliability=ReliabilityPolicy.RELIABLE,
-                       durability=DurabilityPolicy.VOLATILE)
-#: The optimizer's trajectory: latched, so a player started later still gets the last one.
-TRAJECTORY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                            reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
-#: The player subscribes the trajectory twice: transient-local (the optimizer's latched design
-#: reaches a player started later) and volatile (a default publisher's design is played too);
-#: a design both deliver is taken once (same source timestamp and sequence number).
-TRAJECTORY_INPUT_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                                  reliability=ReliabilityPolicy.RELIABLE,
-                                  durability=DurabilityPolicy.VOLATILE)
+INPUT_QOS = qos_profile(C.INPUT_QOS)
+#: The optimizer's trajectory: latched. The player subscribes it twice, transient-local (the
+#: latched design reaches a player started later) and volatile (a default publisher's design
+#: is played too); a design both deliver is taken once.
+TRAJECTORY_QOS = qos_profile(C.TRAJECTORY_QOS)
+TRAJECTORY_INPUT_QOS = qos_profile(C.TRAJECTORY_INPUT_QOS)
+MARKER_QOS = qos_profile(C.MARKER_QOS)
 
 
 def steady_clock() -> Clock:
