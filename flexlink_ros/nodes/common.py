@@ -20,6 +20,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 try:  # the wait-set binding rclpy.wait_for_message uses; without it spin() uses the executor
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -443,8 +444,12 @@ def parameter_help(specs: Sequence[RosParam]) -> str:
 
 
 def node_main(factory: Callable[[], Node], prog: str, doc: str, specs: Sequence[RosParam],
-              args: list[str] | None = None) -> int:
+              args: list[str] | None = None, help_table: str | None = None,
+              executor_factory: Callable[[], Any] = SingleThreadedExecutor) -> int:
     """Run one node: rclpy.init, spin, Ctrl-C / SIGTERM handling, clean shutdown.
+
+    The one start-up path of every flexlink executable (``help_table`` replaces the table
+    made from ``specs`` in ``--help``).
 
     Returns 0 on Ctrl-C (SIGINT) or when the node finishes, 1 on external shutdown (SIGTERM),
     2 when the node cannot start (bad parameter file or parameter value: one line on stderr),
@@ -453,7 +458,8 @@ def node_main(factory: Callable[[], Node], prog: str, doc: str, specs: Sequence[
     argv = list(sys.argv[1:] if args is None else args)
     own = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
     if "-h" in own or "--help" in own:
-        print(HELP.format(prog=prog, doc=doc.strip(), table=parameter_help(specs)))
+        print(HELP.format(prog=prog, doc=doc.strip(),
+                          table=parameter_help(specs) if help_table is None else help_table))
         return 0
     # SIGINT stays Python's KeyboardInterrupt so the node can flush its last messages (set
     # explicitly: a shell starts background jobs with SIGINT ignored); SIGTERM becomes rclpy's
@@ -465,7 +471,7 @@ def node_main(factory: Callable[[], Node], prog: str, doc: str, specs: Sequence[
     code = 0
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        executor = executor_factory()
         executor.add_node(node)
         spin(node, executor)
         flush(node)
@@ -482,6 +488,9 @@ def node_main(factory: Callable[[], Node], prog: str, doc: str, specs: Sequence[
         code = 1
     except FlexlinkError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
+        code = 2
+    except ParameterException as exc:  # e.g. -p target:=1 (an int for a double parameter)
+        print(f"{prog}: error: bad parameter override: {exc}", file=sys.stderr)
         code = 2
     except Exception:
         if rclpy.ok():

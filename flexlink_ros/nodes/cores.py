@@ -20,6 +20,7 @@ from typing import Sequence
 
 import numpy as np
 
+from ..contract import MAX_COMMAND_ANGLE, MAX_COMMAND_RATE, check_command
 from ..errors import ParameterError, SimulationError
 from ..params import Params
 from ..simulation import Plant, Sensor, pd_torque
@@ -296,6 +297,9 @@ class PlantCore:
 # servo
 # --------------------------------------------------------------------------------------------
 
+MAX_MEASURED = 1e6   # rad, rad/s: a measured hub angle or rate beyond this is broken input
+
+
 class ServoCore:
     """The 50 Hz PD servo: tau_k = Kp (theta_c,k - theta_k) - Kd theta_dot_k, held over the tick.
 
@@ -334,8 +338,19 @@ class ServoCore:
         self.last_ns = -1
         self.resets += 1
 
+    @staticmethod
+    def check_measurement(theta: float, theta_dot: float) -> str:
+        """'' if a measured (theta, theta_dot) is usable, else why (beyond MAX_MEASURED)."""
+        if not (abs(theta) <= MAX_MEASURED and abs(theta_dot) <= MAX_MEASURED):
+            return (f"measurement theta {theta:.6g} rad, theta_dot {theta_dot:.6g} rad/s is "
+                    f"beyond +-{MAX_MEASURED:g}")
+        return ""
+
     def add_measurement(self, stamp: int, theta: float, theta_dot: float) -> float | None:
-        """A joint state; returns tau if it completes the pair of its tick."""
+        """A joint state; returns tau if it completes the pair of its tick (a measurement
+        beyond :meth:`check_measurement` is ignored)."""
+        if self.check_measurement(theta, theta_dot):
+            return None
         self.latest_meas = (stamp, theta, theta_dot)
         if stamp % self.tick_ns:
             return None  # a sensor sub-step between servo ticks
@@ -348,7 +363,10 @@ class ServoCore:
         return self._answer(stamp, cmd, theta, theta_dot)
 
     def add_command(self, stamp: int, theta_c: float) -> float | None:
-        """A command; returns tau if it completes the pair of its tick."""
+        """A command; returns tau if it completes the pair of its tick (a command beyond the
+        contract's bounds, :func:`flexlink_ros.contract.check_command`, is ignored)."""
+        if check_command(theta_c):
+            return None
         self.latest_cmd = (stamp, theta_c)
         if stamp % self.tick_ns:
             return None
@@ -500,6 +518,29 @@ def trajectory_from_samples(t, theta_c, rate: float, theta_c_dot=None,
             fail(f"the rate of theta_c at sample {k} is not finite", "theta_c",
                  float(theta[k]))
     return Trajectory(theta, dot, float(rate), source)
+
+
+def check_trajectory(traj: Trajectory) -> str:
+    """'' if every point of ``traj`` is within the command bounds of the contract
+    (:func:`flexlink_ros.contract.check_command`: angle, rate, and the rate between samples),
+    else the reason naming the first bad sample."""
+    theta, dot = traj.theta_c, traj.theta_c_dot
+    bad = np.nonzero(~(np.abs(theta) <= MAX_COMMAND_ANGLE))[0]
+    if bad.size:
+        k = int(bad[0])
+        return f"sample {k}: {check_command(float(theta[k]))}"
+    bad = np.nonzero(~(np.abs(dot) <= MAX_COMMAND_RATE))[0]
+    if bad.size:
+        k = int(bad[0])
+        return f"sample {k}: {check_command(float(theta[k]), float(dot[k]))}"
+    if len(traj) > 1:
+        steps = np.abs(np.diff(theta)) * traj.rate
+        bad = np.nonzero(steps > MAX_COMMAND_RATE)[0]
+        if bad.size:
+            k = int(bad[0]) + 1
+            return (f"sample {k}: theta_c changes at {steps[k - 1]:.6g} rad/s, beyond "
+                    f"+-{MAX_COMMAND_RATE:g} rad/s")
+    return ""
 
 
 def load_trajectory_file(path: str | Path, rate: float) -> Trajectory:

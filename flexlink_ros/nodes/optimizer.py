@@ -14,20 +14,20 @@ a request while a solve is running is answered "busy".
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
-import os
 import sys
 import threading
 import time
 
-import rclpy
+import numpy as np
 from builtin_interfaces.msg import Duration
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType, SetParametersResult)
 from rclpy.callback_groups import ReentrantCallbackGroup
-from rclpy.exceptions import ParameterException
-from rclpy.executors import ExternalShutdownException, MultiThreadedExecutor
+from rclpy.executors import MultiThreadedExecutor
+from rclpy.parameter import Parameter
 from std_srvs.srv import Trigger
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
@@ -35,8 +35,9 @@ from ..jsonsafe import plain as _plain, write_json
 from ..errors import FlexlinkError
 from ..optimization import MODELS, DesignResult, SlewProblem, optimize
 from ..params import default_params_path, load_params
-from .common import HUB, NAMESPACE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode
-from .dds import dds_profile_env
+from .common import (HUB, LAST_SETPOINT, NAMESPACE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode,
+                     node_main)
+from .cores import check_trajectory, trajectory_from_samples
 
 _D = SlewProblem()
 
@@ -58,6 +59,13 @@ PARAMETERS = {
         description="design model and formulation: " + " | ".join(MODELS),
         type=ParameterType.PARAMETER_STRING)),
     "target": (_D.target, _float("target hub angle, rad", -math.pi, math.pi)),
+    "start_from": ("servo", ParameterDescriptor(
+        description="where the move starts: servo = the servo's last setpoint (service "
+        "servo/last_setpoint; no servo or no setpoint yet: the start parameter) | parameter "
+        "= the start parameter", type=ParameterType.PARAMETER_STRING,
+        additional_constraints="one of servo, parameter")),
+    "start": (0.0, _float("start hub angle, rad (start_from parameter, or no servo "
+                          "setpoint)", -math.pi, math.pi)),
     "tf": (_D.tf, _float("move time, s (whole servo periods)", 0.0, 60.0)),
     "intervals": (_D.intervals, _int("piecewise-constant rate intervals N", 1, 1000)),
     "terminal_weight": (_D.terminal_weight,
@@ -91,16 +99,28 @@ PARAMETERS = {
 }
 
 
-def problem_from_values(values: dict):
-    """(Params, SlewProblem, model, window) from parameter values; raises FlexlinkError."""
+START_FROM = ("servo", "parameter")
+SETPOINT_WAIT_S = 1.0   # how long a request waits for the servo's last_setpoint service
+
+
+def problem_from_values(values: dict, start: float | None = None):
+    """(Params, SlewProblem, model, window) from parameter values; raises FlexlinkError.
+
+    The slew problem is rest-to-rest from 0 (the design is invariant to a shift of theta):
+    the move planned from ``start`` (default: the ``start`` value) is ``target - start``.
+    """
     path = values["params_file"] or str(default_params_path())
     params = load_params(path)
     model = values["model"]
+    if values["start_from"] not in START_FROM:
+        raise FlexlinkError(f"start_from {values['start_from']!r}: must be one of "
+                            f"{', '.join(START_FROM)}")
     if model not in MODELS:
         raise FlexlinkError(f"model {model!r}: must be one of {', '.join(MODELS)}")
     weights = tuple(float(w) for w in values["stage1_weights"])
+    start = float(values["start"]) if start is None else float(start)
     problem = SlewProblem(
-        target=float(values["target"]), tf=float(values["tf"]), intervals=int(values["intervals"]),
+        target=float(values["target"]) - start, tf=float(values["tf"]), intervals=int(values["intervals"]),
         terminal_weight=float(values["terminal_weight"]), stage1_weights=weights,
         effort_weight=float(values["effort_weight"]),
         stage2_terminal_weight=float(values["stage2_terminal_weight"]),
@@ -131,9 +151,9 @@ def trajectory_message(result: DesignResult) -> JointTrajectory:
     return msg
 
 
-def response_text(result: DesignResult, topic: str | None) -> str:
+def response_text(result: DesignResult, topic: str | None, start: float = 0.0) -> str:
     """Compact JSON for the Trigger response."""
-    d = {"model": result.model, "cost": result.cost,
+    d = {"model": result.model, "cost": result.cost, "start_rad": start,
          "constraint_residuals": result.constraint_residuals, "iterations": result.iterations,
          "solve_time_s": round(result.solve_time_s, 6),
          "playback": result.playback.as_dict() if result.playback else None,
@@ -142,14 +162,32 @@ def response_text(result: DesignResult, topic: str | None) -> str:
     return json.dumps(_plain(d), separators=(",", ":"))
 
 
+def shifted(result: DesignResult, start: float) -> DesignResult:
+    """The design of a move from 0 made to start at ``start`` (theta_c and target + start)."""
+    if start == 0.0:
+        return result
+    return dataclasses.replace(result, theta_c=np.asarray(result.theta_c) + start,
+                               target=result.target + start)
+
+
 class OptimizerNode(FlexlinkNode):
-    """Thin adapter: parameters -> SlewProblem -> optimize() -> JointTrajectory."""
+    """Thin adapter: parameters -> SlewProblem -> optimize() -> JointTrajectory.
+
+    Run on a multi-threaded executor (:func:`main`): the solve blocks one thread while the
+    others serve parameter services and the servo's answer; a second request meanwhile is
+    answered "busy".
+    """
 
     def __init__(self, **kwargs):
         kwargs.setdefault("namespace", NAMESPACE)
         super().__init__("optimizer", **kwargs)
         for name, (default, desc) in PARAMETERS.items():
             self.declare_parameter(name, default, desc)
+        if self.get_parameter("use_sim_time").value:
+            # no clock is read here; following /clock would wake it for every lockstep tick
+            self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
+            self.get_logger().info("the optimizer reads no clock: use_sim_time set false "
+                                   "(it would only wake it for every /clock message)")
         self._values = {name: self.get_parameter(name).value for name in PARAMETERS}
         self._values_lock = threading.Lock()
         self._busy = threading.Lock()
@@ -157,9 +195,11 @@ class OptimizerNode(FlexlinkNode):
         self.last_result: DesignResult | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._publisher = self.create_publisher(JointTrajectory, TRAJECTORY, TRAJECTORY_QOS)
-        # solves run on their own reentrant group: a second request is answered (busy) while
-        # the first one solves, and the default group keeps serving parameter services
+        # solves run on their own reentrant group (a multi-threaded executor): a second
+        # request is answered (busy) while the first one solves, and the default group keeps
+        # serving parameter services and the servo's answer
         self._solve_group = ReentrantCallbackGroup()
+        self._setpoint = self.create_client(Trigger, LAST_SETPOINT)
         self._service = self.create_service(Trigger, "~/optimize", self._on_optimize,
                                             callback_group=self._solve_group)
         try:
@@ -204,11 +244,52 @@ class OptimizerNode(FlexlinkNode):
             self._busy.release()
         return response
 
+    def servo_setpoint(self) -> tuple[float | None, str]:
+        """(theta_c of the servo's last torque, '') or (None, why not); waits up to
+        SETPOINT_WAIT_S for the service. Called from the worker thread."""
+        if not self._setpoint.wait_for_service(timeout_sec=SETPOINT_WAIT_S):
+            return None, f"no {self._setpoint.srv_name} service"
+        answered = threading.Event()
+        future = self._setpoint.call_async(Trigger.Request())
+        future.add_done_callback(lambda _: answered.set())
+        if not answered.wait(SETPOINT_WAIT_S) or future.result() is None:
+            return None, f"{self._setpoint.srv_name} did not answer"
+        reply = future.result()
+        if not reply.success:
+            return None, reply.message
+        try:
+            value = float(json.loads(reply.message)["theta_c"])
+        except (ValueError, KeyError, TypeError):
+            return None, f"unreadable answer {reply.message!r}"
+        return (value, "") if math.isfinite(value) else (None, f"setpoint {value}")
+
+    def _start(self, values: dict) -> tuple[float, str]:
+        """The angle the move starts from and where it came from."""
+        if values["start_from"] == "servo":
+            value, why = self.servo_setpoint()
+            if value is not None:
+                return value, "the servo's last setpoint"
+            return float(values["start"]), f"the start parameter ({why})"
+        return float(values["start"]), "the start parameter"
+
     def _solve(self, values: dict, response) -> None:
         log = self.get_logger()
         try:
-            params, problem, model, window = problem_from_values(values)
-            result = optimize(params, problem, model, window=window)
+            start, source = self._start(values)
+            params, problem, model, window = problem_from_values(values, start)
+            result = shifted(optimize(params, problem, model, window=window), start)
+            traj = trajectory_from_samples(result.t, result.theta_c, params.servo.rate,
+                                           result.theta_c_dot, source="the design")
+            refused = check_trajectory(traj)
+            if refused:
+                raise FlexlinkError(f"the player would refuse the design: {refused}")
+            if values["start_from"] == "servo" and source.startswith("the servo"):
+                now, _ = self.servo_setpoint()
+                if now is not None and abs(now - start) > max(traj.max_step, 1e-9):
+                    raise FlexlinkError(
+                        f"the command moved from {start:.6g} to {now:.6g} rad during the solve "
+                        "(a trajectory is playing?): the player would refuse a design from "
+                        f"{start:.6g} rad; not published")
         except FlexlinkError as exc:
             response.success = False
             response.message = str(exc)
@@ -226,10 +307,12 @@ class OptimizerNode(FlexlinkNode):
         if values["publish"]:
             self._publisher.publish(trajectory_message(result))
             topic = self._publisher.topic_name
-        written = self._write_result(values, {**result.to_dict(), "params": params.source})
+        written = self._write_result(values, {**result.to_dict(), "params": params.source,
+                                              "start_rad": start})
         response.success = True
-        response.message = response_text(result, topic)
-        log.info(f"{model}: cost {result.cost:.6g}, {result.iterations} iterations, "
+        response.message = response_text(result, topic, start)
+        log.info(f"{model}: {start:.6g} -> {result.target:.6g} rad (start: {source}), cost "
+                 f"{result.cost:.6g}, {result.iterations} iterations, "
                  f"{result.solve_time_s * 1000:.0f} ms; published {topic}"
                  + (f"; wrote {written}" if written else ""))
 
@@ -259,34 +342,10 @@ def parameter_help() -> str:
     return "\n".join(rows)
 
 
-def main(args=None) -> int:
-    argv = list(sys.argv[1:] if args is None else args)
-    own = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
-    if "-h" in own or "--help" in own:
-        print(f"usage: flexlink-optimizer [--ros-args -p NAME:=VALUE ... -r __ns:=/NAMESPACE]"
-              f"\n\n{__doc__.strip()}\n\nROS parameters:\n{parameter_help()}")
-        return 0
-    os.environ.update(dds_profile_env(os.environ))
-    rclpy.init(args=["flexlink-optimizer", *argv])
-    node = None
-    code = 0
-    try:
-        node = OptimizerNode()
-        executor = MultiThreadedExecutor(num_threads=4)
-        executor.add_node(node)
-        executor.spin()
-    except ParameterException as exc:  # e.g. -p target:=1 (an int for a double parameter)
-        print(f"flexlink-optimizer: bad parameter override: {exc}", file=sys.stderr)
-        code = 2
-    except KeyboardInterrupt:
-        pass
-    except ExternalShutdownException:
-        code = 1
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    return code
+def main(args: list[str] | None = None) -> int:
+    return node_main(OptimizerNode, "flexlink-optimizer", __doc__, (), args,
+                     help_table=parameter_help(),
+                     executor_factory=lambda: MultiThreadedExecutor(num_threads=3))
 
 
 if __name__ == "__main__":

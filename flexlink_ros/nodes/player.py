@@ -40,7 +40,7 @@ from .common import (CLOCK, COMMAND, DATA_QOS, HUB, INPUT_QOS, TRAJECTORY_INPUT_
                      InputMonitor, RosParam, check_parameter_update, declare_parameters,
                      joint_state, load_node_params, msg_stamp_ns, node_main, steady_clock,
                      apply_time_rules)
-from .cores import (BadMessage, PlayerCore, joint_values, load_trajectory_file, period_ns,
+from .cores import (BadMessage, PlayerCore, check_trajectory, joint_values, load_trajectory_file, period_ns,
                     stamp_ns,
                     trajectory_from_samples)
 
@@ -97,6 +97,15 @@ def trajectory_message_samples(msg: JointTrajectory):
     return t, pos, (vel if with_vel else None)
 
 
+def checked_file(path: str, rate: float):
+    """A trajectory file within the command bounds (ParameterError naming the file if not)."""
+    traj = load_trajectory_file(path, rate)
+    reason = check_trajectory(traj)
+    if reason:
+        raise ParameterError(f"refused: {reason}", file=path, field="theta_c")
+    return traj
+
+
 class _Rejoin:
     """What a player joining a running loop has asked and learnt so far."""
 
@@ -131,7 +140,7 @@ class PlayerNode(FlexlinkNode):
         self.cmd_pub = None
         self._pending = None   # trajectory loaded by the parameter check, applied after set
         if v["trajectory_file"]:
-            self._load(load_trajectory_file(v["trajectory_file"], self.rate))
+            self._load(checked_file(v["trajectory_file"], self.rate))
         self.add_on_set_parameters_callback(
             lambda ps: check_parameter_update(PARAMETERS, ps, self._check_update))
         self.add_post_set_parameters_callback(self._apply_update)
@@ -191,6 +200,9 @@ class PlayerNode(FlexlinkNode):
         try:
             t, pos, vel = trajectory_message_samples(msg)
             traj = trajectory_from_samples(t, pos, self.rate, vel, source=self.traj_sub.topic_name)
+            reason = check_trajectory(traj)
+            if reason:
+                raise BadMessage(f"refused: {reason}")
         except (BadMessage, ParameterError) as exc:
             self.drops.drop(self.traj_sub.topic_name, str(exc))
             return
@@ -201,7 +213,7 @@ class PlayerNode(FlexlinkNode):
             self._pending = None
             if p.value:
                 try:
-                    self._pending = load_trajectory_file(p.value, self.rate)
+                    self._pending = checked_file(p.value, self.rate)
                 except ParameterError as exc:
                     return str(exc)
         return ""

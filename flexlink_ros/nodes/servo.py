@@ -26,6 +26,7 @@ from .common import (COMMAND, DATA_QOS, INPUT_QOS, EFFORT_COMMAND, HUB, JOINT_ST
                      declare_parameters, joint_state, load_node_params, msg_stamp_ns, node_main,
                      steady_clock, apply_time_rules)
 from .cores import BadMessage, PeriodStats, ServoCore, joint_values, period_ns
+from ..contract import check_command
 from ..errors import ParameterError
 
 PARAMETERS = [
@@ -139,6 +140,10 @@ class ServoNode(FlexlinkNode):
         except BadMessage as exc:
             self.drops.drop(self.js_sub.topic_name, str(exc))
             return
+        reason = self.core.check_measurement(v["position"], v["velocity"])
+        if reason:
+            self.drops.drop(self.js_sub.topic_name, reason)
+            return
         self.inputs.seen(self.js_sub.topic_name)
         if not self.lockstep:
             self.core.latest_meas = (stamp, v["position"], v["velocity"])
@@ -169,6 +174,10 @@ class ServoNode(FlexlinkNode):
             stamp = msg_stamp_ns(msg.header)
         except BadMessage as exc:
             self.drops.drop(self.cmd_sub.topic_name, str(exc))
+            return
+        reason = check_command(v["position"], v["velocity"])
+        if reason:
+            self.drops.drop(self.cmd_sub.topic_name, reason)
             return
         self.inputs.seen(self.cmd_sub.topic_name)
         if not self.lockstep:
