@@ -107,7 +107,9 @@ def problem_from_values(values: dict, start: float | None = None):
     """(Params, SlewProblem, model, window) from parameter values; raises FlexlinkError.
 
     The slew problem is rest-to-rest from 0 (the design is invariant to a shift of theta):
-    the move planned from ``start`` (default: the ``start`` value) is ``target - start``.
+    the move planned from ``start`` is ``target - start``. Without ``start`` (a parameter
+    change) the move is checked with the ``start`` parameter when ``start_from`` is
+    "parameter"; with "servo" it is only known, and checked, at the request.
     """
     path = values["params_file"] or str(default_params_path())
     params = load_params(path)
@@ -118,9 +120,15 @@ def problem_from_values(values: dict, start: float | None = None):
     if model not in MODELS:
         raise FlexlinkError(f"model {model!r}: must be one of {', '.join(MODELS)}")
     weights = tuple(float(w) for w in values["stage1_weights"])
-    start = float(values["start"]) if start is None else float(start)
+    target = float(values["target"])
+    if start is not None:
+        move = target - float(start)
+    elif values["start_from"] == "parameter":
+        move = target - float(values["start"])
+    else:   # the start is known at the request: check the rest with a stand-in move
+        move = target if target != 0.0 else 1.0
     problem = SlewProblem(
-        target=float(values["target"]) - start, tf=float(values["tf"]), intervals=int(values["intervals"]),
+        target=move, tf=float(values["tf"]), intervals=int(values["intervals"]),
         terminal_weight=float(values["terminal_weight"]), stage1_weights=weights,
         effort_weight=float(values["effort_weight"]),
         stage2_terminal_weight=float(values["stage2_terminal_weight"]),

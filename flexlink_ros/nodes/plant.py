@@ -332,10 +332,11 @@ class PlantNode(FlexlinkNode):
         elif stamp == self.awaiting:
             self.answer(tau)
         elif self.free_run and self.awaiting is not None:
-            # the servo is back but behind: hold its torque if it is recent
-            if not self.awaiting - int(self.core.watchdog_timeout * NS_PER_S) <= stamp <= self.awaiting:
-                self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is not within the "
-                                f"watchdog time before the plant's t = "
+            # running on in real time: a servo that is back but behind, or an unstamped
+            # command (stamp 0, as ``ros2 topic pub`` sends), is held like hardware holds it
+            if stamp and not self.awaiting - STAMP_TOLERANCE_NS <= stamp <= self.awaiting:
+                self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is not within "
+                                f"{STAMP_TOLERANCE_NS / NS_PER_S:g} s before the plant's t = "
                                 f"{self.awaiting / NS_PER_S:.3f} s")
                 return
             self._command(tau)

@@ -159,10 +159,14 @@ class PlayerNode(FlexlinkNode):
             if not local and self.join_wait > 0:
                 self._start_rejoin(None)
         # latched designs (the optimizer's) and default volatile publishers both reach it
-        self.traj_sub = self.create_subscription(JointTrajectory, TRAJECTORY, self.on_trajectory,
-                                                 TRAJECTORY_QOS)
+        # (two-argument callbacks: rclpy then passes the message info used to take a design
+        # that both subscriptions deliver once)
+        self.traj_sub = self.create_subscription(
+            JointTrajectory, TRAJECTORY, lambda msg, info: self.on_trajectory(msg, info),
+            TRAJECTORY_QOS)
         self.traj_sub_volatile = self.create_subscription(
-            JointTrajectory, TRAJECTORY, self.on_trajectory, TRAJECTORY_INPUT_QOS)
+            JointTrajectory, TRAJECTORY, lambda msg, info: self.on_trajectory(msg, info),
+            TRAJECTORY_INPUT_QOS)
         self._seen_trajectories: list[tuple[int, int]] = []
         self.create_service(Trigger, "~/start", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
