@@ -15,7 +15,10 @@ Fixtures
 --------
 ros_domain_id -> int
     A ROS_DOMAIN_ID in 1..101, different for each test of the session (and
-    also exported into os.environ for the duration of the test).
+    also exported into os.environ for the duration of the test). Only domains
+    listed in FLEXLINK_TEST_DOMAINS (e.g. "40-60,70") if it is set, and only
+    domains on which no DDS participant of this machine is found (its RTPS
+    metatraffic port is bound), so a running user graph is never joined.
 ros_env -> dict[str, str]
     A copy of os.environ for child processes: the test's ROS_DOMAIN_ID,
     ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, no RMW_IMPLEMENTATION,
@@ -78,7 +81,7 @@ def pytest_configure(config: pytest.Config) -> None:
     if not os.environ.get('AMENT_PREFIX_PATH'):
         os.environ['AMENT_PREFIX_PATH'] = sys.prefix
     # Tests that take no domain fixture still stay off the default domain 0.
-    os.environ['ROS_DOMAIN_ID'] = str(_DOMAINS.first)
+    os.environ['ROS_DOMAIN_ID'] = str(free_domain(allowed_domains(os.environ.get(DOMAINS_ENV))))
     # The nodes' Fast DDS profile (more initial announcements, see flexlink_ros.nodes.dds) for
     # the test process's own participants and every child, unless one is named already.
     from flexlink_ros.nodes.dds import dds_profile_env
@@ -150,11 +153,60 @@ class _DomainIds:
 
 _DOMAINS = _DomainIds()
 
+#: FLEXLINK_TEST_DOMAINS="40-60" (or "40,41,45") limits the domains the tests use.
+DOMAINS_ENV = 'FLEXLINK_TEST_DOMAINS'
+PROBED_PARTICIPANTS = 8   # DDS participant slots checked per domain
+
+
+def allowed_domains(text: str | None) -> set[int] | None:
+    """The domain ids FLEXLINK_TEST_DOMAINS allows (None: all of 1..101)."""
+    if not text or not text.strip():
+        return None
+    out: set[int] = set()
+    for part in text.replace(' ', '').split(','):
+        lo, _, hi = part.partition('-')
+        try:
+            a, b = int(lo), int(hi or lo)
+        except ValueError:
+            raise pytest.UsageError(f'{DOMAINS_ENV}={text!r}: expected ids or ranges '
+                                    f'such as 40-60,70') from None
+        out.update(d for d in range(a, b + 1) if DOMAIN_ID_MIN <= d <= DOMAIN_ID_MAX)
+    if not out:
+        raise pytest.UsageError(f'{DOMAINS_ENV}={text!r}: no domain id in '
+                                f'{DOMAIN_ID_MIN}..{DOMAIN_ID_MAX}')
+    return out
+
+
+def domain_in_use(domain_id: int) -> bool:
+    """True if a DDS participant of this machine is on ``domain_id``: its metatraffic unicast
+    port (RTPS: 7400 + 250 d + 10 + 2 i for participant i) is bound. A user's graph on that
+    domain is then never touched by a test."""
+    import socket
+    for i in range(PROBED_PARTICIPANTS):
+        port = 7400 + 250 * domain_id + 10 + 2 * i
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            try:
+                sock.bind(('0.0.0.0', port))
+            except OSError:
+                return True
+    return False
+
+
+def free_domain(allowed: set[int] | None = None) -> int:
+    """The next handed-out domain id that is allowed and has no participant on it."""
+    for _ in range(_DOMAIN_SPAN):
+        domain_id = _DOMAINS.next()
+        if (allowed is None or domain_id in allowed) and not domain_in_use(domain_id):
+            return domain_id
+    raise RuntimeError(f'no free ROS domain id (every allowed id has DDS participants; '
+                       f'set {DOMAINS_ENV})')
+
 
 @pytest.fixture
 def ros_domain_id(monkeypatch: pytest.MonkeyPatch) -> int:
-    """A ROS_DOMAIN_ID (1..101) for this test only; also set in os.environ."""
-    domain_id = _DOMAINS.next()
+    """A ROS_DOMAIN_ID (1..101, within FLEXLINK_TEST_DOMAINS if set) with no DDS participant
+    on it, for this test only; also set in os.environ."""
+    domain_id = free_domain(allowed_domains(os.environ.get(DOMAINS_ENV)))
     monkeypatch.setenv('ROS_DOMAIN_ID', str(domain_id))
     return domain_id
 

@@ -406,6 +406,8 @@ class Recorder(Node):
             taken = 0
             for rec in self._drain_order:
                 sub = rec.sub
+                if sub is None:   # joint_states withdrawn until the lockstep graph is matched
+                    continue
                 with sub.handle:
                     take = sub.handle.take_message
                     for _ in range(DRAIN_BATCH):
