@@ -3,9 +3,11 @@
 # puts them under /flexlink). Physics, servo gains and rates come from the parameter YAML named
 # by params_file ('' = the shipped config/testbed.yaml); the values below are the defaults.
 # Every value is checked when the node starts and when it is changed at run time.
+# Time follows `mode` (docs/ros_graph.md): lockstep nodes run on the plant's /clock (they set
+# use_sim_time true themselves), real-time nodes on the wall clock (use_sim_time:=true is
+# overridden with a warning: nothing publishes /clock in real time).
 /**/plant:
   ros__parameters:
-    use_sim_time: true        # lockstep: the plant publishes /clock and follows it
     params_file: ""           # testbed parameter YAML ('' = config/testbed.yaml)
     mode: lockstep            # lockstep (deterministic, plant owns /clock) | realtime (wall clock)
     watchdog_timeout: 0.1     # s of plant time without effort_command -> zero torque
@@ -14,11 +16,11 @@
     duration: 0.0             # s of plant time, then stop (0 = until stopped)
     wait_for_observers: 0     # lockstep: recorders to wait for on joint_states before t = 0
     initial_theta: 0.0        # rad, hub angle at t = 0
+    on_model_limit: rest      # model left its validity range: rest (run on) | stop (exit 3)
     # sensor_rate: 50.0       # Hz, joint_states rate (default: params file sensor.rate)
 
 /**/servo:
   ros__parameters:
-    use_sim_time: true
     params_file: ""
     mode: lockstep
     # kp, kd, rate default to the params file's servo.kp, servo.kd, servo.rate:
@@ -28,7 +30,6 @@
 
 /**/player:
   ros__parameters:
-    use_sim_time: true
     params_file: ""
     mode: lockstep
     trajectory_file: ""       # JSON (t, theta_c) or CSV t,theta_c; '' = the trajectory topic
@@ -38,10 +39,11 @@
 
 /**/optimizer:
   ros__parameters:
-    use_sim_time: true
     params_file: ""           # testbed parameter YAML ('' = config/testbed.yaml)
+    start_from: servo         # servo: plan from the servo's last setpoint | parameter: `start`
+    start: 0.0                # rad, the start when start_from is parameter (or no servo)
 
 /**/recorder:
   ros__parameters:
-    use_sim_time: true        # log times on simulation time (lockstep graph)
+    use_sim_time: true        # log on /clock (lockstep); wall clock when nothing publishes it
     params_file: ""           # stored in the bag's run metadata ('' = none)

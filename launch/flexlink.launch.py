@@ -2,8 +2,10 @@
 
     ros2 launch flexlink_ros flexlink.launch.py namespace:=flexlink
 
-Every node runs on simulated time (use_sim_time, following /clock) and reads its
-parameters from share/flexlink_ros/config/ros_params.yaml.
+Parameters come from share/flexlink_ros/config/ros_params.yaml. The clock follows each node's
+``mode``: in lockstep (the default) plant, servo and player run on the plant's /clock (they
+set use_sim_time themselves), in real time on the wall clock; the recorder logs on /clock when
+a lockstep plant publishes it, else on the wall clock. See docs/ros_graph.md.
 """
 import os
 
@@ -26,7 +28,9 @@ def generate_launch_description():
             executable=name,
             name=name,
             namespace=namespace,
-            parameters=[params, {'use_sim_time': True}],
+            # the plant waits for the recorder this launch starts (a lockstep run would
+            # otherwise start before it records)
+            parameters=[params] + ([{'wait_for_observers': 1}] if name == 'plant' else []),
             output='screen',
             emulate_tty=True,
         )

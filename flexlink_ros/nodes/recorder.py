@@ -171,6 +171,7 @@ class Recorder(Node):
         # rclpy's time source does), not through rclpy's time source: its deserializing /clock
         # callback and Time objects would more than double the recorder's CPU per message.
         self._sim_ns = 0
+        self._clock_seen = False
         if use_sim_time:
             self.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, False)])
         self.bag = BagWriter(output, params_yaml=params_yaml, params_file=params_file,
@@ -378,12 +379,20 @@ class Recorder(Node):
         ns = clock_ns(data)
         if ns is not None:
             self._sim_ns = ns
+            self._clock_seen = True
 
     def _write_one(self, rec: "_Recorded", data: bytes, info: dict) -> None:
         if rec.cid is None:
             self._register(rec)
         # Log time on this node's clock at reception: simulation time (the latest /clock; a
         # /clock message is logged at its own time), else DDS's reception time (wall clock).
+        if self._use_sim_time and not self._clock_seen and not rec.is_clock and \
+                rec.msgtype != T.JOINT_TRAJECTORY and self.count_publishers(T.CLOCK_TOPIC.name) == 0:
+            # a real-time graph: nothing publishes /clock, simulation time would stay 0
+            self._use_sim_time = False
+            self.get_logger().warning(f"{rec.topic} arrived and nothing publishes /clock "
+                                      "(a real-time graph): logging on the wall clock, "
+                                      "use_sim_time:=true overridden")
         if not self._use_sim_time:
             log = info.get("received_timestamp") or 0
         else:
@@ -391,6 +400,7 @@ class Recorder(Node):
                 ns = clock_ns(data)
                 if ns is not None:
                     self._sim_ns = ns
+                    self._clock_seen = True
             log = self._sim_ns
         self.bag.write(rec.cid, log, data, info.get("source_timestamp"),
                        info.get("publication_sequence_number") or 0)
