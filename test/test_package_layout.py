@@ -103,7 +103,7 @@ def test_launch_file_compiles_and_starts_every_node():
     assert 'generate_launch_description' in functions
     strings = {n.value for n in ast.walk(tree)
                if isinstance(n, ast.Constant) and isinstance(n.value, str)}
-    assert {PACKAGE, 'namespace', 'flexlink', 'ros_params.yaml', 'use_sim_time'} <= strings
+    assert {PACKAGE, 'namespace', 'flexlink', 'ros_params.yaml', 'wait_for_observers'} <= strings
     assert set(LAUNCHED_NODES) <= strings
 
 

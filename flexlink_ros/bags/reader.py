@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..contract import NAMESPACE
 from ..errors import BagError
 from ..recording import Recording
 from . import types as T
@@ -422,7 +423,7 @@ def _gaps(stamps: np.ndarray) -> int:
     return int(np.sum(missing[d > 1.5 * med]))
 
 
-def read_recording(bag: str | Path | Bag, *, namespace: str = "/flexlink",
+def read_recording(bag: str | Path | Bag, *, namespace: str = NAMESPACE,
                    rate: float | None = None, max_reorder: float = 0.5) -> Recording:
     """The run in a bag as a :class:`Recording` on the servo tick grid.
 

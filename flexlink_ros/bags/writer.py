@@ -32,6 +32,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..contract import NAMESPACE
 from .. import __version__
 from ..errors import BagError
 from . import types as T
@@ -430,7 +431,7 @@ def joint_trajectory(theta_c: np.ndarray, dt: float, t: float = 0.0):
 
 
 def write_bag_from_sim(res, path: str | os.PathLike, params=None, *,
-                       namespace: str = "/flexlink", command: str | None = None,
+                       namespace: str = NAMESPACE, command: str | None = None,
                        description: str | None = None, plant_state: bool = True,
                        trajectory: bool = False, t0: float = 0.0,
                        params_file: str | None = None, chunk_size: int = 1 << 20,

@@ -6,6 +6,7 @@ import os
 import shlex
 import sys
 
+from ..contract import NAMESPACE
 from ..bags import (bag_info, export_recording_csv, export_topic_csv, read_recording,
                     repair_bag, write_bag_from_sim)
 from ..errors import ParameterError
@@ -45,7 +46,7 @@ def register(sub) -> None:
     q.add_argument("bag", help="bag directory (or its .mcap file)")
     q.add_argument("--csv", metavar="OUT", default="-", help="output file (default: stdout)")
     q.add_argument("--topic", help="dump this topic's raw fields instead")
-    q.add_argument("--namespace", default="/flexlink", help="graph namespace (default "
+    q.add_argument("--namespace", default=NAMESPACE, help="graph namespace (default "
                    "/flexlink)")
     q.set_defaults(func=run_export)
 

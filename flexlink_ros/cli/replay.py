@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from ..contract import NAMESPACE
 from ..bags import compare_recordings, read_recording, replay_offline, write_bag_from_sim
 from ..bags.writer import resolve_bag_path
 from ..errors import BagError, FlexlinkError
@@ -47,7 +48,7 @@ def register(sub) -> None:
                    "the graph runs real time only, so X must be 1")
     p.add_argument("--timeout", type=float, default=600.0, metavar="S",
                    help="with --graph: give up after S wall seconds (default 600)")
-    p.add_argument("--namespace", default="/flexlink", help="graph namespace in the bag")
+    p.add_argument("--namespace", default=NAMESPACE, help="graph namespace in the bag")
     p.add_argument("--json", metavar="FILE", help="also write the comparison as JSON")
     p.set_defaults(func=run)
 

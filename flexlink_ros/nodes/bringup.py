@@ -29,6 +29,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..contract import NAMESPACE
 from ..errors import FlexlinkError, ParameterError
 from ..params import default_params_path, load_params
 from .dds import dds_profile_env
@@ -69,7 +70,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--record", metavar="BAG_DIR",
                    help="also run flexlink-recorder writing this bag; it starts first and "
                    "stops last")
-    p.add_argument("--namespace", default="/flexlink", help="namespace of the nodes (/flexlink)")
+    p.add_argument("--namespace", default=NAMESPACE, help="namespace of the nodes (/flexlink)")
     p.add_argument("--sensor-rate", type=float, metavar="HZ",
                    help="joint_states rate (default: the params file's sensor.rate)")
     p.add_argument("--no-state", action="store_true",

@@ -43,6 +43,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
 
+from ..contract import NAMESPACE
 from ..bags import BagWriter
 from ..bags import types as T
 from ..errors import FlexlinkError
@@ -193,7 +194,7 @@ class Recorder(Node):
         for spec in T.TOPICS:
             T.message_definition(spec.msgtype)
             T.type_hash(spec.msgtype)
-        graph_ns = ns if ns != "/" else "/flexlink"
+        graph_ns = ns if ns != "/" else NAMESPACE
         self._pending = None  # joint_states: subscribed last, see _check_ready
         self._js_name = None
         self._withdrawn = False

@@ -1,0 +1,49 @@
+"""Promises the code layout keeps: ROS stays in flexlink_ros/nodes/."""
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parent.parent / "flexlink_ros"
+ROS_MODULES = {"rclpy", "rosgraph_msgs", "sensor_msgs", "std_srvs", "trajectory_msgs",
+               "visualization_msgs", "rcl_interfaces", "builtin_interfaces", "geometry_msgs",
+               "std_msgs"}
+
+
+def module_level_imports(tree: ast.Module):
+    """Imports executed when the module is imported (not those inside functions)."""
+    stack = list(tree.body)
+    while stack:
+        node = stack.pop()
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef, ast.Lambda)):
+            continue
+        if isinstance(node, ast.Import):
+            yield from (a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+            yield node.module
+        stack.extend(ast.iter_child_nodes(node))
+
+
+def test_nothing_outside_nodes_imports_ros_at_module_level():
+    offenders = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(PACKAGE)
+        if rel.parts[0] == "nodes":
+            continue
+        for name in module_level_imports(ast.parse(path.read_text())):
+            if name.split(".")[0] in ROS_MODULES:
+                offenders.append(f"{rel}: import {name}")
+    assert not offenders, offenders
+
+
+def test_the_topic_contract_is_written_once():
+    """'/flexlink' and the topic names are spelled in flexlink_ros/contract.py only."""
+    offenders = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        if path.name == "contract.py":
+            continue
+        for lineno, line in enumerate(path.read_text().splitlines(), 1):
+            code = line.split("#")[0]
+            if '"/flexlink"' in code or "'/flexlink'" in code:
+                offenders.append(f"{path.relative_to(PACKAGE)}:{lineno}")
+    assert not offenders, offenders
