@@ -25,6 +25,7 @@ from rosgraph_msgs.msg import Clock  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint  # noqa: E402
+from visualization_msgs.msg import Marker  # noqa: E402
 
 from test_nodes_graph import LOOP, Collector, _set, node_cmd, stamp  # noqa: E402
 
@@ -50,11 +51,25 @@ def test_limit_is_above_the_paper_step_peak():
     assert LIMIT > 1.98
 
 
+def test_link_shape_ends_at_the_tip_deflection():
+    from flexlink_ros.model.flexible import FlexibleLinkModel
+    from flexlink_ros.model.shape import link_shape
+    params = testbed_params()
+    q = 0.3
+    x, y = link_shape(params.link, q)
+    phi_l = FlexibleLinkModel.from_params(params).integrals.phi_L
+    assert y[0] == 0.0 and x[0] == params.link.hub_radius
+    assert y[-1] == pytest.approx(phi_l * q, rel=1e-12)
+    assert x[-1] < params.link.hub_radius + params.link.length   # foreshortened
+
+
 def test_realtime_plant_takes_a_default_publisher_clamps_1e9_and_survives_bad_input(
         spawn, ros_context):
     plant = spawn(node_cmd("plant", "-p", "mode:=realtime", "-p", "watchdog_timeout:=10.0",
                            "-p", "publish_state:=false", "-p", "use_sim_time:=true"))
     col = Collector()
+    markers: list = []
+    col.node.create_subscription(Marker, "plant/link_shape", markers.append, DEFAULT_QOS)
     pub = col.node.create_publisher(JointState, "effort_command", DEFAULT_QOS)
     assert col.spin_until(lambda: len(col.raw["joint_states"]) > 5, 30), spawn.output(plant)
     # real time stamps with the wall clock even with use_sim_time:=true (overridden, warned)
@@ -80,10 +95,17 @@ def test_realtime_plant_takes_a_default_publisher_clamps_1e9_and_survives_bad_in
         col.spin(0.01)
     col.spin(0.3)
     e = efforts(col)
+    js = col.messages("joint_states")
     col.close()
     out = spawn.output(plant)
     assert plant.poll() is None, out
     assert max(abs(v) for v in e) <= LIMIT and LIMIT in e
+    # the deflected shape: a LINE_STRIP in the hub frame from the clamp to the tip
+    assert markers and markers[-1].type == Marker.LINE_STRIP
+    assert markers[-1].header.frame_id == C.HUB_FRAME and len(markers[-1].points) == 21
+    tips = {stamp(m): m.position[1] for m in js}
+    m = next(m for m in reversed(markers) if stamp(m) in tips)
+    assert m.points[-1].y == pytest.approx(tips[stamp(m)], abs=1e-12)
     assert "use_sim_time:=true overridden" in out
     assert "bad message(s) on /flexlink/effort_command" in out
     assert "torque limit" in out and "clamped" in out

@@ -68,3 +68,5 @@ def test_every_start_order_records_the_whole_run(order, repeat, spawn, ros_domai
         assert got == want, (topic, len(got), spawn.output(procs["recorder"]))
     # the player sends each command one tick ahead
     assert topics["/flexlink/command"].count >= TICKS + 1
+    # the deflected-shape marker is recorded too (for RViz / Foxglove from the bag)
+    assert topics["/flexlink/plant/link_shape"].count > 0

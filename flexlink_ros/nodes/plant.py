@@ -20,14 +20,18 @@ from __future__ import annotations
 import sys
 import time
 
+from geometry_msgs.msg import Point
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
+from visualization_msgs.msg import Marker
 
 from .common import (ACK_WAIT, CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, EFFORT_COMMAND, INPUT_QOS, HUB,
-                     JOINT_STATES, MODE, PARAMS_FILE, PLANT_STATE, FlexlinkNode, RosParam,
+                     JOINT_STATES, LINK_SHAPE, MARKER_QOS, MODE, PARAMS_FILE, PLANT_STATE, FlexlinkNode, RosParam,
                      Throttle, WRITER_DEPTH, await_acks, check_parameter_update, declare_parameters, joint_state, load_node_params,
                      msg_stamp_ns, node_main, steady_clock, apply_time_rules)
+from ..contract import HUB_FRAME
 from ..errors import SimulationError
+from ..model.shape import link_shape
 from .cores import NS_PER_S, BadMessage, PlantCore, Sample, joint_values
 
 PARAMETERS = [
@@ -48,6 +52,9 @@ PARAMETERS = [
              "joint_states (and the loop's other topics) before t = 0; in lockstep they also get to "
              "acknowledge every sample", 0, 100),
     RosParam("initial_theta", 0.0, "hub angle at t = 0, rad", -100.0, 100.0, read_only=True),
+    RosParam("shape_rate", 25.0, "plant-time rate of the deflected-shape marker on "
+             "plant/link_shape (visualization_msgs/Marker, LINE_STRIP in the hub frame), Hz; "
+             "0: off", 0.0, 1000.0),
     RosParam("on_model_limit", "rest", "when the model leaves its validity range (tip beyond "
              "model.max_tip_fraction of L, state not finite): rest = put the link at rest at "
              "the hub's angle, torque off until the next command, and run on (no message can "
@@ -91,6 +98,8 @@ class PlantNode(FlexlinkNode):
         apply_time_rules(self, self.mode)
 
         self.js_pub = self.create_publisher(JointState, JOINT_STATES, DATA_QOS)
+        self.shape_pub = self.create_publisher(Marker, LINK_SHAPE, MARKER_QOS)
+        self._set_shape_rate(v["shape_rate"])
         self.state_pub = self.create_publisher(JointState, PLANT_STATE, DATA_QOS)
         self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS) if self.lockstep else None
         self.effort_sub = None
@@ -144,6 +153,28 @@ class PlantNode(FlexlinkNode):
                 self._set_duration(p.value)
             elif p.name == "wait_for_observers":
                 self.wait_for_observers = p.value
+            elif p.name == "shape_rate":
+                self._set_shape_rate(p.value)
+
+    def _set_shape_rate(self, rate: float) -> None:
+        self.shape_period_ns = int(NS_PER_S / rate) if rate > 0 else None
+        self._next_shape_ns = 0
+
+    def _publish_shape(self, ns: int, q: float) -> None:
+        """The deflected link as a LINE_STRIP marker (flexlink_ros.model.shape), in plant
+        time steps of 1 / shape_rate."""
+        if self.shape_period_ns is None or self.core.now_ns < self._next_shape_ns:
+            return
+        self._next_shape_ns = self.core.now_ns + self.shape_period_ns
+        x, y = link_shape(self.params.link, q)
+        m = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns="flexlink", id=0)
+        m.header.frame_id = HUB_FRAME
+        m.header.stamp.sec, m.header.stamp.nanosec = ns // NS_PER_S, ns % NS_PER_S
+        m.pose.orientation.w = 1.0
+        m.scale.x = 0.005
+        m.color.r, m.color.g, m.color.b, m.color.a = 0.2, 0.6, 1.0, 1.0
+        m.points = [Point(x=float(a), y=float(b), z=0.0) for a, b in zip(x, y)]
+        self.shape_pub.publish(m)
 
     # -- publishing -------------------------------------------------------------------------
     def _emit(self) -> Sample:
@@ -161,6 +192,7 @@ class PlantNode(FlexlinkNode):
         if self.publish_state:
             self.state_pub.publish(joint_state(ns, ["hub", "mode_1"], [s.true_theta, s.true_q],
                                                [s.true_theta_dot, s.true_q_dot], []))
+        self._publish_shape(ns, s.true_q + self.core.plant.q2)
         if self.lockstep and self.wait_for_observers and not self.local:
             self._since_ack += 1
             if self._since_ack >= ACK_EVERY:
