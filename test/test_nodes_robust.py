@@ -246,7 +246,10 @@ def test_idle_optimizer_uses_almost_no_cpu(spawn, ros_context):
     opt = spawn(node_cmd("optimizer", "-p", "use_sim_time:=true"))
     col = Collector()
     clock = col.node.create_publisher(Clock, "/clock", DEFAULT_QOS)
-    col.spin(3.0)
+    # measured once it is up (start-up work on a loaded machine takes seconds)
+    assert col.spin_until(lambda: "ready:" in Path(opt.stderr_path).read_text(), 60), \
+        spawn.output(opt)
+    col.spin(2.0)
     assert opt.poll() is None, spawn.output(opt)
     hz = os.sysconf("SC_CLK_TCK")
     before, t0 = _cpu_ticks(opt.pid), time.monotonic()
