@@ -6,6 +6,7 @@ import os
 import shlex
 import sys
 
+from ..contract import NAMESPACE
 from ..errors import ParameterError
 from ._common import add_params_argument, params_from_args, write_json
 
@@ -43,7 +44,7 @@ def register(sub) -> None:
     q.add_argument("bag", help="bag directory (or its .mcap file)")
     q.add_argument("--csv", metavar="OUT", default="-", help="output file (default: stdout)")
     q.add_argument("--topic", help="dump this topic's raw fields instead")
-    q.add_argument("--namespace", default="/flexlink", help="graph namespace (default "
+    q.add_argument("--namespace", default=NAMESPACE, help="graph namespace (default "
                    "/flexlink)")
     q.set_defaults(func=run_export)
 

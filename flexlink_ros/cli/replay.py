@@ -11,6 +11,7 @@ import sys
 import tempfile
 from pathlib import Path
 
+from ..contract import NAMESPACE
 from ..errors import BagError, FlexlinkError
 from ..params import dump_params, load_params, params_from_dict
 from ._common import write_json
@@ -43,7 +44,7 @@ def register(sub) -> None:
                    "the graph runs real time only, so X must be 1")
     p.add_argument("--timeout", type=float, default=600.0, metavar="S",
                    help="with --graph: give up after S wall seconds (default 600)")
-    p.add_argument("--namespace", default="/flexlink", help="graph namespace in the bag")
+    p.add_argument("--namespace", default=NAMESPACE, help="graph namespace in the bag")
     p.add_argument("--json", metavar="FILE", help="also write the comparison as JSON")
     p.set_defaults(func=run)
 

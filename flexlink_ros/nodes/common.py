@@ -20,6 +20,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 SetParametersResult)
 from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
+from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
 try:  # the wait-set binding rclpy.wait_for_message uses; without it spin() uses the executor
     from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -37,32 +38,45 @@ from ..params import Params, default_params_path, load_params
 from .cores import NS_PER_S, stamp_ns
 from .dds import dds_profile_env
 
-NAMESPACE = "/flexlink"
-JOINT_STATES = "joint_states"        # plant -> servo: measured hub and tip
-EFFORT_COMMAND = "effort_command"    # servo -> plant: motor torque
-COMMAND = "command"                  # player -> servo: theta_c
-TRAJECTORY = "trajectory"            # optimizer -> player: JointTrajectory
-PLANT_STATE = "plant/state"          # plant: true state [theta, q1]
-LAST_SETPOINT = "servo/last_setpoint"  # servo service: the theta_c of its last torque
-CLOCK = "/clock"                     # plant: simulation time (lockstep)
+from .. import contract as C
 
-HUB = "hub"
+NAMESPACE = C.NAMESPACE
+JOINT_STATES = C.JOINT_STATES.name     # plant -> servo: measured hub and tip
+EFFORT_COMMAND = C.EFFORT_COMMAND.name  # servo -> plant: motor torque
+COMMAND = C.COMMAND.name               # player -> servo: theta_c
+TRAJECTORY = C.TRAJECTORY.name         # optimizer -> player: JointTrajectory
+PLANT_STATE = C.PLANT_STATE.name       # plant: true state [theta, q1]
+LINK_SHAPE = C.LINK_SHAPE.name         # plant: deflected shape (visualization_msgs/Marker)
+LAST_SETPOINT = C.LAST_SETPOINT        # servo service: the theta_c of its last torque
+CLOCK = C.CLOCK.name                   # plant: simulation time (lockstep)
+
+HUB = C.HUB
 MODES = ("lockstep", "realtime")
 
-#: The loop's topics (joint_states, effort_command, command, plant/state, /clock): reliable
-#: and transient-local with a deep history, so a subscriber that matches a writer late (DDS
-#: discovery finishes at different times for different pairs of processes) still gets every
-#: sample from t = 0, and a recorder lagging by seconds at 50 Hz (~1 s at 1 kHz) loses
-#: nothing. The loop nodes ignore history published before they started (see
-#: :meth:`FlexlinkNode.is_history`). rclpy's best-effort /clock time source is compatible.
-DATA_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1000,
-                      reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+def qos_profile(q: C.Qos) -> QoSProfile:
+    """The rclpy QoSProfile of a contract :class:`flexlink_ros.contract.Qos` (keep-last)."""
+    return QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=q.depth,
+                      reliability=ReliabilityPolicy.RELIABLE if q.reliability == "reliable"
+                      else ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL
+                      if q.durability == "transient_local" else DurabilityPolicy.VOLATILE)
+
+
+#: Writers (reliable, transient-local, WRITER_DEPTH) and input subscriptions (reliable,
+#: volatile: a default ``ros2 topic pub`` or ``create_publisher(Msg, topic, 10)`` matches, and
+#: so do the transient-local writers); see flexlink_ros.contract and docs/ros_graph.md. The
+#: nodes act only on samples published after they started (:meth:`FlexlinkNode.is_history`).
+WRITER_DEPTH = C.WRITER_DEPTH
+DATA_QOS = qos_profile(C.WRITER_QOS)
 CLOCK_QOS = DATA_QOS
-#: The optimizer's trajectory: latched, so a player started later still gets the last one.
-TRAJECTORY_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,
-                            reliability=ReliabilityPolicy.RELIABLE,
-                            durability=DurabilityPolicy.TRANSIENT_LOCAL)
+INPUT_QOS = qos_profile(C.INPUT_QOS)
+#: The optimizer's trajectory: latched. The player subscribes it twice, transient-local (the
+#: latched design reaches a player started later) and volatile (a default publisher's design
+#: is played too); a design both deliver is taken once.
+TRAJECTORY_QOS = qos_profile(C.TRAJECTORY_QOS)
+TRAJECTORY_INPUT_QOS = qos_profile(C.TRAJECTORY_INPUT_QOS)
+MARKER_QOS = qos_profile(C.MARKER_QOS)
 
 
 def steady_clock() -> Clock:
@@ -174,10 +188,25 @@ def load_node_params(node: Node) -> tuple[Params, str]:
     return params, mode
 
 
-def use_sim_time(node: Node) -> None:
-    """Lockstep: make the node follow /clock (sets use_sim_time if the user did not)."""
-    if not node.get_parameter("use_sim_time").value:
-        node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, True)])
+def apply_time_rules(node: Node, mode: str) -> None:
+    """The clock a loop node stamps with follows from its mode, whatever use_sim_time says.
+
+    lockstep: simulation time (/clock from the plant), so use_sim_time is forced true (and
+    logged: the plant's /clock is the only time of a lockstep run).
+    realtime: the wall clock. Nothing publishes /clock in real time, so with
+    use_sim_time:=true every stamp would be 0; it is set false with a warning.
+    """
+    requested = bool(node.get_parameter("use_sim_time").value)
+    wanted = mode == "lockstep"
+    if requested == wanted:
+        return
+    node.set_parameters([Parameter("use_sim_time", Parameter.Type.BOOL, wanted)])
+    if wanted:
+        node.get_logger().info("lockstep runs on the plant's /clock: use_sim_time forced to "
+                               "true")
+    else:
+        node.get_logger().warning("real-time mode stamps with the wall clock and nothing "
+                                  "publishes /clock: use_sim_time:=true overridden (set false)")
 
 
 # --------------------------------------------------------------------------------------------
@@ -415,8 +444,12 @@ def parameter_help(specs: Sequence[RosParam]) -> str:
 
 
 def node_main(factory: Callable[[], Node], prog: str, doc: str, specs: Sequence[RosParam],
-              args: list[str] | None = None) -> int:
+              args: list[str] | None = None, help_table: str | None = None,
+              executor_factory: Callable[[], Any] = SingleThreadedExecutor) -> int:
     """Run one node: rclpy.init, spin, Ctrl-C / SIGTERM handling, clean shutdown.
+
+    The one start-up path of every flexlink executable (``help_table`` replaces the table
+    made from ``specs`` in ``--help``).
 
     Returns 0 on Ctrl-C (SIGINT) or when the node finishes, 1 on external shutdown (SIGTERM),
     2 when the node cannot start (bad parameter file or parameter value: one line on stderr),
@@ -425,7 +458,8 @@ def node_main(factory: Callable[[], Node], prog: str, doc: str, specs: Sequence[
     argv = list(sys.argv[1:] if args is None else args)
     own = argv[:argv.index("--ros-args")] if "--ros-args" in argv else argv
     if "-h" in own or "--help" in own:
-        print(HELP.format(prog=prog, doc=doc.strip(), table=parameter_help(specs)))
+        print(HELP.format(prog=prog, doc=doc.strip(),
+                          table=parameter_help(specs) if help_table is None else help_table))
         return 0
     # SIGINT stays Python's KeyboardInterrupt so the node can flush its last messages (set
     # explicitly: a shell starts background jobs with SIGINT ignored); SIGTERM becomes rclpy's
@@ -437,7 +471,7 @@ def node_main(factory: Callable[[], Node], prog: str, doc: str, specs: Sequence[
     code = 0
     try:
         node = factory()
-        executor = SingleThreadedExecutor()
+        executor = executor_factory()
         executor.add_node(node)
         spin(node, executor)
         flush(node)
@@ -454,6 +488,9 @@ def node_main(factory: Callable[[], Node], prog: str, doc: str, specs: Sequence[
         code = 1
     except FlexlinkError as exc:
         print(f"{prog}: error: {exc}", file=sys.stderr)
+        code = 2
+    except ParameterException as exc:  # e.g. -p target:=1 (an int for a double parameter)
+        print(f"{prog}: error: bad parameter override: {exc}", file=sys.stderr)
         code = 2
     except Exception:
         if rclpy.ok():

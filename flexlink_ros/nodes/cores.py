@@ -20,7 +20,8 @@ from typing import Sequence
 
 import numpy as np
 
-from ..errors import ParameterError
+from ..contract import MAX_COMMAND_ANGLE, MAX_COMMAND_RATE, check_command
+from ..errors import ParameterError, SimulationError
 from ..params import Params
 from ..hardware import make_plant, make_sensor
 from ..simulation import pd_torque
@@ -148,11 +149,30 @@ class PlantCore:
         Seconds of plant time without an effort command after which the torque is zero.
     theta0 : float
         Initial hub angle, rad.
+    on_model_limit : {"rest", "stop"}
+        What happens when the model leaves its validity range (tip beyond
+        ``model.max_tip_fraction`` of L, or a state that is not finite): "rest" puts the link
+        at rest at the hub's last finite angle with the torque off until the next command
+        (:meth:`rest`; counted in ``model_faults``, the reason in ``last_fault``), so no
+        input can end the plant; "stop" raises the SimulationError.
+
+    The amplifier's peak torque ``params.actuator.torque_limit`` is always applied: every
+    command is clamped to +-torque_limit (:meth:`set_command`).
     """
 
     def __init__(self, params: Params, sensor_rate: float | None = None,
-                 watchdog_timeout: float = 0.1, theta0: float = 0.0):
+                 watchdog_timeout: float = 0.1, theta0: float = 0.0,
+                 on_model_limit: str = "rest"):
+        if on_model_limit not in ("rest", "stop"):
+            raise ParameterError("must be rest or stop", field="on_model_limit",
+                                 value=on_model_limit)
         self.params = params
+        self.on_model_limit = on_model_limit
+        self.torque_limit = float(params.actuator.torque_limit)
+        self.saturations = 0          # commands clamped to the torque limit
+        self.model_faults = 0         # times the model left its validity range (rest)
+        self.last_fault = ""
+        self._finite_theta = float(theta0)
         self.plant = make_plant(params, theta=theta0)
         self.sensor = make_sensor(params, self.plant)
         self._measure = self.sensor.measure if (self.sensor.active or self.sensor.resolution) \
@@ -191,12 +211,44 @@ class PlantCore:
         self._watchdog_ns = int(round(timeout * NS_PER_S))
 
     # -- commands ---------------------------------------------------------------------------
-    def set_command(self, tau: float) -> None:
-        """A new torque command from the servo (held until the next one)."""
-        self.command = float(tau)
+    def set_command(self, tau: float) -> bool:
+        """A new torque command (N m, finite), held until the next one; the amplifier clamps
+        it to +-torque_limit. Returns True if it was clamped."""
+        tau = float(tau)
+        applied = min(max(tau, -self.torque_limit), self.torque_limit)
+        self.command = applied
         self.command_ns = self.now_ns
         self.commands += 1
         self.watchdog_tripped = False
+        if applied != tau:
+            self.saturations += 1
+            return True
+        return False
+
+    def rest(self, reason: str) -> None:
+        """The model left its validity range: start it again at rest at the hub's last finite
+        angle, torque off (no held command) until the next command arrives. The run after
+        this is not physics; ``model_faults`` counts it and ``last_fault`` says why."""
+        theta = self.plant.theta if math.isfinite(self.plant.theta) else self._finite_theta
+        self.plant = make_plant(self.params, theta=theta)
+        if self.params.model.type == "hardware":  # its sensor reads the plant it was made for
+            self.sensor = make_sensor(self.params, self.plant)
+            self._measure = self.sensor.measure if (self.sensor.active or self.sensor.resolution) \
+                else None
+        self.commands = 0
+        self.command = 0.0
+        self.watchdog_tripped = False
+        self.model_faults += 1
+        self.last_fault = reason
+
+    def _advance(self, tau: float, dt: float) -> None:
+        try:
+            self.plant.advance(tau, dt)
+        except SimulationError as exc:
+            if self.on_model_limit == "stop":
+                raise
+            self.rest(str(exc))
+            self.plant.advance(0.0, dt)
 
     def torque_for(self, interval_ns: int) -> tuple[float, bool]:
         """(torque to apply over the next ``interval_ns``, watchdog newly tripped).
@@ -217,6 +269,8 @@ class PlantCore:
         """The sensor sample of the current state (one noise draw per call, as simulate())."""
         p = self.plant
         th, q, w, v = p.theta, p.q, p.theta_dot, p.q_dot
+        if math.isfinite(th):
+            self._finite_theta = th
         # q2, q2_dot: the second_mode effect (zero without it); the tip sees both modes
         tip, tip_rate = self.phi_L * (q + p.q2), self.phi_L * (v + p.q2_dot)
         if self._measure is not None:
@@ -230,7 +284,7 @@ class PlantCore:
     def step(self) -> bool:
         """Advance one sensor period (lockstep). Returns True if the watchdog just tripped."""
         tau, newly = self.torque_for(self.sample_ns)
-        self.plant.advance(tau, self.sample_period)
+        self._advance(tau, self.sample_period)
         self.now_ns += self.sample_ns
         return newly
 
@@ -239,7 +293,7 @@ class PlantCore:
         if elapsed_ns <= 0:
             return False
         tau, newly = self.torque_for(elapsed_ns)
-        self.plant.advance(tau, elapsed_ns / NS_PER_S)
+        self._advance(tau, elapsed_ns / NS_PER_S)
         self.now_ns += elapsed_ns
         return newly
 
@@ -247,6 +301,9 @@ class PlantCore:
 # --------------------------------------------------------------------------------------------
 # servo
 # --------------------------------------------------------------------------------------------
+
+MAX_MEASURED = 1e6   # rad, rad/s: a measured hub angle or rate beyond this is broken input
+
 
 class ServoCore:
     """The 50 Hz PD servo: tau_k = Kp (theta_c,k - theta_k) - Kd theta_dot_k, held over the tick.
@@ -286,8 +343,19 @@ class ServoCore:
         self.last_ns = -1
         self.resets += 1
 
+    @staticmethod
+    def check_measurement(theta: float, theta_dot: float) -> str:
+        """'' if a measured (theta, theta_dot) is usable, else why (beyond MAX_MEASURED)."""
+        if not (abs(theta) <= MAX_MEASURED and abs(theta_dot) <= MAX_MEASURED):
+            return (f"measurement theta {theta:.6g} rad, theta_dot {theta_dot:.6g} rad/s is "
+                    f"beyond +-{MAX_MEASURED:g}")
+        return ""
+
     def add_measurement(self, stamp: int, theta: float, theta_dot: float) -> float | None:
-        """A joint state; returns tau if it completes the pair of its tick."""
+        """A joint state; returns tau if it completes the pair of its tick (a measurement
+        beyond :meth:`check_measurement` is ignored)."""
+        if self.check_measurement(theta, theta_dot):
+            return None
         self.latest_meas = (stamp, theta, theta_dot)
         if stamp % self.tick_ns:
             return None  # a sensor sub-step between servo ticks
@@ -300,7 +368,10 @@ class ServoCore:
         return self._answer(stamp, cmd, theta, theta_dot)
 
     def add_command(self, stamp: int, theta_c: float) -> float | None:
-        """A command; returns tau if it completes the pair of its tick."""
+        """A command; returns tau if it completes the pair of its tick (a command beyond the
+        contract's bounds, :func:`flexlink_ros.contract.check_command`, is ignored)."""
+        if check_command(theta_c):
+            return None
         self.latest_cmd = (stamp, theta_c)
         if stamp % self.tick_ns:
             return None
@@ -452,6 +523,29 @@ def trajectory_from_samples(t, theta_c, rate: float, theta_c_dot=None,
             fail(f"the rate of theta_c at sample {k} is not finite", "theta_c",
                  float(theta[k]))
     return Trajectory(theta, dot, float(rate), source)
+
+
+def check_trajectory(traj: Trajectory) -> str:
+    """'' if every point of ``traj`` is within the command bounds of the contract
+    (:func:`flexlink_ros.contract.check_command`: angle, rate, and the rate between samples),
+    else the reason naming the first bad sample."""
+    theta, dot = traj.theta_c, traj.theta_c_dot
+    bad = np.nonzero(~(np.abs(theta) <= MAX_COMMAND_ANGLE))[0]
+    if bad.size:
+        k = int(bad[0])
+        return f"sample {k}: {check_command(float(theta[k]))}"
+    bad = np.nonzero(~(np.abs(dot) <= MAX_COMMAND_RATE))[0]
+    if bad.size:
+        k = int(bad[0])
+        return f"sample {k}: {check_command(float(theta[k]), float(dot[k]))}"
+    if len(traj) > 1:
+        steps = np.abs(np.diff(theta)) * traj.rate
+        bad = np.nonzero(steps > MAX_COMMAND_RATE)[0]
+        if bad.size:
+            k = int(bad[0]) + 1
+            return (f"sample {k}: theta_c changes at {steps[k - 1]:.6g} rad/s, beyond "
+                    f"+-{MAX_COMMAND_RATE:g} rad/s")
+    return ""
 
 
 def load_trajectory_file(path: str | Path, rate: float) -> Trajectory:

@@ -35,12 +35,12 @@ from std_srvs.srv import SetBool, Trigger
 from trajectory_msgs.msg import JointTrajectory
 
 from ..errors import ParameterError
-from .common import (CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, HUB, JOINT_STATES, MODE,
+from .common import (CLOCK, COMMAND, DATA_QOS, HUB, INPUT_QOS, TRAJECTORY_INPUT_QOS, JOINT_STATES, MODE,
                      LAST_SETPOINT, PARAMS_FILE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode,
                      InputMonitor, RosParam, check_parameter_update, declare_parameters,
                      joint_state, load_node_params, msg_stamp_ns, node_main, steady_clock,
-                     use_sim_time)
-from .cores import (BadMessage, PlayerCore, joint_values, load_trajectory_file, period_ns,
+                     apply_time_rules)
+from .cores import (BadMessage, PlayerCore, check_trajectory, joint_values, load_trajectory_file, period_ns,
                     stamp_ns,
                     trajectory_from_samples)
 
@@ -97,6 +97,15 @@ def trajectory_message_samples(msg: JointTrajectory):
     return t, pos, (vel if with_vel else None)
 
 
+def checked_file(path: str, rate: float):
+    """A trajectory file within the command bounds (ParameterError naming the file if not)."""
+    traj = load_trajectory_file(path, rate)
+    reason = check_trajectory(traj)
+    if reason:
+        raise ParameterError(f"refused: {reason}", file=path, field="theta_c")
+    return traj
+
+
 class _Rejoin:
     """What a player joining a running loop has asked and learnt so far."""
 
@@ -131,27 +140,34 @@ class PlayerNode(FlexlinkNode):
         self.cmd_pub = None
         self._pending = None   # trajectory loaded by the parameter check, applied after set
         if v["trajectory_file"]:
-            self._load(load_trajectory_file(v["trajectory_file"], self.rate))
+            self._load(checked_file(v["trajectory_file"], self.rate))
         self.add_on_set_parameters_callback(
             lambda ps: check_parameter_update(PARAMETERS, ps, self._check_update))
         self.add_post_set_parameters_callback(self._apply_update)
-        if self.lockstep:
-            use_sim_time(self)
+        apply_time_rules(self, self.mode)
         self._ensure_publisher()
         self.next_tick: int | None = None   # lockstep: first tick not yet published
         self._rejoin: _Rejoin | None = None  # joining a running loop: what to hold, pending
         self._can_rejoin = self.lockstep and not local
         if self.lockstep and not local:
             self.hot_subscriptions = [self.create_subscription(Clock, CLOCK, self.on_clock,
-                                                               CLOCK_QOS)]
+                                                               INPUT_QOS)]
             self.inputs = InputMonitor(self, "no command is sent until the clock is back")
         elif not self.lockstep:
             self.create_timer(1.0 / self.rate, self._realtime_tick, clock=steady_clock())
             self.join_wait = v["join_wait"]
             if not local and self.join_wait > 0:
                 self._start_rejoin(None)
-        self.traj_sub = self.create_subscription(JointTrajectory, TRAJECTORY, self.on_trajectory,
-                                                 TRAJECTORY_QOS)
+        # latched designs (the optimizer's) and default volatile publishers both reach it
+        # (two-argument callbacks: rclpy then passes the message info used to take a design
+        # that both subscriptions deliver once)
+        self.traj_sub = self.create_subscription(
+            JointTrajectory, TRAJECTORY, lambda msg, info: self.on_trajectory(msg, info),
+            TRAJECTORY_QOS)
+        self.traj_sub_volatile = self.create_subscription(
+            JointTrajectory, TRAJECTORY, lambda msg, info: self.on_trajectory(msg, info),
+            TRAJECTORY_INPUT_QOS)
+        self._seen_trajectories: list[tuple[int, int]] = []
         self.create_service(Trigger, "~/start", self._srv_start)
         self.create_service(Trigger, "~/stop", self._srv_stop)
         self.create_service(SetBool, "~/play", self._srv_play)
@@ -179,10 +195,18 @@ class PlayerNode(FlexlinkNode):
         if self.cmd_pub is None and (self.core.traj is not None or not self.wait_for_trajectory):
             self.cmd_pub = self.create_publisher(JointState, COMMAND, DATA_QOS)
 
-    def on_trajectory(self, msg: JointTrajectory) -> None:
+    def on_trajectory(self, msg: JointTrajectory, info: dict | None = None) -> None:
+        if info is not None:   # the same sample through both subscriptions: take it once
+            key = (info.get("source_timestamp", 0), info.get("publication_sequence_number", 0))
+            if key in self._seen_trajectories:
+                return
+            self._seen_trajectories = self._seen_trajectories[-15:] + [key]
         try:
             t, pos, vel = trajectory_message_samples(msg)
             traj = trajectory_from_samples(t, pos, self.rate, vel, source=self.traj_sub.topic_name)
+            reason = check_trajectory(traj)
+            if reason:
+                raise BadMessage(f"refused: {reason}")
         except (BadMessage, ParameterError) as exc:
             self.drops.drop(self.traj_sub.topic_name, str(exc))
             return
@@ -193,7 +217,7 @@ class PlayerNode(FlexlinkNode):
             self._pending = None
             if p.value:
                 try:
-                    self._pending = load_trajectory_file(p.value, self.rate)
+                    self._pending = checked_file(p.value, self.rate)
                 except ParameterError as exc:
                     return str(exc)
         return ""
@@ -274,7 +298,7 @@ class PlayerNode(FlexlinkNode):
         if ns is None:
             return   # _realtime_tick decides
         # Subscribed only now: before t = 0 the plant would count this reader as an observer.
-        r.hub_sub = self.create_subscription(JointState, JOINT_STATES, self._on_hub, DATA_QOS)
+        r.hub_sub = self.create_subscription(JointState, JOINT_STATES, self._on_hub, INPUT_QOS)
         r.timer = self.create_timer(0.05, self._rejoin_tick, clock=steady_clock())
         self.get_logger().info(f"the loop is running (t = {ns / 1e9:.3f} s): asking "
                                f"{r.client.srv_name} for the servo's last setpoint")
