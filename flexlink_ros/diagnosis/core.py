@@ -40,6 +40,8 @@ from .data import (DiagnosisError, check_inputs, encoder_lattice, fold_masks, no
 from .fitting import Budget, FitResult, FreeParam, Problem, fit_quality, jacobian_columns
 from .localisation import (Window, cogging_orders, locate, mode_frequencies,
                            regressor_correlations, shared_regime, spectral_peaks, whiteness)
+from .null import (N_NULL, ALPHA, ProbeEffect, loop_noise, replicate, screening_null,
+                   structure_test)
 from .report import CandidateResult, DiagnosisReport
 
 #: A candidate must lower BIC by more than this on the training samples ("very strong"
@@ -191,18 +193,20 @@ def _screen_loglik(problem: Problem, e: np.ndarray) -> float:
     return total
 
 
-def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n):
+def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n, effects=None):
     """(screened delta BIC, best trial values, its starting model) of one candidate, or None.
 
     Each trial value is simulated exactly; the base parameters are re-adjusted to first order
     (the projection), and a trial's effect is also rescaled linearly along its magnitude.
+    ``effects`` (a list), when given, receives every probe's first-order effect on the
+    residual (null.ProbeEffect), from which the screening is replayed on null replicas.
     """
     penalty = len(cand.free(current.params, ctx)) * log_n
     probes = cand.probes(current.params, ctx)
     best = None
     if cand.quadrature:
         best = _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur,
-                                  penalty)
+                                  penalty, effects)
         probes = []
     for probe in probes:
         try:
@@ -212,6 +216,10 @@ def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n):
             continue
         e = proj(problem.stacked(ev.residuals))
         dbic = -2.0 * (_screen_loglik(problem, e) - ll_cur) + penalty
+        if effects is not None:
+            scalable = bool(cand.magnitude and cand.magnitude in probe)
+            effects.append(ProbeEffect("scale" if scalable else "fixed", r_cur - e,
+                                       bool(cand.signed)))
         if best is None or dbic < best[0]:
             best = (dbic, probe, p_probe)
         if cand.magnitude and cand.magnitude in probe:
@@ -236,7 +244,8 @@ def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n):
     return best
 
 
-def _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur, penalty):
+def _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur, penalty,
+                       effects=None):
     """Screen a periodic effect from probe pairs in quadrature (phase 0 and pi/2).
 
     To first order the effect of an amplitude A at phase phi is A cos(phi) times the first
@@ -257,6 +266,8 @@ def _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur,
         if len(deltas) != 2:
             continue
         D = np.column_stack(deltas)
+        if effects is not None:
+            effects.append(ProbeEffect("pair", D))
         beta, *_ = np.linalg.lstsq(D, r_cur, rcond=None)
         es = r_cur - D @ beta
         dbic = -2.0 * (_screen_loglik(problem, es) - ll_cur) + penalty
@@ -282,7 +293,8 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
              bic_threshold: float = BIC_THRESHOLD, min_heldout: float = MIN_HELDOUT,
              min_share: float = MIN_SHARE,
              screen_top: int = 3, max_iter: int = 8, candidate_iter: int = 5,
-             n_bootstrap: int = 5, output_params: str | None = None,
+             n_bootstrap: int = 5, n_null: int = N_NULL, alpha: float = ALPHA,
+             null_seed: int = 20261218, output_params: str | None = None,
              progress: Callable[[str], None] | None = None) -> DiagnosisReport:
     """Find the physics the nominal model leaves out of the recordings.
 
@@ -311,6 +323,14 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
         Candidates refitted in full per round (the best of the screening).
     max_iter, candidate_iter : int
         Jacobians of the base/final fits and of each candidate refit.
+    n_null : int
+        Replicas of the null (the fitted model played with noise in the loop) that calibrate
+        the selection threshold of every round and the final structure test (0: the fixed
+        thresholds alone, as before calibration).
+    alpha : float
+        Family-wise false-alarm rate of one selection round and of the structure test.
+    null_seed : int
+        Seed of the null replicas' sensor noise.
     n_bootstrap : int
         Replicates of the parametric bootstrap of the found effects' parameters (0: none). The
         sensor noise also drives the real hub through the servo, which the white-residual
@@ -364,6 +384,7 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
     stages = [base]
     results: list[CandidateResult] = []
     current = base
+    null_rounds: list[dict] = []
 
     # the measurement candidate: decided by the readings themselves
     enc = next((c for c in library if c.name == "encoder_quantization"), None)
@@ -383,6 +404,7 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
         ll_cur = _screen_loglik(problem, r_cur)
         N = max(_n(problem, "train"), 1)
         todo = []
+        null_effects: dict[str, tuple[float, list]] = {}
         applicable = [c for c in library if c.name not in current.effects and c.kind != "measurement"]
         for k, cand in enumerate(applicable, 1):
             why = cand.applicable(current.params, ctx)
@@ -390,8 +412,10 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
                 results.append(CandidateResult(cand.name, rnd, applicable=False, reason=why))
                 continue
             budget.say(f"round {rnd}: screening {k}/{len(applicable)} {cand.name}")
+            effs: list = []
             best = _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur,
-                                     math.log(N))
+                                     math.log(N), effects=effs)
+            null_effects[cand.name] = (len(cand.free(current.params, ctx)) * math.log(N), effs)
             if best is None:
                 results.append(CandidateResult(cand.name, rnd, applicable=False,
                                                reason="the model cannot be simulated with it"))
@@ -401,9 +425,28 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
         for dbic, cand, probe, _ in todo:
             results.append(CandidateResult(cand.name, rnd, screened_delta_bic=dbic,
                                            best_probe=probe))
+        # the look-elsewhere cost: the best screened delta BIC the fitted model's own noise
+        # would reach over every candidate and probe (replicas of the current model)
+        threshold = -bic_threshold
+        if n_null >= 3 and todo:
+            budget.say(f"round {rnd}: null of the screening ({n_null} replicas)")
+            noise = loop_noise(problem, current.params)
+            ns = replicate(problem, current.params, current.fit.theta0, current.fit.outputs,
+                           noise, n_null, seed=null_seed + 1000 * rnd)
+            vecs = [proj(problem.stacked(r)) for r in ns.residuals]
+            sel = screening_null(lambda e: _screen_loglik(problem, e), vecs, null_effects, alpha)
+            threshold = min(threshold, sel["threshold"])
+            null_rounds.append({"round": rnd, "effects": list(current.effects),
+                                "null_threshold": sel["threshold"], "threshold": threshold,
+                                "replicas": sel["replicas"],
+                                "null_best_delta_bic_median": float(np.median(
+                                    sel["best_delta_bic"])) if sel["best_delta_bic"] else None,
+                                "null_best_by": {w: sel["which"].count(w)
+                                                 for w in sorted(set(sel["which"]))},
+                                "data_best_screened_delta_bic": todo[0][0] if todo else None})
         # a refit rarely turns a screened gain below half the threshold into a real one
-        refit = [t for t in todo if t[0] < -0.5 * bic_threshold][:screen_top if rnd == 1
-                                                                  else max(1, screen_top - 1)]
+        refit = [t for t in todo if t[0] < 0.5 * threshold][:screen_top if rnd == 1
+                                                             else max(1, screen_top - 1)]
         scored = []
         for j, (dbic, cand, probe, p_start) in enumerate(refit, 1):
             budget.say(f"round {rnd}: refitting {j}/{len(refit)} {cand.name} "
@@ -421,7 +464,7 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
             row.explained_share = share
             row.parameters = cand.report(st.params)
             scored.append((d, ho, cand, st, row, share))
-        ok = [s for s in scored if s[0] < -bic_threshold and
+        ok = [s for s in scored if s[0] < threshold and
               (not math.isfinite(s[1]) or (s[1] > min_heldout and s[5] >= min_share))]
         if not ok:
             budget.say(f"round {rnd}: no candidate pays for itself; selection stops")
@@ -451,10 +494,20 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
         if nominal_full.failed:
             nominal_full = base.fit
 
-    # 5. where, what, verdict
+    # 5. where, what, verdict: against what the selected model itself leaves
+    structure = None
+    noise = loop_noise(full, final_fit.params)
+    if n_null >= 3:
+        budget.say(f"null of the selected model ({n_null} replicas, noise in the loop)")
+        nf = replicate(full, final_fit.params, final_fit.theta0, final_fit.outputs, noise,
+                       n_null, seed=null_seed)
+        structure = structure_test(full, final_fit.residuals, nf, alpha=alpha)
     report = _build_report(nominal, recordings, signals, sigma, lattice, problem, full, as_given,
                            base, nominal_full, current, final_fit, stages, results, budget,
-                           t_start, heldout_bags, block_s)
+                           t_start, heldout_bags, block_s, structure)
+    report.loop_noise = noise.as_dict()
+    report.null = {"replicas": n_null, "alpha": alpha, "rounds": null_rounds,
+                   "structure": structure.rows if structure is not None else []}
     # honest uncertainties of what was found (not of partial fits of an unexplained residual)
     effect_names = [f.name for f in current.free if f.name not in {b.name for b in base.free}]
     if (n_bootstrap >= 2 and effect_names and report.verdict == "missing_physics"
@@ -626,7 +679,7 @@ def _apply_bootstrap(report: DiagnosisReport, boot: dict) -> None:
 
 def _build_report(nominal, recordings, signals, sigma, lattice, problem, full, as_given, base,
                   nominal_full, current, final_fit, stages, results, budget, t_start,
-                  heldout_bags, block_s) -> DiagnosisReport:
+                  heldout_bags, block_s, structure=None) -> DiagnosisReport:
     everything = full.train
     # fits
     fit_nominal = fit_quality(recordings, as_given.outputs, signals, everything)
@@ -707,6 +760,25 @@ def _build_report(nominal, recordings, signals, sigma, lattice, problem, full, a
                         if f.name in nominal_full.names else val})
     # unexplained structure
     unexplained = []
+    notes = []
+    if structure is not None:
+        # calibrated: a series is structured when it is beyond the null of the selected model;
+        # what the fixed tests flag inside the null is a note, not a verdict
+        flagged = {(r["bag"], r["signal"]) for r in structure.structured_series()}
+        for w in after_windows:
+            if (w.bag, w.signal) not in flagged:
+                notes.append(f"{w.bag} {w.signal} {w.t_start:.2f}-{w.t_end:.2f} s: residual "
+                             f"{w.rms_z:.1f} x noise RMS (peak {w.peak_z:.1f}), within what the "
+                             "fitted model with noise in the loop leaves")
+        for row in white_after:
+            if row["structured"] and (row["bag"], row["signal"]) not in flagged:
+                notes.append(f"{row['bag']} {row['signal']}: not white (Ljung-Box p = "
+                             f"{row['ljung_box_p']:.1e}), within the null of the fitted model")
+        after_windows = [w for w in locate(recordings, final_fit.residuals, sigma, signals,
+                                           level=level) if (w.bag, w.signal) in flagged]
+        structured_after = bool(flagged)
+        white_after = [{**w, "structured": (w["bag"], w["signal"]) in flagged}
+                       for w in white_after]
     if structured_after or after_windows:
         corr_after = regressor_correlations(recordings, final_fit.residuals, everything)
         for w in after_windows:
@@ -714,9 +786,10 @@ def _build_report(nominal, recordings, signals, sigma, lattice, problem, full, a
                                 "signal": w.signal,
                                 "description": _describe_unexplained(w, final_fit, recordings,
                                                                      sigma, corr_after)})
-        if not after_windows:
+        covered = {(w.bag, w.signal) for w in after_windows}
+        if True:
             for row in white_after:
-                if row["structured"]:
+                if row["structured"] and (row["bag"], row["signal"]) not in covered:
                     rec = next(r for r in recordings if r.name == row["bag"])
                     unexplained.append({
                         "bag": row["bag"], "t_start": 0.0, "t_end": rec.duration,
@@ -752,7 +825,7 @@ def _build_report(nominal, recordings, signals, sigma, lattice, problem, full, a
         selection=[{"effects": list(s.effects), "bic": s.bic, "loglik": s.loglik,
                     "loglik_held": s.loglik_held, "k": len(s.free)} for s in stages],
         heldout_scheme={"bags": list(heldout_bags)} if heldout_bags else {"block_s": block_s},
-        wall_time_s=time.perf_counter() - t_start, simulations=budget.sims)
+        wall_time_s=time.perf_counter() - t_start, simulations=budget.sims, notes=notes)
 
 
 def _final_effect_parameters(name: str, params: Params) -> dict:

@@ -13,6 +13,10 @@ report.json::
      "heldout": [{"bag", "signal", "rmse_before", "rmse_after", ...}],
      "whiteness": {"before": [...], "after": [...]},
      "unexplained": [{"bag", "t_start", "t_end", "description"}],
+     "notes": ["structure within what the fitted model with noise in the loop leaves"],
+     "loop_noise": {"theta", "theta_dot", "tip"},     # sensor noise of the null, SI
+     "null": {"replicas", "alpha", "rounds": [{"round", "threshold", ...}],
+              "structure": [{"bag", "signal", "mean_square", "mean_square_p", ...}]},
      "candidates": [{"effect", "round", "applicable", "screened_delta_bic", "delta_bic",
                      "heldout_improvement", "accepted", ...}],
      ...}
@@ -95,6 +99,9 @@ class DiagnosisReport:
     simulations: int
     params_file: str | None = None
     extra: dict = field(default_factory=dict)   # more top-level report.json entries
+    notes: list[str] = field(default_factory=list)   # structure within the null (not a verdict)
+    loop_noise: dict = field(default_factory=dict)   # sensor noise put into the null's loop
+    null: dict = field(default_factory=dict)         # the calibration: thresholds, p-values
 
     # -- JSON ----------------------------------------------------------------------------
     def to_dict(self) -> dict:
@@ -124,6 +131,9 @@ class DiagnosisReport:
                             "tip": r.tip is not None} for r in self.recordings],
             "wall_time_s": self.wall_time_s,
             "simulations": self.simulations,
+            "notes": self.notes,
+            "loop_noise": self.loop_noise,
+            "null": self.null,
             **self.extra,
         })
 
@@ -162,6 +172,8 @@ class DiagnosisReport:
         for u in self.unexplained[:6]:
             lines.append(f"unexplained: {u['bag']} {u['t_start']:.2f}-{u['t_end']:.2f} s: "
                          f"{u['description']}")
+        for n in self.notes[:4]:
+            lines.append(f"note: {n}")
         lines.append("fit (RMSE; NRMSE %)        nominal        refitted       improved")
         for a, b, c in zip(self.fit_nominal, self.fit_refitted, self.fit_improved):
             lines.append(f"  {a['bag'][-18:]:>18} {a['signal']:<5} "
