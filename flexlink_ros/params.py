@@ -96,6 +96,9 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "noise_theta_dot": Spec("float", 0.0, check="nonneg", unit="rad/s"),
         "noise_tip": Spec("float", 0.0, check="nonneg", unit="m"),
         "seed": Spec("int", 0, check="nonneg"),
+        "velocity": Spec("str", "tachometer", choices=("tachometer", "difference"),
+                         doc="hub rate the servo reads: a tachometer (noise_theta_dot) or the "
+                         "backward difference of the measured angle over one servo period"),
     },
 }
 
@@ -291,6 +294,7 @@ class SensorParams:
     noise_theta_dot: float = 0.0
     noise_tip: float = 0.0
     seed: int = 0
+    velocity: str = "tachometer"
 
     @property
     def noisy(self) -> bool:

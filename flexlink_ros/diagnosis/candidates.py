@@ -16,6 +16,7 @@ second_mode                 effects.second_mode                             freq
                                                                             damping
 centrifugal_stiffening      model.centrifugal_stiffening: true              (none)
 encoder_quantization        sensor.encoder_counts (measurement effect)      counts/rev
+differenced_velocity        sensor.velocity: difference (measurement)       (none)
 gravity                     effects.gravity: tilted axis                    tilt, rad
 cogging                     effects.cogging: position-periodic torque       amplitude, phase,
                                                                             cycles_per_rev
@@ -51,6 +52,7 @@ class Context:
     lattice: Lattice | None
     cogging_orders: list[tuple[int, float, float]] = field(default_factory=list)
     # (cycles_per_rev, amplitude N m, phase rad) from the regressor screening, best first
+    rate_is_difference: bool = False  # every rate reading is the angle's backward difference
 
 
 @dataclass
@@ -313,10 +315,28 @@ def _encoder() -> Candidate:
                      "a staircase / uniform noise of one count")
 
 
+def _velocity() -> Candidate:
+    def applies(p, ctx):
+        if not ctx.rate_is_difference:
+            return "the rate readings are not the backward difference of the angle readings"
+        if p.sensor.velocity == "difference":
+            return "the model already differences the angle"
+        if p.model.type != "flexible":
+            return "needs the flexible model (the servo loop)"
+        return None
+
+    return Candidate("differenced_velocity", "the hub rate is the encoder angle differenced "
+                     "over one servo period (no tachometer)", "measurement", applies,
+                     lambda p, c: {"sensor.velocity": "difference"}, lambda p, c: [],
+                     lambda p, c: [{}], lambda p: {"period_s": p.servo.period},
+                     "rate readings equal to (theta_k - theta_k-1) / T; a half-period lag "
+                     "of the Kd term that otherwise looks like an input delay")
+
+
 def library() -> list[Candidate]:
     """Every candidate effect, in a fixed order."""
     return [_coulomb(), _stiction(), _backlash(), _saturation(), _delay(), _flexible_mode(),
-            _second_mode(), _centrifugal(), _encoder(), _gravity(), _cogging()]
+            _second_mode(), _centrifugal(), _encoder(), _gravity(), _cogging(), _velocity()]
 
 
 CANDIDATE_NAMES = tuple(c.name for c in library())
@@ -331,7 +351,7 @@ def apply_values(params: Params, values: dict) -> Params:
             excess = float(v)
         elif k in ("sensor.encoder_counts", "effects.cogging.cycles_per_rev"):
             upd[k] = int(round(v))
-        elif k in ("model.type", "model.centrifugal_stiffening"):
+        elif k in ("model.type", "model.centrifugal_stiffening", "sensor.velocity"):
             upd[k] = v
         else:
             upd[k] = float(v)

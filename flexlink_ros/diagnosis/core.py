@@ -36,7 +36,7 @@ from ..recording import Recording
 from ..simulation import simulate
 from . import candidates as C
 from .data import (DiagnosisError, check_inputs, encoder_lattice, fold_masks, noise_levels,
-                   signals_of)
+                   rate_is_difference, signals_of)
 from .fitting import Budget, FitResult, FreeParam, Problem, fit_quality, jacobian_columns
 from .localisation import (Window, cogging_orders, locate, mode_frequencies,
                            regressor_correlations, shared_regime, spectral_peaks, whiteness)
@@ -394,6 +394,17 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
             results.append(CandidateResult(enc.name, 0, applicable=False, reason=why))
         else:
             current = _encoder_stage(problem, current, lattice, results, budget)
+            stages.append(current)
+
+    vel = next((c for c in library if c.name == "differenced_velocity"), None)
+    if vel is not None:
+        vctx = _context(problem, current, lattice, light=True)
+        vctx.rate_is_difference = rate_is_difference(recordings)
+        why = vel.applicable(current.params, vctx)
+        if why:
+            results.append(CandidateResult(vel.name, 0, applicable=False, reason=why))
+        else:
+            current = _velocity_stage(problem, current, results, budget)
             stages.append(current)
 
     # 2./3. forward selection
@@ -870,3 +881,35 @@ def _describe_unexplained(w: Window, fit: FitResult, recordings, sigma, corr) ->
         shape.append("an irregular error")
     return (f"{shape[0]} of {rms:.3g} {unit} RMS ({w.rms_z:.1f} x noise, peak {w.peak_z:.1f}) "
             f"{w.regime}, which no candidate effect explains; " + _corr_text(corr))
+
+
+def _velocity_stage(problem: Problem, current: Stage, results, budget):
+    """Accept the differenced rate from the readings; put the differencing into the loop.
+
+    Evidence: a tachometer with noise sigma_w matches the difference of the angle readings to
+    within a tolerance tol with probability about 2 tol / (sqrt(2 pi) sigma_w) per sample.
+    """
+    n_tr = int(sum(m.sum() for m in problem.train))
+    tol = 1e-9
+    sigma_w = max(problem.sigma["theta"] * math.sqrt(2) * problem.recordings[0].rate, 1e-6)
+    llr = n_tr * math.log(math.sqrt(2 * math.pi) * sigma_w / (2 * tol))
+    dbic = -2.0 * llr
+    budget.say("differenced_velocity: every rate reading is the angle's backward difference")
+    p = C.apply_values(current.params, {"sensor.velocity": "difference"})
+    # the base parameters compensated for the missing half-period lag of the Kd term: refit
+    ev = problem.fit(p, list(current.free), apply=C.apply_values, max_iter=4,
+                     final_jacobian=True, label="differenced_velocity",
+                     theta0=current.fit.theta0)
+    if ev.failed:
+        ev = problem.evaluate(p, theta0=current.fit.theta0)
+        ev.names, ev.values, ev.x = list(current.fit.names), current.fit.values, current.fit.x
+        ev.jacobian = current.fit.jacobian
+    else:
+        p = ev.params
+        problem.theta0 = list(ev.theta0)
+    st = _score(problem, Stage(p, list(current.free), ev, current.effects + ["differenced_velocity"]))
+    results.append(CandidateResult("differenced_velocity", 0, screened_delta_bic=dbic, refit=True,
+                                   delta_bic=dbic, heldout_improvement=float("nan"),
+                                   explained_share=float("nan"),
+                                   parameters={"period_s": p.servo.period}, accepted=True))
+    return st

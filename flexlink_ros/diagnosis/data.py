@@ -228,3 +228,22 @@ def fold_masks(recordings: Sequence[Recording], block_s: float = 1.0,
         train.append(tr)
         held.append(ho)
     return train, held
+
+
+def rate_is_difference(recordings: Sequence[Recording], rel_tol: float = 1e-9) -> bool:
+    """Is every rate reading (after the first) the backward difference of the angle readings?
+
+    A tachometer's continuous noise matches (theta_k - theta_k-1) rate to within a relative
+    round-off tolerance with vanishing probability; a differenced encoder always does.
+    """
+    any_motion = False
+    for rec in recordings:
+        w = np.asarray(rec.theta_dot, float) if rec.theta_dot is not None else None
+        if w is None or w.size < 3:
+            return False
+        d = np.diff(np.asarray(rec.theta, float)) * rec.rate
+        scale = max(float(np.max(np.abs(d))), 1e-12)
+        if np.max(np.abs(w[1:] - d)) > rel_tol * scale:
+            return False
+        any_motion |= bool(np.any(d != 0))
+    return any_motion

@@ -70,6 +70,8 @@ def loop_noise(problem: Problem, params: Params) -> LoopNoise:
     rates = [difference_noise(np.asarray(r.theta_dot, float)) for r in problem.recordings
              if r.theta_dot is not None]
     w = float(np.sqrt(np.mean(np.square(rates)))) if rates else 0.0
+    if getattr(params.sensor, "velocity", "tachometer") == "difference":
+        w = 0.0   # the rate is derived from the noisy angle in the loop itself
     return LoopNoise(th, w, float(problem.sigma.get("tip", 0.0)))
 
 

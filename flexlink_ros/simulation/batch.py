@@ -110,7 +110,8 @@ def simulate_batch(params: Params, theta_c, duration: float | None = None, *,
                                      file=params.source, field=name)
     if any(name.startswith(("sensor.", "model.")) for name in values):
         return _fallback(params, cmd, duration, values, B)
-    if any(e not in BATCH_EFFECTS for e in params.effects):
+    if any(e not in BATCH_EFFECTS for e in params.effects) or (
+            getattr(params.sensor, "velocity", "tachometer") != "tachometer"):
         return _fallback(params, cmd, duration, values, B)
     start = time.perf_counter()
     if params.model.type == "second_order":

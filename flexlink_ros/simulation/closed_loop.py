@@ -31,17 +31,25 @@ class Sensor:
         self.resolution = 2.0 * math.pi / s.encoder_counts if s.encoder_counts > 0 else 0.0
         self.noise = (s.noise_theta, s.noise_theta_dot, s.noise_tip)
         self.rng = np.random.default_rng(s.seed)
-        self.active = any(n > 0 for n in self.noise)
+        self.noisy = any(n > 0 for n in self.noise)
+        # rate by backward difference of the measured angle (no tachometer): 0 at the first tick
+        self.difference = getattr(s, "velocity", "tachometer") == "difference"
+        self.period = params.servo.period
+        self._prev: float | None = None
+        self.active = self.noisy or self.difference
 
     def measure(self, theta: float, theta_dot: float, tip: float, tip_rate: float):
-        """(theta, theta_dot, tip, tip_rate) as measured."""
-        if self.active:
+        """(theta, theta_dot, tip, tip_rate) as measured; one call per servo tick."""
+        if self.noisy:
             e = self.rng.standard_normal(3)
             theta = theta + self.noise[0] * e[0]
             theta_dot = theta_dot + self.noise[1] * e[1]
             tip = tip + self.noise[2] * e[2]
         if self.resolution:
             theta = math.floor(theta / self.resolution + 0.5) * self.resolution
+        if self.difference:
+            theta_dot = 0.0 if self._prev is None else (theta - self._prev) / self.period
+            self._prev = theta
         return theta, theta_dot, tip, tip_rate
 
 
