@@ -53,9 +53,9 @@ CLEAN_HARDWARE = {"hardware.modes": 1, "hardware.mode_shape": "polynomial", "har
                   "hardware.velocity": "tachometer"}
 LIBRARY = ("coulomb_friction", "stiction", "backlash", "torque_saturation", "input_delay",
            "second_mode", "gravity", "cogging", "encoder_quantization", "flexible_mode",
-           "centrifugal_stiffening")
+           "centrifugal_stiffening", "differenced_velocity")
 OUT_OF_LIBRARY = ("tip_drift", "tip_gain_error", "ripple_in_time", "dac_quantization",
-                  "position_ripple", "differenced_velocity")
+                  "position_ripple", "tip_sensor_lag")
 PAIRS = (("coulomb_friction", "input_delay"), ("stiction", "gravity"), ("backlash", "cogging"))
 TARGETS = {"library_fully_right_min": 0.95, "clean_false_alarms_max": 0,
            "out_of_library_unexplained_min": 0.90, "parameter_error_median_max": 0.10}
@@ -127,6 +127,8 @@ def _effect(name: str, rng, P) -> tuple[dict, dict, dict, dict]:
                 "hardware.ripple_cycles": int(rng.integers(3, 9))}, {}, {}, {}
     if name == "differenced_velocity":
         return {"hardware.velocity": "difference"}, {}, {}, {}
+    if name == "tip_sensor_lag":   # a first-order low-pass in the tip sensor's electronics
+        return {}, {}, {}, {"tip_lag": lu(0.004, 0.012)}
     raise ValueError(name)
 
 
@@ -199,6 +201,13 @@ def make_recordings(case: dict, duration: float = DURATION):
             rec.tip = rec.tip + x["tip_drift"] * rec.t
         if "tip_gain" in x:
             rec.tip = rec.tip * x["tip_gain"]
+        if "tip_lag" in x:   # exact discretisation of dy/dt = (u - y) / T on the tick grid
+            a = math.exp(-1.0 / (RATE * x["tip_lag"]))
+            y = np.empty_like(rec.tip)
+            y[0] = rec.tip[0]
+            for k in range(1, y.size):
+                y[k] = a * y[k - 1] + (1 - a) * rec.tip[k]
+            rec.tip = y
         rec.name = name
         out.append(rec)
     return out
