@@ -213,7 +213,8 @@ def make_recordings(case: dict, duration: float = DURATION):
     return out
 
 
-def run_case(case: dict, duration: float = DURATION, n_null: int | None = None) -> dict:
+def run_case(case: dict, duration: float = DURATION, n_null: int | None = None,
+             candidates: tuple | None = None) -> dict:
     """Diagnose one case; returns the truth, the finding and the parameter errors."""
     import hashlib
     from flexlink_ros.diagnosis import diagnose
@@ -224,6 +225,8 @@ def run_case(case: dict, duration: float = DURATION, n_null: int | None = None) 
     recs = make_recordings(case, duration)
     nominal = _params(testbed_params(), case["nominal"])
     kw = {} if n_null is None else {"n_null": n_null}
+    if candidates is not None:
+        kw["candidates"] = list(candidates)
     rep = diagnose(nominal, recs, **kw)
     named = sorted(f["effect"] for f in rep.findings)
     errors = {}
@@ -282,7 +285,7 @@ def summarise(rows: list[dict]) -> dict:
     return {"figures": figures, "targets": TARGETS, "met": met}
 
 
-def _run_all(cases, workers, scheduler, duration, n_null):
+def _run_all(cases, workers, scheduler, duration, n_null, candidates=None):
     if scheduler:
         try:
             from dask.distributed import Client
@@ -291,12 +294,14 @@ def _run_all(cases, workers, scheduler, duration, n_null):
                   file=sys.stderr)
             raise SystemExit(2)
         client = Client(scheduler)
-        futures = client.map(run_case, cases, duration=duration, n_null=n_null, pure=False)
+        futures = client.map(run_case, cases, duration=duration, n_null=n_null,
+                             candidates=candidates, pure=False)
         return client.gather(futures)
     if workers == 1:
-        return [run_case(c, duration, n_null) for c in cases]
+        return [run_case(c, duration, n_null, candidates) for c in cases]
+    k = len(cases)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(run_case, cases, [duration] * len(cases), [n_null] * len(cases)))
+        return list(pool.map(run_case, cases, [duration] * k, [n_null] * k, [candidates] * k))
 
 
 def main(argv=None) -> int:
@@ -308,7 +313,8 @@ def main(argv=None) -> int:
     ap.add_argument("--scheduler", metavar="ADDRESS",
                     help="run on a Dask distributed cluster (e.g. tcp://host:8786)")
     ap.add_argument("--smoke", action="store_true",
-                    help="two short cases (a clean one and Coulomb friction), a small null")
+                    help="two short cases (a clean one and Coulomb friction), two candidates, "
+                    "a small null: checks the pipeline, not the finder")
     ap.add_argument("--json", metavar="FILE", help="also write the JSON here")
     args = ap.parse_args(argv)
     try:
@@ -320,17 +326,18 @@ def main(argv=None) -> int:
     if args.workers < 1:
         print(f"error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
         return 2
-    duration, n_null = DURATION, None
+    duration, n_null, candidates = DURATION, None, None
     cases = [c for s in seeds for c in build_cases(s)]
     if args.smoke:
-        cases = [c for c in build_cases(seeds[0]) if c["kind"] == "clean"][:1] + [
-            c for c in build_cases(seeds[0]) if c["kind"] == "library"][:1]
-        duration, n_null = 3.0, 6
+        all_cases = [c for s in (1, 2, 3) for c in build_cases(s)]
+        cases = [next(c for c in all_cases if c["kind"] == "clean"),
+                 next(c for c in all_cases if c["expected"] == ["coulomb_friction"])]
+        duration, n_null, candidates = 3.0, 6, ("coulomb_friction", "stiction")
     if args.only:
         cases = [c for c in cases if args.only in c["label"]]
     t0 = time.perf_counter()
     rows = _run_all(cases, min(args.workers, max(len(cases), 1)), args.scheduler, duration,
-                    n_null)
+                    n_null, candidates)
     out = {"benchmark": "concealed_hardware_suite", "plant": "flexlink_ros.hardware",
            "nominal": "reference testbed (config/testbed.yaml), partly mistuned",
            "seeds": seeds, "smoke": args.smoke, "workers": args.workers,
