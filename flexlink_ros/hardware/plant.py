@@ -20,8 +20,9 @@ whole rotor J = Jm + J_beam. Gravity in the plane g_p = g sin(tilt) (theta = 0 h
 ``model.form: paper`` drops the two O(q^2) terms of the hub row (constant mass matrix, eq. 3);
 ``model.centrifugal_stiffening: false`` drops Kc altogether.
 
-Hybrid integration: classical RK4 with steps of at most ``hardware.max_step``; the amplifier's
-current lag is exact (closed form) inside each step. Every mode change is an event located to
+Hybrid integration: classical RK4 (``hardware.integrator: rk4``) or Lawson's exponential RK4
+(``exponential``, exponential.py) with steps of at most ``hardware.max_step``, both on the
+compiled equations of codegen.py; the amplifier's current lag is exact inside each step. Every mode change is an event located to
 1e-13 s by Illinois iteration on re-integrated partial steps: the friction body (motor, or the
 rotor when rigid) stops (its rate reaches 0) or breaks away (the torque needed to hold it,
 including the mesh or, rigid, the link's reaction m^T q'', leaves +-breakaway), and the teeth
@@ -39,7 +40,7 @@ from .codegen import generate
 from .exponential import LawsonStepper
 from .friction import StribeckFriction
 from .gear import GearMesh
-from .modes import ModalBeam, modal_beam
+from .modes import MAX_MODES, ModalBeam, modal_beam
 
 STUCK = 0
 FREE = 2          # no dry friction at all: never sticks
@@ -117,6 +118,13 @@ class HardwarePlant:
                                  "takes its effects from the hardware section", file=src,
                                  field="effects", value=", ".join(params.effects))
         self.params = params
+        if not 1 <= hw["modes"] <= MAX_MODES:
+            raise ParameterError(f"must be 1..{MAX_MODES}", file=src, field="hardware.modes",
+                                 value=hw["modes"])
+        if hw["mode_shape"] == "polynomial" and hw["modes"] != 1:
+            raise ParameterError("mode_shape polynomial (eq. 3's phi) has one mode: set "
+                                 "hardware.modes: 1", file=src, field="hardware.modes",
+                                 value=hw["modes"])
         self.beam = beam = modal_beam(params.link, hw["modes"], hw["mode_shape"])
         self.n = n = beam.n
         self.model = TipGain(beam.phi_L)
@@ -170,6 +178,7 @@ class HardwarePlant:
                                  "matrix is singular", file=src, field="hardware.motor_fraction",
                                  value=hw["motor_fraction"])
         self._deriv = self._make_deriv()
+        self._body = 3 + n if self.rigid else 2 + n   # index of the friction body's rate
         self.integrator = hw["integrator"]
         self._lawson = LawsonStepper(self) if self.integrator == "exponential" else None
         # state x = [theta_m, theta, q_1..q_N, w_m, w, v_1..v_N]
@@ -336,22 +345,38 @@ class HardwarePlant:
 
     def _step(self, h: float) -> None:
         """One RK4 step of length h, cut at every event inside it."""
+        d = self.d
+        if d != STUCK:  # fast path: moving, and no event in this step
+            x1 = self._rk4(self.x, self.i, self.c, d, h)
+            ok = d == FREE or d * x1[self._body] > 0.0
+            if ok and self.backlash:
+                dl, b, c = x1[0] - x1[1], self.mesh.half_gap, self.c
+                ok = (b - abs(dl) > 0.0) if c == 0 else (c * dl - b > 0.0)
+            if ok:
+                self.x, self.i = x1, self._torque(self.i, h)
+                return
         remaining = h
         for _ in range(64):  # runaway guard: a step holds at most a few events
             if remaining <= 1e-15:
                 return
             x, c, d, i0 = self.x, self.c, self.d, self.i
-            g0 = self._guards(x, i0 if self.amplifier.lag > 0.0 else self.u, c, d)
-            if d == STUCK and g0[0][0] < 0.0:  # breaks loose at once
-                self._transition("breakaway")
-                continue
+            t0 = i0 if self.amplifier.lag > 0.0 else self.u
+            g0 = None
+            if d == STUCK:
+                g0 = self._guards(x, t0, c, d)
+                if g0[0][0] < 0.0:  # breaks loose at once
+                    self._transition("breakaway")
+                    continue
             x1 = self._rk4(x, i0, c, d, remaining)
-            g1 = self._guards(x1, self._torque(i0, remaining), c, d)
+            i1 = self._torque(i0, remaining)
+            g1 = self._guards(x1, i1, c, d)
             bad = [k for k, (g, kind) in enumerate(g1)
                    if g < 0.0 or (g == 0.0 and kind != "breakaway")]
             if not bad:
-                self.x, self.i = x1, self._torque(i0, remaining)
+                self.x, self.i = x1, i1
                 return
+            if g0 is None:
+                g0 = self._guards(x, t0, c, d)
             best, kind = math.inf, None
             for k in bad:
                 sk = self._locate(k, remaining, g0[k][0])
