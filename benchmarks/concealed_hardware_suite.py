@@ -29,7 +29,7 @@ import math
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 
 import numpy as np
@@ -285,7 +285,8 @@ def summarise(rows: list[dict]) -> dict:
     return {"figures": figures, "targets": TARGETS, "met": met}
 
 
-def _run_all(cases, workers, scheduler, duration, n_null, candidates=None):
+def _run_all(cases, workers, scheduler, duration, n_null, candidates=None,
+             progress_file=None):
     if scheduler:
         try:
             from dask.distributed import Client
@@ -299,9 +300,21 @@ def _run_all(cases, workers, scheduler, duration, n_null, candidates=None):
         return client.gather(futures)
     if workers == 1:
         return [run_case(c, duration, n_null, candidates) for c in cases]
-    k = len(cases)
+    rows = [None] * len(cases)
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(run_case, cases, [duration] * k, [n_null] * k, [candidates] * k))
+        futures = {pool.submit(run_case, c, duration, n_null, candidates): i
+                   for i, c in enumerate(cases)}
+        for done, fut in enumerate(as_completed(futures), 1):
+            i = futures[fut]
+            rows[i] = fut.result()
+            r = rows[i]
+            print(f"[{done}/{len(cases)}] {r['label']}: {r['verdict']} {r['named']} "
+                  f"({'right' if r['right'] else 'WRONG'}, {r['wall_time_s']:.0f} s)",
+                  file=sys.stderr, flush=True)
+            if progress_file:
+                with open(progress_file, "a") as fh:
+                    fh.write(json.dumps(r, default=float) + "\n")
+    return rows
 
 
 def main(argv=None) -> int:
@@ -316,6 +329,10 @@ def main(argv=None) -> int:
                     help="two short cases (a clean one and Coulomb friction), two candidates, "
                     "a small null: checks the pipeline, not the finder")
     ap.add_argument("--json", metavar="FILE", help="also write the JSON here")
+    ap.add_argument("--rows", metavar="FILE",
+                    help="append each finished case's row here (JSON lines) as it completes")
+    ap.add_argument("--from-rows", metavar="FILE",
+                    help="print the summary JSON of rows saved with --rows, run nothing")
     args = ap.parse_args(argv)
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
@@ -326,6 +343,16 @@ def main(argv=None) -> int:
     if args.workers < 1:
         print(f"error: --workers must be >= 1, got {args.workers}", file=sys.stderr)
         return 2
+    if args.from_rows:   # the summary of rows saved by --rows (e.g. of an interrupted run)
+        try:
+            rows = [json.loads(line) for line in Path(args.from_rows).read_text().splitlines()
+                    if line.strip()]
+        except (OSError, ValueError) as exc:
+            print(f"error: --from-rows {args.from_rows}: {exc}", file=sys.stderr)
+            return 2
+        print(json.dumps({"benchmark": "concealed_hardware_suite", "from_rows": args.from_rows,
+                          **summarise(rows), "rows": rows}, default=float))
+        return 0
     duration, n_null, candidates = DURATION, None, None
     cases = [c for s in seeds for c in build_cases(s)]
     if args.smoke:
@@ -337,7 +364,7 @@ def main(argv=None) -> int:
         cases = [c for c in cases if args.only in c["label"]]
     t0 = time.perf_counter()
     rows = _run_all(cases, min(args.workers, max(len(cases), 1)), args.scheduler, duration,
-                    n_null, candidates)
+                    n_null, candidates, args.rows)
     out = {"benchmark": "concealed_hardware_suite", "plant": "flexlink_ros.hardware",
            "nominal": "reference testbed (config/testbed.yaml), partly mistuned",
            "seeds": seeds, "smoke": args.smoke, "workers": args.workers,
