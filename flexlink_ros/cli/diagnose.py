@@ -84,6 +84,13 @@ def run(args) -> int:
     params_out = args.params_out
     if params_out is None and args.json:
         params_out = str(Path(args.json).with_name("improved.yaml"))
+    # the output folders exist before minutes of fitting, so nothing is lost at the end
+    for out in (args.json, args.html, params_out):
+        if out:
+            try:
+                Path(out).resolve().parent.mkdir(parents=True, exist_ok=True)
+            except OSError as exc:
+                raise DiagnosisError(f"cannot create the folder of {out}: {exc.strerror}") from None
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
     report = diagnose(nominal, recordings, free=free, candidates=cands, heldout_bags=heldout,
                       block_s=args.block, max_effects=args.max_effects,
