@@ -125,7 +125,8 @@ def _simulate_batch(params, theta_c, duration, values, use_kernel: bool) -> Batc
                                      file=params.source, field=name)
     if any(name.startswith(("sensor.", "model.")) for name in values):
         return _fallback(params, cmd, duration, values, B)
-    if any(e not in BATCH_EFFECTS for e in params.effects):
+    if any(e not in BATCH_EFFECTS for e in params.effects) or (
+            getattr(params.sensor, "velocity", "tachometer") != "tachometer"):
         return _fallback(params, cmd, duration, values, B)
     start = time.perf_counter()
     if params.model.type == "second_order":

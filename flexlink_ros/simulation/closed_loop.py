@@ -32,19 +32,27 @@ class Sensor:
         s = params.sensor
         self.resolution = 2.0 * math.pi / s.encoder_counts if s.encoder_counts > 0 else 0.0
         self.noise = (s.noise_theta, s.noise_theta_dot, s.noise_tip)
-        self.active = any(n > 0 for n in self.noise)
+        self.noisy = any(n > 0 for n in self.noise)
         # a generator costs more than a noise-free 2 s run in the kernel: make it only if used
-        self.rng = np.random.default_rng(s.seed) if self.active else None
+        self.rng = np.random.default_rng(s.seed) if self.noisy else None
+        # rate by backward difference of the measured angle (no tachometer): 0 at the first tick
+        self.difference = getattr(s, "velocity", "tachometer") == "difference"
+        self.period = params.servo.period
+        self._prev: float | None = None
+        self.active = self.noisy or self.difference
 
     def measure(self, theta: float, theta_dot: float, tip: float, tip_rate: float):
-        """(theta, theta_dot, tip, tip_rate) as measured."""
-        if self.active:
+        """(theta, theta_dot, tip, tip_rate) as measured; one call per servo tick."""
+        if self.noisy:
             e = self.rng.standard_normal(3)
             theta = theta + self.noise[0] * e[0]
             theta_dot = theta_dot + self.noise[1] * e[1]
             tip = tip + self.noise[2] * e[2]
         if self.resolution:
             theta = math.floor(theta / self.resolution + 0.5) * self.resolution
+        if self.difference:
+            theta_dot = 0.0 if self._prev is None else (theta - self._prev) / self.period
+            self._prev = theta
         return theta, theta_dot, tip, tip_rate
 
 
@@ -127,7 +135,7 @@ def simulate(params: Params, theta_c, duration: float | None = None, *,
     start = time.perf_counter()
     sensor = Sensor(params)
     C = _kernel.coefficients_for(params, Plant, sensor.resolution)
-    if sensor.active:  # the reference draws standard_normal(3) per tick: the same stream
+    if sensor.noisy:  # the reference draws standard_normal(3) per tick: the same stream
         noise = sensor.rng.standard_normal((n + 1, 3)) * np.asarray(sensor.noise)
     else:
         noise = np.zeros((0, 3))

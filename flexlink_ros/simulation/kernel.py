@@ -41,6 +41,8 @@ def covers(params, torque_disturbance=None) -> bool:
         return False
     if not set(params.effects) <= KERNEL_EFFECTS:
         return False
+    if getattr(params.sensor, "velocity", "tachometer") != "tachometer":
+        return False  # a differenced-encoder rate runs on the reference path
     return available()
 
 
