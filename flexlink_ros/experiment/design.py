@@ -1,0 +1,456 @@
+"""Design the command that best tells competing hypotheses apart.
+
+Criterion (Gaussian output noise, independent samples). For hypotheses i, j predicting the
+measured signals y_i^s[k], y_j^s[k] (s: hub angle, tip deflection) under the same command,
+
+    D_ij = sum_s sum_k (y_i^s[k] - y_j^s[k])^2 / sigma_s^2
+
+is twice the Kullback-Leibler distance between their output distributions: the expected
+log-likelihood gain of the right model over the wrong one is D_ij / 2. The diagnosis refits
+the nominal model's physical parameters before it tries any effect, so a difference that such
+a refit absorbs tells nothing: with the noise-weighted output sensitivities S (columns: the
+nuisance parameters of :data:`NUISANCE`, on the base model) the difference is projected on the
+complement of span(S) first (``nuisance=True``). The design maximises a soft minimum over the
+pairs of log D_ij (temperature ``softmin``, in log units), so the worst-told pair counts most.
+
+Command: a start command plus theta_c from piecewise-constant rates u on ``intervals`` equal
+intervals of the duration (as the optimizer's designs). Constraints, checked by simulation of
+every hypothesis: |tau| <= torque limit, |tip| <= tip limit, |theta_c| <= travel. During the
+search they are a quadratic penalty; the answer is then scaled down (bisection on a factor of
+u) until every hypothesis meets all of them.
+
+Gradients: the criterion runs through stick-slip friction events (not smooth), so they are
+forward finite differences, all perturbations of one hypothesis in one
+:func:`flexlink_ros.simulation.simulate_batch` call (vectorised unless the hypothesis has an
+effect the batch cannot vectorise; then it falls back to one simulation per member).
+Start: the best feasible comparison command (standard manoeuvres, PRBS, chirp); the design
+is that command plus the piecewise-linear correction from_rates(u), u = 0 at the start, so the
+search can only improve on the best comparison. Optimiser: L-BFGS-B with bounds on u.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import minimize
+
+from ..errors import SimulationError
+from ..params import Params
+from ..simulation import from_rates, min_jerk, step
+from ..simulation.batch import simulate_batch
+from .hypotheses import ExperimentError, Hypothesis
+
+DEG = math.pi / 180.0
+#: Nominal parameters the diagnosis refits before any effect (candidates.base_free).
+NUISANCE = ("actuator.inertia", "actuator.viscous", "link.stiffness_scale",
+            "link.structural_damping", "link.tip_mass")
+#: Sensor noise used when neither the report nor the parameter file gives any (rad, m).
+DEFAULT_NOISE = {"theta": 3e-4, "tip": 2e-4}
+SIGNALS = ("theta", "tip")
+
+
+@dataclass
+class ExperimentProblem:
+    """Settings of a design (SI units).
+
+    torque_limit : N m, |tau| bound (None: the peak |tau| of the standard 90 deg step on the
+        base model, capped by an amplifier limit the model has).
+    tip_limit : m, |tip| bound (None: 0.1 L, the one-mode model's range).
+    travel : rad, |theta_c| bound.
+    """
+
+    duration: float = 6.0
+    intervals: int = 12
+    torque_limit: float | None = None
+    tip_limit: float | None = None
+    travel: float = math.pi / 2
+    max_rate: float = 1.0            # rad/s, bound on each correction rate u
+    softmin: float = 0.5             # temperature of the soft minimum, log units
+    nuisance: bool = True
+    max_iterations: int = 5
+    seed: int = 0
+    penalty: float = 200.0
+    fd_step: float = 2e-3            # rad/s, forward-difference step on u
+
+    def check(self) -> None:
+        def bad(name, value, why):
+            raise ExperimentError(f"{name} {value!r}: {why}")
+        if not (math.isfinite(self.duration) and 1.0 <= self.duration <= 60.0):
+            bad("duration", self.duration, "must be between 1 and 60 s")
+        if not (isinstance(self.intervals, int) and 2 <= self.intervals <= 200):
+            bad("intervals", self.intervals, "must be an integer from 2 to 200")
+        if self.torque_limit is not None and not (math.isfinite(self.torque_limit)
+                                                  and self.torque_limit > 0):
+            bad("torque_limit", self.torque_limit, "must be > 0 N m")
+        if self.tip_limit is not None and not (math.isfinite(self.tip_limit)
+                                               and self.tip_limit > 0):
+            bad("tip_limit", self.tip_limit, "must be > 0 m")
+        if not (math.isfinite(self.travel) and self.travel > 0):
+            bad("travel", self.travel, "must be > 0 rad")
+        if not (math.isfinite(self.max_rate) and self.max_rate > 0):
+            bad("max_rate", self.max_rate, "must be > 0 rad/s")
+        if not (math.isfinite(self.softmin) and self.softmin > 0):
+            bad("softmin", self.softmin, "must be > 0")
+        if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
+            bad("max_iterations", self.max_iterations, "must be an integer >= 0")
+
+
+@dataclass
+class CommandScore:
+    """The discrimination of one command and the constraints it meets."""
+
+    name: str
+    criterion: float                 # soft-min over pairs of log D_ij
+    min_distance: float              # min over pairs of D_ij (2 KL), 1
+    worst_pair: tuple[str, str]
+    distances: dict[str, float]      # 'a|b' -> D_ij
+    peak_torque: float               # N m, max over hypotheses
+    peak_tip: float                  # m
+    peak_theta_c: float              # rad
+    feasible: bool
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "criterion": self.criterion,
+                "min_distance": self.min_distance, "worst_pair": list(self.worst_pair),
+                "distances": dict(self.distances), "peak_torque_nm": self.peak_torque,
+                "peak_tip_m": self.peak_tip, "peak_theta_c_rad": self.peak_theta_c,
+                "feasible": self.feasible}
+
+
+@dataclass
+class ExperimentResult:
+    """A designed experiment: the command, its score and the comparison commands' scores."""
+
+    t: np.ndarray
+    theta_c: np.ndarray
+    u: np.ndarray
+    score: CommandScore
+    comparisons: list[CommandScore]
+    hypotheses: list[Hypothesis]
+    noise: dict[str, float]
+    torque_limit: float
+    tip_limit: float
+    travel: float
+    duration: float
+    rate: float
+    iterations: int
+    evaluations: int
+    scale: float                     # the factor applied to u to meet the constraints
+    design_time_s: float
+    gradient: str = "finite_difference (forward, batched through simulate_batch)"
+    extra: dict = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        """JSON form; ``t`` and ``theta_c`` at the top level as `flexlink optimize --json`
+        writes them, so the player and `flexlink bag simulate --trajectory-file` play it."""
+        return {"model": "experiment", "success": self.score.feasible,
+                "message": "designed" if self.score.feasible else "constraints not met",
+                "tf_s": self.duration, "rate_hz": self.rate, "intervals": int(self.u.size),
+                "target_rad": float(self.theta_c[-1]),
+                "t": self.t, "theta_c": self.theta_c,
+                "theta_c_dot": np.gradient(self.theta_c, 1.0 / self.rate), "u": self.u,
+                "criterion": self.score.as_dict(),
+                "comparisons": [c.as_dict() for c in self.comparisons],
+                "hypotheses": [h.as_dict() for h in self.hypotheses],
+                "noise": dict(self.noise), "torque_limit_nm": self.torque_limit,
+                "tip_limit_m": self.tip_limit, "travel_rad": self.travel,
+                "iterations": self.iterations, "evaluations": self.evaluations,
+                "scale": self.scale, "solve_time_s": self.design_time_s,
+                "gradient": self.gradient, **self.extra}
+
+    def summary(self) -> str:
+        s = self.score
+        lines = [f"experiment: {self.duration:g} s, {self.u.size} rate intervals, "
+                 f"{len(self.hypotheses)} hypotheses, {self.design_time_s:.1f} s "
+                 f"({self.iterations} iterations, {self.evaluations} simulations)",
+                 f"  design: criterion {s.criterion:.3f}, min D {s.min_distance:.3g} "
+                 f"({s.worst_pair[0]} vs {s.worst_pair[1]}), peak torque {s.peak_torque:.3f} "
+                 f"N m of {self.torque_limit:.3f}, peak tip {s.peak_tip * 1000:.1f} mm"]
+        for c in self.comparisons:
+            lines.append(f"  {c.name}: criterion {c.criterion:.3f}, min D {c.min_distance:.3g} "
+                         f"({c.worst_pair[0]} vs {c.worst_pair[1]})")
+        return "\n".join(lines)
+
+
+# -- comparison commands -------------------------------------------------------------------
+
+def standard_commands(duration: float, rate: float, slew: np.ndarray | None = None
+                      ) -> dict[str, np.ndarray]:
+    """The standard manoeuvres: 90 deg step, the 2 s optimized slew (samples given), 45 deg
+    minimum-jerk move in 2 s; each held to ``duration``."""
+    n = int(round(duration * rate)) + 1
+    out = {"step90": step(math.pi / 2, duration, rate)}
+    if slew is not None:
+        s = np.full(n, float(slew[-1]))
+        m = min(n, len(slew))
+        s[:m] = slew[:m]
+        out["slew90_2s"] = s
+    out["minjerk45"] = min_jerk(math.pi / 4, 2.0, duration, rate)
+    return out
+
+
+def prbs(amplitude: float, duration: float, rate: float, seed: int = 0,
+         hold: float = 0.2) -> np.ndarray:
+    """A pseudo-random binary command +-amplitude (idinput-style), switching on a ``hold`` s
+    clock with probability 1/2, starting from 0 and ending back at 0 for the last hold."""
+    rng = np.random.default_rng(seed)
+    n = int(round(duration * rate)) + 1
+    k = max(1, int(round(hold * rate)))
+    level, out = 1.0, np.empty(n)
+    for i in range(0, n, k):
+        if i and rng.uniform() < 0.5:
+            level = -level
+        out[i:i + k] = level
+    out[0] = 0.0
+    out[-k:] = 0.0
+    return amplitude * out
+
+
+def chirp(amplitude: float, duration: float, rate: float, f0: float = 0.1,
+          f1: float = 5.0) -> np.ndarray:
+    """A linear-frequency sine sweep f0 -> f1 Hz of the command, amplitude rad (faded in and
+    out over 0.5 s so the command starts and ends at rest)."""
+    t = np.arange(int(round(duration * rate)) + 1) / rate
+    ph = 2 * math.pi * (f0 * t + 0.5 * (f1 - f0) / duration * t ** 2)
+    env = np.clip(np.minimum(t, duration - t) / 0.5, 0.0, 1.0)
+    return amplitude * env * np.sin(ph)
+
+
+# -- the design ----------------------------------------------------------------------------
+
+class ExperimentDesign:
+    """The hypotheses, the noise and the constraints, and the criterion of any commands."""
+
+    def __init__(self, hypotheses: list[Hypothesis], noise: dict[str, float],
+                 problem: ExperimentProblem):
+        problem.check()
+        if len(hypotheses) < 2:
+            raise ExperimentError("need at least two hypotheses to tell apart")
+        rates = {h.params.servo.rate for h in hypotheses}
+        if len(rates) != 1:
+            raise ExperimentError(f"the hypotheses disagree on the servo rate: {sorted(rates)}")
+        self.hyps = hypotheses
+        self.problem = problem
+        self.base = hypotheses[0].params
+        self.rate = self.base.servo.rate
+        self.n = int(round(problem.duration * self.rate))
+        sig = {s: float(noise.get(s) or DEFAULT_NOISE[s]) for s in SIGNALS}
+        if any(not (math.isfinite(v) and v > 0) for v in sig.values()):
+            raise ExperimentError(f"noise levels must be > 0: {sig}")
+        self.noise = sig
+        self.tip_limit = problem.tip_limit or 0.1 * self.base.link.length
+        self.evaluations = 0
+        self.torque_limit = problem.torque_limit or self._default_torque_limit()
+        self.pairs = [(i, j) for i in range(len(hypotheses)) for j in range(i + 1, len(hypotheses))]
+
+    def _default_torque_limit(self) -> float:
+        cmd = step(math.pi / 2, self.problem.duration, self.rate)
+        res = simulate_batch(self.base, cmd, self.problem.duration)
+        lim = float(np.max(np.abs(res.tau)))
+        if "torque_saturation" in self.base.effects:
+            lim = min(lim, float(self.base.effects["torque_saturation"]["limit"]))
+        return lim
+
+    def command(self, u: np.ndarray) -> np.ndarray:
+        return from_rates(u, self.problem.duration, self.problem.duration, self.rate)
+
+    # outputs ---------------------------------------------------------------------------
+    def _simulate(self, cmds: np.ndarray):
+        """Per hypothesis: outputs (M, n_out) weighted by 1/sigma, peaks; nuisance S on base."""
+        M = cmds.shape[0]
+        w = np.array([1.0 / self.noise[s] for s in SIGNALS])
+        outs, tau_pk, tip_pk = [], np.zeros(M), np.zeros(M)
+        for h in self.hyps:
+            r = simulate_batch(h.params, cmds, self.problem.duration)
+            self.evaluations += M
+            y = np.concatenate([getattr(r, s) * w[i] for i, s in enumerate(SIGNALS)], axis=1)
+            outs.append(y)
+            tau_pk = np.maximum(tau_pk, np.max(np.abs(r.tau), axis=1))
+            tip_pk = np.maximum(tip_pk, np.max(np.abs(r.tip), axis=1))
+        S = None
+        if self.problem.nuisance:
+            S = self._sensitivities(cmds, outs[0], w)
+        return np.stack(outs), S, tau_pk, tip_pk
+
+    def _sensitivities(self, cmds, y0, w):
+        """(M, n_out, P) weighted output sensitivities to the nuisance parameters (relative
+        steps of 1 %), by one batch on the base model."""
+        M = cmds.shape[0]
+        names = [nm for nm in NUISANCE if float(self.base.get(nm)) > 0]
+        vals = {}
+        base_vals = {nm: float(self.base.get(nm)) for nm in names}
+        P = len(names)
+        for k, nm in enumerate(names):
+            v = np.full(M * P, base_vals[nm])
+            v[k * M:(k + 1) * M] *= 1.01
+            vals[nm] = v
+        r = simulate_batch(self.base, np.tile(cmds, (P, 1)), self.problem.duration, values=vals)
+        self.evaluations += M * P
+        y = np.concatenate([getattr(r, s) * w[i] for i, s in enumerate(SIGNALS)], axis=1)
+        S = (y.reshape(P, M, -1) - y0[None]) / 0.01
+        return np.transpose(S, (1, 2, 0))
+
+    def _distances(self, Y, S) -> np.ndarray:
+        """(M, pairs) D_ij, after projecting out span(S) when given."""
+        M = Y.shape[1]
+        D = np.empty((M, len(self.pairs)))
+        Q = None
+        if S is not None:
+            Q = [np.linalg.qr(S[m])[0] for m in range(M)]
+        for p, (i, j) in enumerate(self.pairs):
+            d = Y[i] - Y[j]
+            if Q is not None:
+                d = np.stack([d[m] - Q[m] @ (Q[m].T @ d[m]) for m in range(M)])
+            D[:, p] = np.sum(d * d, axis=1)
+        return D
+
+    def _softmin(self, D: np.ndarray) -> np.ndarray:
+        T = self.problem.softmin
+        L = np.log(np.maximum(D, 1e-12))
+        lo = L.min(axis=1, keepdims=True)
+        return lo[:, 0] - T * np.log(np.mean(np.exp(-(L - lo) / T), axis=1))
+
+    def _violation(self, cmds, tau_pk, tip_pk) -> np.ndarray:
+        th = np.max(np.abs(cmds), axis=1)
+        v = (np.maximum(tau_pk / self.torque_limit - 1, 0) ** 2
+             + np.maximum(tip_pk / self.tip_limit - 1, 0) ** 2
+             + np.maximum(th / self.problem.travel - 1, 0) ** 2)
+        return v
+
+    def evaluate(self, cmds: np.ndarray):
+        """Criterion (M,), penalised objective (M,), D (M, pairs), peaks of each command."""
+        cmds = np.atleast_2d(np.asarray(cmds, dtype=float))
+        Y, S, tau_pk, tip_pk = self._simulate(cmds)
+        D = self._distances(Y, S)
+        crit = self._softmin(D)
+        obj = -crit + self.problem.penalty * self._violation(cmds, tau_pk, tip_pk)
+        return crit, obj, D, tau_pk, tip_pk
+
+    def score(self, name: str, cmd: np.ndarray) -> CommandScore:
+        cmd = _fit_length(np.asarray(cmd, dtype=float), self.n + 1)
+        crit, _, D, tau, tip = self.evaluate(cmd[None])
+        d = D[0]
+        k = int(np.argmin(d))
+        i, j = self.pairs[k]
+        names = [h.name for h in self.hyps]
+        th = float(np.max(np.abs(cmd)))
+        tol = 1e-9
+        return CommandScore(name, float(crit[0]), float(d[k]), (names[i], names[j]),
+                            {f"{names[a]}|{names[b]}": float(d[p])
+                             for p, (a, b) in enumerate(self.pairs)},
+                            float(tau[0]), float(tip[0]), th,
+                            bool(tau[0] <= self.torque_limit * (1 + tol)
+                                 and tip[0] <= self.tip_limit * (1 + tol)
+                                 and th <= self.problem.travel * (1 + tol)))
+
+    def feasible_scale(self, make, lo: float = 0.0, hi: float = 1.0, iters: int = 7) -> float:
+        """Largest factor s in (lo, hi] (bisection) with make(s) meeting every constraint."""
+        def ok(s):
+            try:
+                return self.score("trial", make(s)).feasible
+            except SimulationError:
+                return False
+        if ok(hi):
+            return hi
+        for _ in range(iters):
+            mid = 0.5 * (lo + hi)
+            if ok(mid):
+                lo = mid
+            else:
+                hi = mid
+        return lo
+
+
+def _fit_length(cmd: np.ndarray, n: int) -> np.ndarray:
+    if cmd.size >= n:
+        return cmd[:n]
+    return np.concatenate([cmd, np.full(n - cmd.size, cmd[-1])])
+
+
+def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | None = None,
+                      problem: ExperimentProblem | None = None,
+                      slew: np.ndarray | None = None) -> ExperimentResult:
+    """Design the command that maximises the soft-min discrimination (module docstring).
+
+    Parameters
+    ----------
+    hypotheses : list of Hypothesis
+        The first is the base model (its parameters give the nuisance sensitivities).
+    noise : dict, optional
+        Sensor noise (1 sigma) of 'theta' (rad) and 'tip' (m); default :data:`DEFAULT_NOISE`.
+    problem : ExperimentProblem, optional
+    slew : array, optional
+        Samples of the 2 s optimized slew, compared among the standard manoeuvres.
+
+    Returns
+    -------
+    ExperimentResult (the comparisons: the standard manoeuvres, a PRBS and a chirp of the same
+    duration, the PRBS and chirp amplitudes the largest within the same constraints).
+    """
+    problem = problem or ExperimentProblem()
+    start = time.perf_counter()
+    des = ExperimentDesign(hypotheses, noise or {}, problem)
+    # the comparisons first: the best feasible one is the design's starting command
+    comps = [des.score(name, c) for name, c in
+             standard_commands(problem.duration, des.rate, slew).items()]
+    amp = problem.travel
+    a_prbs = amp * des.feasible_scale(
+        lambda s: prbs(s * amp, problem.duration, des.rate, problem.seed))
+    a_chirp = amp * des.feasible_scale(lambda s: chirp(s * amp, problem.duration, des.rate))
+    extra_cmds = {"prbs": prbs(a_prbs, problem.duration, des.rate, problem.seed),
+                  "chirp": chirp(a_chirp, problem.duration, des.rate)}
+    comps += [des.score(name, c) for name, c in extra_cmds.items()]
+    cmds = {**standard_commands(problem.duration, des.rate, slew), **extra_cmds}
+    feasible = [c for c in comps if c.feasible] or comps
+    best = max(feasible, key=lambda c: c.criterion)
+    base_cmd = _fit_length(cmds[best.name], des.n + 1)
+    bounds = [(-problem.max_rate, problem.max_rate)] * problem.intervals
+    big = 1e6
+
+    def command(u):
+        return base_cmd + des.command(u)
+
+    def objective(U):
+        try:
+            return des.evaluate(np.stack([command(u) for u in U]))[1]
+        except SimulationError:
+            return np.full(len(U), big)
+
+    h = problem.fd_step
+    iters = 0
+
+    def fun_grad(u):
+        U = np.vstack([u[None], u[None] + h * np.eye(u.size)])
+        f = objective(U)
+        if f[0] >= big:
+            return big, np.zeros_like(u)
+        return float(f[0]), (f[1:] - f[0]) / h
+
+    def count(_):
+        nonlocal iters
+        iters += 1
+
+    x = np.zeros(problem.intervals)
+    if problem.max_iterations > 0:
+        res = minimize(fun_grad, x, jac=True, method="L-BFGS-B", bounds=bounds, callback=count,
+                       options={"maxiter": problem.max_iterations,
+                                "maxfun": 2 * problem.max_iterations})
+        x = res.x
+    scale = des.feasible_scale(lambda s: s * command(x))
+    theta_c = scale * command(x)
+    u = scale * x
+    score = des.score("designed", theta_c)
+    if score.criterion < best.criterion and best.feasible:   # the search made it worse
+        theta_c, u, scale = base_cmd.copy(), np.zeros(problem.intervals), 1.0
+        score = des.score("designed", theta_c)
+    t = np.arange(des.n + 1) / des.rate
+    return ExperimentResult(t=t, theta_c=theta_c, u=u, score=score, comparisons=comps,
+                            hypotheses=hypotheses, noise=des.noise,
+                            torque_limit=des.torque_limit, tip_limit=des.tip_limit,
+                            travel=problem.travel, duration=problem.duration, rate=des.rate,
+                            iterations=iters, evaluations=des.evaluations, scale=scale,
+                            design_time_s=time.perf_counter() - start,
+                            extra={"prbs_amplitude_rad": a_prbs, "chirp_amplitude_rad": a_chirp,
+                                   "start": best.name})

@@ -1,0 +1,157 @@
+"""Competing hypotheses: the nominal model and the model plus one candidate effect.
+
+A hypothesis is a full parameter set (the project's one schema), so its predicted output is a
+simulation of it. Two sources:
+
+* :func:`hypotheses_from_report`: a diagnosis report.json. The base is the report's improved
+  model (its accepted findings); every candidate row of the last selection round that was
+  applicable and screened or refitted becomes "base + that effect" at its fitted value (refit)
+  or its best screening probe: these are the effects the data could not decide.
+* :func:`default_hypotheses`: the model alone. The base is the model; the effects are the
+  diagnosis candidate library's at magnitudes small against the sensor noise (the cases the
+  standard manoeuvres leave undetected: a breakaway 10 % above the sliding level, a backlash
+  of 0.03 deg, a 1 ms delay, a second mode at 75 rad/s with coupling 0.08, a tilt of 1 mrad,
+  a cogging ripple of 0.5 mN m).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from ..diagnosis.candidates import CANDIDATE_NAMES, apply_values
+from ..errors import FlexlinkError, ParameterError
+from ..params import Params, params_from_dict
+
+DEG = math.pi / 180.0
+
+
+class ExperimentError(FlexlinkError, ValueError):
+    """The experiment cannot be designed (bad hypotheses, bad settings)."""
+
+
+@dataclass
+class Hypothesis:
+    """One model of the testbed: ``params`` simulates it; ``effect`` None is the base model."""
+
+    name: str
+    params: Params
+    effect: str | None = None
+    values: dict = field(default_factory=dict)   # dotted field -> value that switches it on
+
+    def as_dict(self) -> dict:
+        return {"name": self.name, "effect": self.effect, "values": dict(self.values)}
+
+
+def _plain_base(params: Params) -> Params:
+    """The design model of a parameter set: reference plant (flexible), no sensor noise."""
+    upd = {"sensor.noise_theta": 0.0, "sensor.noise_theta_dot": 0.0, "sensor.noise_tip": 0.0}
+    if params.model.type != "flexible":
+        upd["model.type"] = "flexible"
+    return params.replace(upd)
+
+
+def default_effect_values(params: Params) -> dict[str, dict]:
+    """Effect name -> dotted values of the default (small) magnitudes, for effects absent in params."""
+    cd = params.actuator.coulomb
+    out: dict[str, dict] = {}
+    if cd == 0.0:
+        out["coulomb_friction"] = {"actuator.coulomb": params.servo.kp * 0.3 * DEG}
+    elif "stiction" not in params.effects:
+        out["stiction"] = {"effects.stiction.breakaway": 1.1 * cd}
+    if "backlash" not in params.effects:
+        out["backlash"] = {"effects.backlash.width": 0.03 * DEG}
+    if "input_delay" not in params.effects:
+        out["input_delay"] = {"effects.input_delay.delay": 1e-3}
+    if "second_mode" not in params.effects:
+        out["second_mode"] = {"effects.second_mode.frequency": 75.0,
+                              "effects.second_mode.coupling": 0.08,
+                              "effects.second_mode.damping": 0.01}
+    if "gravity" not in params.effects:
+        out["gravity"] = {"effects.gravity.tilt": 1e-3}
+    if "cogging" not in params.effects:
+        out["cogging"] = {"effects.cogging.amplitude": 5e-4, "effects.cogging.cycles_per_rev": 36,
+                          "effects.cogging.phase": 0.0}
+    return out
+
+
+def _variant(base: Params, effect: str, values: dict) -> Hypothesis:
+    try:
+        p = apply_values(base, values)
+    except ParameterError as exc:
+        raise ExperimentError(f"hypothesis {effect}: {exc}") from None
+    return Hypothesis(effect, p, effect, dict(values))
+
+
+def default_hypotheses(params: Params, effects: list[str] | None = None) -> list[Hypothesis]:
+    """The base model and one variant per library effect at the default small magnitude.
+
+    Parameters
+    ----------
+    params : Params
+        The model (flexible or second-order; designs run on the flexible reference plant).
+    effects : list of str, optional
+        Restrict to these library effects (default: every one with a default magnitude).
+    """
+    base = _plain_base(params)
+    table = default_effect_values(base)
+    names = list(table) if effects is None else list(effects)
+    out = [Hypothesis("nominal", base)]
+    for e in names:
+        if e not in table:
+            known = ", ".join(table)
+            raise ExperimentError(f"effect {e!r} has no default hypothesis here (known: {known})")
+        out.append(_variant(base, e, table[e]))
+    return out
+
+
+_STRUCTURE = {"centrifugal_stiffening": {"model.centrifugal_stiffening": True},
+              "flexible_mode": {"model.type": "flexible"}}
+
+
+def hypotheses_from_report(report: dict, params: Params | None = None,
+                           max_hypotheses: int = 6) -> list[Hypothesis]:
+    """Hypotheses from a diagnosis report.json (a dict, as json.load gives it).
+
+    The base is the report's improved model (else ``params``); the competitors are the
+    applicable candidates of the last selection round, best screened delta BIC first, at their
+    refitted parameters or best screening probe. Measurement effects (encoder quantisation)
+    are left out: no command changes how they look.
+    """
+    if not isinstance(report, dict) or "candidates" not in report:
+        raise ExperimentError("not a diagnosis report: no 'candidates' list")
+    base = params
+    improved = (report.get("improved") or {}).get("params")
+    if improved:
+        try:
+            base = params_from_dict(improved, source="report.json improved")
+        except ParameterError as exc:
+            raise ExperimentError(f"report.json improved.params: {exc}") from None
+    if base is None:
+        raise ExperimentError("the report has no improved model and no --model was given")
+    base = _plain_base(base)
+    rows = [r for r in report["candidates"] if isinstance(r, dict) and r.get("applicable")]
+    if not rows:
+        return default_hypotheses(base)
+    last = max(int(r.get("round", 0)) for r in rows)
+    rows = [r for r in rows if int(r.get("round", 0)) == last and not r.get("accepted")]
+    rows.sort(key=lambda r: r.get("delta_bic") if r.get("delta_bic") is not None else
+              (r.get("screened_delta_bic") if r.get("screened_delta_bic") is not None else 1e300))
+    out = [Hypothesis("nominal", base)]
+    seen = set()
+    for r in rows:
+        e = r.get("effect")
+        if e not in CANDIDATE_NAMES or e == "encoder_quantization" or e in seen:
+            continue
+        values = dict(r.get("parameters") or {}) if r.get("refit") else {}
+        values = values or dict(r.get("screen_probe") or {}) or _STRUCTURE.get(e, {})
+        values = {k: v for k, v in values.items() if k.startswith(
+            ("actuator.", "effects.", "model.", "link."))}
+        if not values:
+            continue
+        seen.add(e)
+        out.append(_variant(base, e, values))
+        if len(out) > max_hypotheses:
+            break
+    if len(out) < 2:
+        return default_hypotheses(base)
+    return out
