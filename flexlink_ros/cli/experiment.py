@@ -40,7 +40,7 @@ def register(sub) -> None:
     p.add_argument("--intervals", type=int, default=ExperimentProblem().intervals,
                    help="piecewise-constant rate intervals of the correction (default %(default)d)")
     p.add_argument("--max-iterations", type=int, default=ExperimentProblem().max_iterations,
-                   help="L-BFGS-B iterations (default %(default)d)")
+                   help="descent iterations (default %(default)d)")
     p.add_argument("--effects", default=None, metavar="A,B",
                    help="without --report: library effects to tell apart (default: all with "
                    "a default magnitude)")

@@ -19,13 +19,16 @@ every hypothesis: |tau| <= torque limit, |tip| <= tip limit, |theta_c| <= travel
 search they are a quadratic penalty; the answer is then scaled down (bisection on a factor of
 u) until every hypothesis meets all of them.
 
-Gradients: the criterion runs through stick-slip friction events (not smooth), so they are
-forward finite differences, all perturbations of one hypothesis in one
+Gradients: the criterion runs through stick-slip friction events (not smooth: it jumps where
+the hub starts or stops sticking), so they are central finite differences with a large step
+(``fd_step``), all perturbations of one hypothesis in one
 :func:`flexlink_ros.simulation.simulate_batch` call (vectorised unless the hypothesis has an
 effect the batch cannot vectorise; then it falls back to one simulation per member).
 Start: the best feasible comparison command (standard manoeuvres, PRBS, chirp); the design
 is that command plus the piecewise-linear correction from_rates(u), u = 0 at the start, so the
-search can only improve on the best comparison. Optimiser: L-BFGS-B with bounds on u.
+search can only improve on the best comparison. Optimiser: projected steepest descent on the penalised objective; each iteration tries three
+step lengths along the gradient and the 2N difference points themselves (one batch) and takes
+the best; it stops when none improves.
 """
 from __future__ import annotations
 
@@ -34,7 +37,6 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import minimize
 
 from ..errors import SimulationError
 from ..params import Params
@@ -72,7 +74,8 @@ class ExperimentProblem:
     max_iterations: int = 5
     seed: int = 0
     penalty: float = 200.0
-    fd_step: float = 2e-3            # rad/s, forward-difference step on u
+    fd_step: float = 0.25            # rad/s, central-difference step on u (large: the
+    #                                  criterion jumps where the hub starts or stops sticking)
 
     def check(self) -> None:
         def bad(name, value, why):
@@ -257,21 +260,101 @@ class ExperimentDesign:
         return from_rates(u, self.problem.duration, self.problem.duration, self.rate)
 
     # outputs ---------------------------------------------------------------------------
+    def _plan(self):
+        """Split the hypotheses: those that differ from a merged base only in vectorised
+        fields run in one simulate_batch call (with the nuisance perturbations); the rest
+        one batch each."""
+        from ..simulation.batch import BATCH_EFFECTS, VECTOR_FIELDS
+        base = self.base
+        merged = {}
+        if any("stiction" in h.params.effects for h in self.hyps):
+            merged["effects.stiction.breakaway"] = base.actuator.coulomb
+        if any("gravity" in h.params.effects for h in self.hyps):
+            merged["effects.gravity.tilt"] = 0.0
+        cog = [h.params.effects["cogging"] for h in self.hyps if "cogging" in h.params.effects]
+        if cog and len({c["cycles_per_rev"] for c in cog}) == 1:
+            merged.update({"effects.cogging.amplitude": 0.0,
+                           "effects.cogging.cycles_per_rev": int(cog[0]["cycles_per_rev"]),
+                           "effects.cogging.phase": float(cog[0]["phase"])})
+        mbase = base.replace(merged) if merged else base
+        fields = [f for f in VECTOR_FIELDS]
+        together, alone = [], []
+        for k, h in enumerate(self.hyps):
+            p = h.params
+            ok = (set(p.effects) <= set(BATCH_EFFECTS) and set(p.effects) <= set(mbase.effects)
+                  and p.model == mbase.model and p.sensor == mbase.sensor
+                  and p.servo == mbase.servo)
+            if ok and "cogging" in p.effects:
+                ok = p.effects["cogging"]["cycles_per_rev"] == \
+                    mbase.effects["cogging"]["cycles_per_rev"]
+            if ok:
+                vals = {}
+                for f in fields:
+                    if f.startswith("effects.") and f.split(".")[1] not in mbase.effects:
+                        continue
+                    try:
+                        v = float(p.get(f)) if (not f.startswith("effects.") or
+                                                f.split(".")[1] in p.effects) else \
+                            float(mbase.get(f))
+                    except (KeyError, AttributeError):
+                        continue
+                    vals[f] = v
+                together.append((k, vals))
+            else:
+                alone.append(k)
+        self._mbase, self._together, self._alone = mbase, together, alone
+
     def _simulate(self, cmds: np.ndarray):
         """Per hypothesis: outputs (M, n_out) weighted by 1/sigma, peaks; nuisance S on base."""
+        if not hasattr(self, "_mbase"):
+            self._plan()
         M = cmds.shape[0]
         w = np.array([1.0 / self.noise[s] for s in SIGNALS])
-        outs, tau_pk, tip_pk = [], np.zeros(M), np.zeros(M)
-        for h in self.hyps:
-            r = simulate_batch(h.params, cmds, self.problem.duration)
+        H = len(self.hyps)
+        outs = [None] * H
+        tau_pk, tip_pk = np.zeros(M), np.zeros(M)
+
+        def weighted(r):
+            return np.concatenate([getattr(r, s) * w[i] for i, s in enumerate(SIGNALS)], axis=1)
+
+        # one batch: every vectorisable hypothesis x command, then the nuisance perturbations
+        groups = [vals for _, vals in self._together]
+        names = [nm for nm in NUISANCE if float(self.base.get(nm)) > 0] \
+            if self.problem.nuisance else []
+        base_vals = groups[0] if self._together and self._together[0][0] == 0 else \
+            {f: float(self.base.get(f)) for f in names}
+        for k, nm in enumerate(names):
+            g = dict(base_vals)
+            g[nm] = g.get(nm, float(self.base.get(nm))) * 1.01
+            groups.append(g)
+        S = None
+        if groups:
+            keys = sorted({f for g in groups for f in g})
+            values = {f: np.repeat([g.get(f, float(self._mbase.get(f))) for g in groups], M)
+                      for f in keys}
+            r = simulate_batch(self._mbase, np.tile(cmds, (len(groups), 1)),
+                               self.problem.duration, values=values)
+            self.evaluations += M * len(groups)
+            y = weighted(r).reshape(len(groups), M, -1)
+            tau = np.max(np.abs(r.tau), axis=1).reshape(len(groups), M)
+            tip = np.max(np.abs(r.tip), axis=1).reshape(len(groups), M)
+            for g, (k, _) in enumerate(self._together):
+                outs[k] = y[g]
+                tau_pk = np.maximum(tau_pk, tau[g])
+                tip_pk = np.maximum(tip_pk, tip[g])
+            nt = len(self._together)
+        for k in self._alone:
+            r = simulate_batch(self.hyps[k].params, cmds, self.problem.duration)
             self.evaluations += M
-            y = np.concatenate([getattr(r, s) * w[i] for i, s in enumerate(SIGNALS)], axis=1)
-            outs.append(y)
+            outs[k] = weighted(r)
             tau_pk = np.maximum(tau_pk, np.max(np.abs(r.tau), axis=1))
             tip_pk = np.maximum(tip_pk, np.max(np.abs(r.tip), axis=1))
-        S = None
-        if self.problem.nuisance:
-            S = self._sensitivities(cmds, outs[0], w)
+        if names:
+            if self._together and self._together[0][0] == 0:
+                y0, Sy = outs[0], y[nt:]
+            else:   # base not vectorisable with the rest: its own nuisance batch
+                return np.stack(outs), self._sensitivities(cmds, outs[0], w), tau_pk, tip_pk
+            S = np.transpose((Sy - y0[None]) / 0.01, (1, 2, 0))
         return np.stack(outs), S, tau_pk, tip_pk
 
     def _sensitivities(self, cmds, y0, w):
@@ -406,7 +489,6 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
     feasible = [c for c in comps if c.feasible] or comps
     best = max(feasible, key=lambda c: c.criterion)
     base_cmd = _fit_length(cmds[best.name], des.n + 1)
-    bounds = [(-problem.max_rate, problem.max_rate)] * problem.intervals
     big = 1e6
 
     def command(u):
@@ -419,25 +501,30 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
             return np.full(len(U), big)
 
     h = problem.fd_step
-    iters = 0
-
-    def fun_grad(u):
-        U = np.vstack([u[None], u[None] + h * np.eye(u.size)])
-        f = objective(U)
-        if f[0] >= big:
-            return big, np.zeros_like(u)
-        return float(f[0]), (f[1:] - f[0]) / h
-
-    def count(_):
-        nonlocal iters
-        iters += 1
-
     x = np.zeros(problem.intervals)
-    if problem.max_iterations > 0:
-        res = minimize(fun_grad, x, jac=True, method="L-BFGS-B", bounds=bounds, callback=count,
-                       options={"maxiter": problem.max_iterations,
-                                "maxfun": 2 * problem.max_iterations})
-        x = res.x
+    f_x = float(objective(x[None])[0])
+    iters = 0
+    lo, hi = -problem.max_rate, problem.max_rate
+    for _ in range(problem.max_iterations):
+        # central differences, all 2N perturbed commands in one batch per hypothesis group;
+        # their points are trial steps too (the criterion jumps where the hub starts or
+        # stops sticking, so a difference quotient alone can point the wrong way)
+        E = h * np.eye(x.size)
+        pts = np.clip(np.vstack([x + E, x - E]), lo, hi)
+        f = objective(pts)
+        g = (f[:x.size] - f[x.size:]) / (2 * h)
+        norm = float(np.linalg.norm(g))
+        trials = [pts]
+        if np.isfinite(norm) and norm > 0:
+            trials.append(np.stack([np.clip(x - a * problem.max_rate * g / norm, lo, hi)
+                                    for a in (1.0, 0.4, 0.15)]))
+            f = np.concatenate([f, objective(trials[-1])])
+        pts = np.vstack(trials)
+        k = int(np.argmin(f))
+        iters += 1
+        if f[k] >= f_x:
+            break
+        x, f_x = pts[k], float(f[k])
     scale = des.feasible_scale(lambda s: s * command(x))
     theta_c = scale * command(x)
     u = scale * x
