@@ -103,7 +103,7 @@ def main(argv=None) -> int:
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--n-null", type=int, default=None, help="null replicas of the diagnosis")
     ap.add_argument("--smoke", action="store_true",
-                    help="one 3 s case, two arms, a tiny design and null")
+                    help="one 2 s case, the designed arm only, two hypotheses, a tiny null")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
     try:
@@ -122,16 +122,17 @@ def main(argv=None) -> int:
     duration, n_null = 6.0, args.n_null
     problem = ExperimentProblem()
     if args.smoke:
-        seeds, kinds, arms = seeds[:1], ["stiction"], ["standard", "designed"]
-        duration, n_null = 3.0, 4 if n_null is None else n_null
-        problem = ExperimentProblem(duration=3.0, intervals=4, max_iterations=1)
+        seeds, kinds, arms = seeds[:1], ["stiction"], ["designed"]
+        duration, n_null = 2.0, 2 if n_null is None else n_null
+        problem = ExperimentProblem(duration=2.0, intervals=4, max_iterations=1)
     P = testbed_params()
     t0 = time.perf_counter()
     simulate(P, step(math.pi / 2, duration, RATE), duration)
     baseline_s = time.perf_counter() - t0
     slew = np.asarray(json.loads((ROOT / "bags" / "designs" / "high_fidelity_90deg_2s.json")
                                  .read_text())["theta_c"])
-    design = design_experiment(default_hypotheses(P), {"theta": NOISE["sensor.noise_theta"],
+    hyps = default_hypotheses(P, ["stiction"] if args.smoke else None)
+    design = design_experiment(hyps, {"theta": NOISE["sensor.noise_theta"],
                                                        "tip": NOISE["sensor.noise_tip"]},
                                problem, slew=slew)
     from flexlink_ros.experiment import chirp, prbs
