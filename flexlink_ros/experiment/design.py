@@ -21,13 +21,15 @@ u) until every hypothesis meets all of them.
 
 Gradients: the criterion runs through stick-slip friction events (not smooth: it jumps where
 the hub starts or stops sticking), so they are central finite differences with a large step
-(``fd_step``), all perturbations of one hypothesis in one
-:func:`flexlink_ros.simulation.simulate_batch` call (vectorised unless the hypothesis has an
-effect the batch cannot vectorise; then it falls back to one simulation per member).
+(``fd_step``). Every hypothesis that differs from a merged base only in vectorised fields
+(nominal, stiction, tilt, cogging) runs with all perturbed commands and the nuisance
+sensitivities in one :func:`flexlink_ros.simulation.batch.simulate_batch` call; the others
+(input delay, backlash, second mode) one batch each, which falls back to one simulation per
+member.
 Start: the best feasible comparison command (standard manoeuvres, PRBS, chirp); the design
 is that command plus the piecewise-linear correction from_rates(u), u = 0 at the start, so the
-search can only improve on the best comparison. Optimiser: projected steepest descent on the penalised objective; each iteration tries three
-step lengths along the gradient and the 2N difference points themselves (one batch) and takes
+search can only improve on the best comparison. Optimiser: projected steepest descent on the
+penalised objective; each iteration tries three step lengths along the gradient and the 2N difference points themselves (one batch) and takes
 the best; it stops when none improves.
 """
 from __future__ import annotations

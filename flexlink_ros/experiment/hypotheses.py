@@ -51,7 +51,7 @@ def _plain_base(params: Params) -> Params:
 
 
 def default_effect_values(params: Params) -> dict[str, dict]:
-    """Effect name -> dotted values of the default (small) magnitudes, for effects absent in params."""
+    """Effect name -> dotted values of its default (small) magnitude, for effects params lacks."""
     cd = params.actuator.coulomb
     out: dict[str, dict] = {}
     if cd == 0.0:
