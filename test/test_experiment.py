@@ -109,6 +109,7 @@ def test_cli_round_trip_is_playable(tmp_path, capsys):
     (["--torque-limit", "0"], "--torque-limit"),
     (["--effects", "flux_capacitor"], "flux_capacitor"),
     (["--report", "missing.json"], "--report"),
+    (["--standard-slew", "missing.json"], "--standard-slew"),
 ])
 def test_cli_bad_options_give_one_line_and_exit_2(tmp_path, capsys, argv, word):
     rc = main(["experiment", *argv, "--json", str(tmp_path / "d.json")])

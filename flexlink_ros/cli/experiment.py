@@ -13,7 +13,9 @@ from ..experiment import (ExperimentError, ExperimentProblem, default_hypotheses
 from ..params import default_params_path, load_params
 from ._common import write_json
 
-SLEW_FILE = Path(__file__).resolve().parents[2] / "bags" / "designs" / "high_fidelity_90deg_2s.json"
+SLEW = Path("bags") / "designs" / "high_fidelity_90deg_2s.json"
+#: Where the standard 2 s optimized slew is looked for: the working directory, the source tree.
+SLEW_FILES = (SLEW, Path(__file__).resolve().parents[2] / SLEW)
 
 
 def register(sub) -> None:
@@ -44,6 +46,9 @@ def register(sub) -> None:
     p.add_argument("--effects", default=None, metavar="A,B",
                    help="without --report: library effects to tell apart (default: all with "
                    "a default magnitude)")
+    p.add_argument("--standard-slew", metavar="JSON", default=None,
+                   help="the 2 s optimized slew scored among the standard manoeuvres (default "
+                   f"{SLEW} of the working directory or the source tree; skipped if absent)")
     p.add_argument("--json", metavar="FILE", required=True, help="write the design here")
     p.set_defaults(func=run)
 
@@ -89,8 +94,15 @@ def run(args) -> int:
         s = params.sensor
         noise = {k: v for k, v in (("theta", s.noise_theta), ("tip", s.noise_tip)) if v > 0}
     slew = None
-    if SLEW_FILE.exists():
-        slew = np.asarray(json.loads(SLEW_FILE.read_text())["theta_c"], dtype=float)
+    if args.standard_slew and not Path(args.standard_slew).exists():
+        raise ExperimentError(f"--standard-slew {args.standard_slew}: file not found")
+    for f in ([Path(args.standard_slew)] if args.standard_slew else SLEW_FILES):
+        if f.exists():
+            try:
+                slew = np.asarray(json.loads(f.read_text())["theta_c"], dtype=float)
+            except (OSError, ValueError, KeyError, TypeError):
+                raise ExperimentError(f"--standard-slew {f}: no 'theta_c' list") from None
+            break
     result = design_experiment(hyps, noise, problem, slew=slew)
     print(result.summary())
     d = result.as_dict()
