@@ -6,6 +6,7 @@ VENV   := .venv
 PY     := $(VENV)/bin/python
 OUT    ?= out/demo
 PYTEST_ARGS ?=
+TESTS ?= test
 
 # Always go through the ros-jazzy-* metapackages: bare ros-* names resolve to
 # non-Jazzy releases. setuptools/wheel let the package reinstall without
@@ -45,7 +46,7 @@ $(VENV)/.deps-stamp: Makefile
 # -P keeps the source tree off sys.path, so tests import the installed
 # package; FLEXLINK_REQUIRE_INSTALLED turns "not installed" skips into failures.
 test: venv
-	FLEXLINK_REQUIRE_INSTALLED=1 $(PY) -P -m pytest $(PYTEST_ARGS) test
+	FLEXLINK_REQUIRE_INSTALLED=1 $(PY) -P -m pytest $(PYTEST_ARGS) $(TESTS)
 
 # A second run moves the previous output to $(OUT).previous (never a folder it did not write).
 demo: venv

@@ -45,6 +45,9 @@ def test_help_choices_mirror_their_homes():
     assert _choices.OPTIMIZATION_MODELS == tuple(MODELS)
     from flexlink_ros.optimization.robust import DEFAULT_COVERAGE
     assert _choices.ROBUST_DEFAULT_COVERAGE == DEFAULT_COVERAGE
+    from flexlink_ros.experiment import ExperimentProblem
+    assert _choices.EXPERIMENT_INTERVALS == ExperimentProblem().intervals
+    assert _choices.EXPERIMENT_MAX_ITERATIONS == ExperimentProblem().max_iterations
     assert _choices.SHAPE_BASELINES == tuple(BASELINES)
     assert _choices.SHAPE_BASES == tuple(BASES)
     assert _choices.SHAPE_MODE_CHOICES == tuple(MODE_CHOICES)

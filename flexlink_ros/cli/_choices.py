@@ -11,3 +11,5 @@ SHAPE_MODE_CHOICES = ("both", "flexible", "servo")          # optimization.basel
 GREY_BOX_DEFAULT_FREE = ("actuator.inertia", "actuator.viscous", "actuator.coulomb",
                          "link.tip_mass", "link.stiffness_scale",
                          "link.structural_damping")         # identification.DEFAULT_FREE
+EXPERIMENT_INTERVALS = 12                                   # experiment.ExperimentProblem.intervals
+EXPERIMENT_MAX_ITERATIONS = 5                               # experiment.ExperimentProblem.max_iterations

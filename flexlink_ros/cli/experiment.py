@@ -6,11 +6,8 @@ import math
 import shlex
 from pathlib import Path
 
-import numpy as np
-
-from ..experiment import (ExperimentError, ExperimentProblem, default_hypotheses,
-                          design_experiment, hypotheses_from_report)
 from ..params import default_params_path, load_params
+from ._choices import EXPERIMENT_INTERVALS, EXPERIMENT_MAX_ITERATIONS
 from ._common import write_json
 
 SLEW = Path("bags") / "designs" / "high_fidelity_90deg_2s.json"
@@ -39,9 +36,9 @@ def register(sub) -> None:
                    help="|tip| bound, m (default 0.1 L)")
     p.add_argument("--travel-deg", type=float, default=90.0,
                    help="|theta_c| bound, degrees (default %(default)g)")
-    p.add_argument("--intervals", type=int, default=ExperimentProblem().intervals,
+    p.add_argument("--intervals", type=int, default=EXPERIMENT_INTERVALS,
                    help="piecewise-constant rate intervals of the correction (default %(default)d)")
-    p.add_argument("--max-iterations", type=int, default=ExperimentProblem().max_iterations,
+    p.add_argument("--max-iterations", type=int, default=EXPERIMENT_MAX_ITERATIONS,
                    help="descent iterations (default %(default)d)")
     p.add_argument("--effects", default=None, metavar="A,B",
                    help="without --report: library effects to tell apart (default: all with "
@@ -53,7 +50,8 @@ def register(sub) -> None:
     p.set_defaults(func=run)
 
 
-def _problem(args) -> ExperimentProblem:
+def _problem(args):
+    from ..experiment import ExperimentError, ExperimentProblem
     for flag, v in (("--duration", args.duration), ("--travel-deg", args.travel_deg)):
         if not (math.isfinite(v) and v > 0):
             raise ExperimentError(f"{flag} {v!r}: must be a number > 0")
@@ -70,6 +68,10 @@ def _problem(args) -> ExperimentProblem:
 
 
 def run(args) -> int:
+    import numpy as np
+
+    from ..experiment import (ExperimentError, default_hypotheses, design_experiment,
+                              hypotheses_from_report)
     problem = _problem(args)
     out = Path(args.json)
     if not out.parent.exists():

@@ -15,7 +15,6 @@ import numpy as np
 from ..errors import ParameterError
 from ..model.second_order import SecondOrderModel
 from ..params import Params
-from ..hardware import make_plant, make_sensor
 from . import kernel as _kernel
 from .plant import Plant
 
@@ -189,6 +188,7 @@ def simulate_reference(params: Params, theta_c, duration: float | None = None, *
     if sub < 1:
         raise ParameterError("must be >= 1", field="disturbance_substeps", value=sub)
     start = time.perf_counter()
+    from ..hardware import make_plant, make_sensor  # scipy: only when a run needs it
     plant = make_plant(params, theta=theta0)
     sensor = make_sensor(params, plant)
     kp, kd = params.servo.kp, params.servo.kd
