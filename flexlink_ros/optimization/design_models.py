@@ -235,33 +235,12 @@ def _make_rhs(m: FlexibleLinkModel, eps: float, kappa: float, weights):
                 w1 * w * w + w2k * q * q + w3k * v * v)
 
     def jac_batch(q, w, v, tau):
-        m11 = J - lag * Kc * q * q
-        th_ = np.tanh(w * inv_eps)
-        r1 = tau - bv * w - cd * th_ + lag * 2.0 * Kc * q * v * w
-        r2 = -(cq * v + (Kqq + Kc * w * w) * q)
-        inv_det = 1.0 / (m11 * Mqq - Mtq * Mtq)
-        a = (Mqq * r1 - Mtq * r2) * inv_det
-        b = (m11 * r2 - Mtq * r1) * inv_det
-        # partials of r1, r2 and m11 with respect to q, w, v (tau enters r1 with slope 1)
-        r1_q = lag * 2.0 * Kc * v * w
-        r1_w = -bv - cd * inv_eps * (1.0 - th_ * th_) + lag * 2.0 * Kc * q * v
-        r1_v = lag * 2.0 * Kc * q * w
-        r2_q = -(Kqq + Kc * w * w)
-        r2_w = -2.0 * Kc * w * q
-        r2_v = -cq
-        m11_q = -lag * 2.0 * Kc * q
-        det_q = Mqq * m11_q
         out = np.zeros(q.shape + (6, 6))
         out[..., 0, 2] = 1.0
         out[..., 1, 3] = 1.0
-        out[..., 2, 1] = (Mqq * r1_q - Mtq * r2_q - a * det_q) * inv_det
-        out[..., 2, 2] = (Mqq * r1_w - Mtq * r2_w) * inv_det
-        out[..., 2, 3] = (Mqq * r1_v - Mtq * r2_v) * inv_det
-        out[..., 2, 5] = Mqq * inv_det
-        out[..., 3, 1] = (m11_q * r2 + m11 * r2_q - Mtq * r1_q - b * det_q) * inv_det
-        out[..., 3, 2] = (m11 * r2_w - Mtq * r1_w) * inv_det
-        out[..., 3, 3] = (m11 * r2_v - Mtq * r1_v) * inv_det
-        out[..., 3, 5] = -Mtq * inv_det
+        rows = acceleration_partials(J, Mtq, Mqq, Kqq, Kc, cq, bv, cd, lag, inv_eps, q, w, v, tau)
+        for i, row in zip((2, 3), rows):
+            out[..., i, 1], out[..., i, 2], out[..., i, 3], out[..., i, 5] = row
         out[..., 4, 1] = 2.0 * w2k * q
         out[..., 4, 2] = 2.0 * w1 * w
         out[..., 4, 3] = 2.0 * w3k * v
@@ -269,6 +248,40 @@ def _make_rhs(m: FlexibleLinkModel, eps: float, kappa: float, weights):
 
     rhs.jac_batch = jac_batch
     return rhs
+
+
+def acceleration_partials(J, Mtq, Mqq, Kqq, Kc, cq, bv, cd, lag, inv_eps, q, w, v, tau):
+    """Partials of the design model's accelerations (theta'', q'') by (q, w, v, tau).
+
+    The smooth-friction form of eq. 3 (tanh(w / eps) Coulomb term; ``lag`` 1 for the
+    Lagrangian theta row, 0 for the paper's constant mass matrix). Coefficients and states are
+    arrays that broadcast together. Returns ((dtheta''/dq, /dw, /dv, /dtau), (dq''/dq, ...)).
+    """
+    m11 = J - lag * Kc * q * q
+    th_ = np.tanh(w * inv_eps)
+    r1 = tau - bv * w - cd * th_ + lag * 2.0 * Kc * q * v * w
+    r2 = -(cq * v + (Kqq + Kc * w * w) * q)
+    inv_det = 1.0 / (m11 * Mqq - Mtq * Mtq)
+    a = (Mqq * r1 - Mtq * r2) * inv_det
+    b = (m11 * r2 - Mtq * r1) * inv_det
+    # partials of r1, r2 and m11 with respect to q, w, v (tau enters r1 with slope 1)
+    r1_q = lag * 2.0 * Kc * v * w
+    r1_w = -bv - cd * inv_eps * (1.0 - th_ * th_) + lag * 2.0 * Kc * q * v
+    r1_v = lag * 2.0 * Kc * q * w
+    r2_q = -(Kqq + Kc * w * w)
+    r2_w = -2.0 * Kc * w * q
+    r2_v = -cq
+    m11_q = -lag * 2.0 * Kc * q
+    det_q = Mqq * m11_q
+    theta_row = ((Mqq * r1_q - Mtq * r2_q - a * det_q) * inv_det,
+                 (Mqq * r1_w - Mtq * r2_w) * inv_det,
+                 (Mqq * r1_v - Mtq * r2_v) * inv_det,
+                 Mqq * inv_det)
+    q_row = ((m11_q * r2 + m11 * r2_q - Mtq * r1_q - b * det_q) * inv_det,
+             (m11 * r2_w - Mtq * r1_w) * inv_det,
+             (m11 * r2_v - Mtq * r1_v) * inv_det,
+             -Mtq * inv_det)
+    return theta_row, q_row
 
 
 def sampled_loop_matrices(params: Params) -> tuple[np.ndarray, np.ndarray]:

@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import OptimizationError
 from ..model.flexible import FlexibleLinkModel
 from ..params import Params
-from .design_models import DesignTrajectory, HighFidelityDesignModel
+from .design_models import DesignTrajectory, HighFidelityDesignModel, acceleration_partials
 from .formulations import Stage2Formulation
 from .problem import SlewProblem
 
@@ -237,33 +237,13 @@ class BatchedDesignModel:
         J, Mtq, Mqq, Kqq, Kc = col(self.J), col(self.Mtq), col(self.Mqq), col(self.Kqq), \
             col(self.Kc)
         cq, bv, cd, lag = col(self.cq), col(self.bv), col(self.cd), col(self.lag)
-        inv_eps = 1.0 / self.eps
-        m11 = J - lag * Kc * q * q
-        th_ = np.tanh(w * inv_eps)
-        r1 = tau - bv * w - cd * th_ + lag * 2.0 * Kc * q * v * w
-        r2 = -(cq * v + (Kqq + Kc * w * w) * q)
-        inv_det = 1.0 / (m11 * Mqq - Mtq * Mtq)
-        a = (Mqq * r1 - Mtq * r2) * inv_det
-        b = (m11 * r2 - Mtq * r1) * inv_det
-        r1_q = lag * 2.0 * Kc * v * w
-        r1_w = -bv - cd * inv_eps * (1.0 - th_ * th_) + lag * 2.0 * Kc * q * v
-        r1_v = lag * 2.0 * Kc * q * w
-        r2_q = -(Kqq + Kc * w * w)
-        r2_w = -2.0 * Kc * w * q
-        r2_v = -cq
-        m11_q = -lag * 2.0 * Kc * q
-        det_q = Mqq * m11_q
         out = np.zeros(q.shape + (5, 5))
         out[..., 0, 2] = 1.0
         out[..., 1, 3] = 1.0
-        out[..., 2, 1] = (Mqq * r1_q - Mtq * r2_q - a * det_q) * inv_det
-        out[..., 2, 2] = (Mqq * r1_w - Mtq * r2_w) * inv_det
-        out[..., 2, 3] = (Mqq * r1_v - Mtq * r2_v) * inv_det
-        out[..., 2, 4] = Mqq * inv_det
-        out[..., 3, 1] = (m11_q * r2 + m11 * r2_q - Mtq * r1_q - b * det_q) * inv_det
-        out[..., 3, 2] = (m11 * r2_w - Mtq * r1_w) * inv_det
-        out[..., 3, 3] = (m11 * r2_v - Mtq * r1_v) * inv_det
-        out[..., 3, 4] = -Mtq * inv_det
+        rows = acceleration_partials(J, Mtq, Mqq, Kqq, Kc, cq, bv, cd, lag, 1.0 / self.eps,
+                                     q, w, v, tau)
+        for i, row in zip((2, 3), rows):
+            out[..., i, 1], out[..., i, 2], out[..., i, 3], out[..., i, 4] = row
         return out
 
     def _sensitivities(self, pts, tau_out):

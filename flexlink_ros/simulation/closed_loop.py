@@ -101,6 +101,18 @@ def command_samples(theta_c, n_ticks: int) -> np.ndarray:
     return out
 
 
+def _ticks(params: Params, theta_c, duration: float | None) -> tuple[float, int, np.ndarray]:
+    """(servo period s, number of ticks n, the command sampled at ticks 0..n) of one run."""
+    dt = params.servo.period
+    theta_c = np.atleast_1d(np.asarray(theta_c, dtype=float))
+    if duration is None:
+        duration = (theta_c.size - 1) * dt
+    if not (duration > 0 and math.isfinite(duration)):
+        raise ParameterError("duration must be > 0", field="duration", value=duration)
+    n = int(round(duration / dt))
+    return dt, n, command_samples(theta_c, n)
+
+
 def simulate(params: Params, theta_c, duration: float | None = None, *,
              theta0: float = 0.0, torque_disturbance=None,
              disturbance_substeps: int = 4) -> SimResult:
@@ -120,14 +132,7 @@ def simulate(params: Params, theta_c, duration: float | None = None, *,
         return simulate_reference(params, theta_c, duration, theta0=theta0,
                                   torque_disturbance=torque_disturbance,
                                   disturbance_substeps=disturbance_substeps)
-    dt = params.servo.period
-    theta_c = np.atleast_1d(np.asarray(theta_c, dtype=float))
-    if duration is None:
-        duration = (theta_c.size - 1) * dt
-    if not (duration > 0 and math.isfinite(duration)):
-        raise ParameterError("duration must be > 0", field="duration", value=duration)
-    n = int(round(duration / dt))
-    cmd = command_samples(theta_c, n)
+    dt, n, cmd = _ticks(params, theta_c, duration)
     sub = int(disturbance_substeps)
     if sub < 1:
         raise ParameterError("must be >= 1", field="disturbance_substeps", value=sub)
@@ -170,14 +175,7 @@ def simulate_reference(params: Params, theta_c, duration: float | None = None, *
     torque, held over ``disturbance_substeps`` equal parts of each servo period and evaluated
     at their midpoints: physics the plant's options lack, e.g. a drive ripple in time.
     """
-    dt = params.servo.period
-    theta_c = np.atleast_1d(np.asarray(theta_c, dtype=float))
-    if duration is None:
-        duration = (theta_c.size - 1) * dt
-    if not (duration > 0 and math.isfinite(duration)):
-        raise ParameterError("duration must be > 0", field="duration", value=duration)
-    n = int(round(duration / dt))
-    cmd = command_samples(theta_c, n)
+    dt, n, cmd = _ticks(params, theta_c, duration)
     if params.model.type == "second_order":
         if torque_disturbance is not None:
             raise ParameterError("a torque disturbance needs the flexible model (the "
