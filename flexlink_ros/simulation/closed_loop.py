@@ -167,14 +167,8 @@ def simulate(params: Params, theta_c, duration: float | None = None, *,
 def simulate_reference(params: Params, theta_c, duration: float | None = None, *,
                        theta0: float = 0.0, torque_disturbance=None,
                        disturbance_substeps: int = 4) -> SimResult:
-    """:func:`simulate` in plain Python over :class:`Plant`: the readable reference.
-
-    ``duration`` defaults to the command's length. The model is chosen by ``model.type``:
-    the flexible plant under the 50 Hz ZOH PD servo, or the second-order closed loop.
-    ``torque_disturbance(t)`` (N m, flexible model only), if given, is added to the motor
-    torque, held over ``disturbance_substeps`` equal parts of each servo period and evaluated
-    at their midpoints: physics the plant's options lack, e.g. a drive ripple in time.
-    """
+    """:func:`simulate` in plain Python over :class:`Plant` (or the plant ``model.type``
+    selects): the readable reference, with the same arguments and results."""
     dt, n, cmd = _ticks(params, theta_c, duration)
     if params.model.type == "second_order":
         if torque_disturbance is not None:
