@@ -156,6 +156,11 @@ HARDWARE_SCHEMA: dict[str, Spec] = {
 EFFECT_SCHEMA: dict[str, dict[str, Spec]] = {
     "stiction": {"breakaway": Spec("float", check="nonneg", unit="N m",
                                    doc="static friction level, >= actuator.coulomb")},
+    "stribeck": {"static": Spec("float", check="nonneg", unit="N m",
+                                doc="static (breakaway) level fs, >= actuator.coulomb"),
+                 "velocity": Spec("float", check="positive", unit="rad/s",
+                                  doc="Stribeck velocity vs: sliding friction "
+                                  "cd + (fs - cd) exp(-(w/vs)^2)")},
     "torque_saturation": {"limit": Spec("float", check="positive", unit="N m")},
     "input_delay": {"delay": Spec("float", check="nonneg", unit="s",
                                   doc="transport delay of the torque command")},
@@ -424,6 +429,14 @@ def params_from_dict(raw: Any, source: str = "<dict>") -> Params:
         raise ParameterError("breakaway torque must be >= actuator.coulomb", file=file,
                              field="effects.stiction.breakaway",
                              value=effects["stiction"]["breakaway"])
+    if "stribeck" in effects:
+        if effects["stribeck"]["static"] < sections["actuator"]["coulomb"]:
+            raise ParameterError("static friction must be >= actuator.coulomb", file=file,
+                                 field="effects.stribeck.static",
+                                 value=effects["stribeck"]["static"])
+        if "stiction" in effects:
+            raise ParameterError("give either effects.stiction or effects.stribeck (both set a "
+                                 "breakaway level)", file=file, field="effects.stribeck")
     hardware = None
     if raw.get("hardware") is not None or sections["model"]["type"] == "hardware":
         hardware = _validate_section(raw.get("hardware"), HARDWARE_SCHEMA, "hardware", file)

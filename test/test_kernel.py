@@ -24,7 +24,7 @@ SIGNALS = ("theta", "theta_dot", "q", "q_dot", "tip", "tip_rate", "tau", "theta_
 #: What the kernel covers and what takes the reference path. A new effect added to the
 #: schema lands in neither list and fails test_every_effect_is_classified: decide, then list it.
 COVERED = {"stiction", "torque_saturation", "gravity", "cogging", "input_delay"}
-REFERENCE_ONLY = {"backlash", "second_mode"}
+REFERENCE_ONLY = {"backlash", "second_mode", "stribeck"}
 
 pytestmark = pytest.mark.skipif(not kernel.available(), reason="numba is not installed")
 
@@ -113,7 +113,8 @@ def test_errors_are_the_references():
 @pytest.mark.parametrize("effect", sorted(REFERENCE_ONLY))
 def test_uncovered_effects_take_the_reference_path(effect, monkeypatch):
     upd = {"backlash": {"effects.backlash": {"width": 0.01}},
-           "second_mode": {"effects.second_mode": {"frequency": 60.0, "coupling": 0.2}}}[effect]
+           "second_mode": {"effects.second_mode": {"frequency": 60.0, "coupling": 0.2}},
+           "stribeck": {"effects.stribeck": {"static": 0.03, "velocity": 0.05}}}[effect]
     p = P.replace(upd)
     assert not kernel.covers(p)
     calls = []

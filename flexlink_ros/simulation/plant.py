@@ -11,10 +11,19 @@ friction is integrated as a hybrid system, not with sign() or tanh:
   f_req = tau + Q_theta - Mtq q'' (motor torque, gravity/cogging, and the link's reaction through
   Mtq), is within the breakaway level; the instant it leaves that band is located the same way.
 
-Hardware effects from ``effects:`` are part of the plant: stiction (breakaway > cd), amplifier
-torque saturation, input (transport) delay, a tilted axis (gravity), cogging, and (on their own
+Hardware effects from ``effects:`` are part of the plant: stiction (breakaway > cd), Stribeck
+friction (below), amplifier torque saturation, input (transport) delay, a tilted axis (gravity), cogging, and (on their own
 hybrid integrator, at the end of this file, because they add states) backlash between motor and
 hub and a second flexible mode.
+
+Stribeck friction (``effects.stribeck``, static level fs >= cd, Stribeck velocity vs): while
+sliding the friction torque falls from fs at rest to cd with speed,
+
+    f(theta_dot) = sign(theta_dot) (cd + (fs - cd) exp(-(theta_dot / vs)^2))     [N m]
+
+(the exponential Stribeck curve, exponent 2), and the stuck hub breaks away above fs, exactly as
+with ``stiction``. With fs = cd it is the Coulomb plant. It runs on this plant only (the compiled
+kernel and the batch simulator fall back here), and not together with backlash or a second mode.
 """
 from __future__ import annotations
 
@@ -57,7 +66,11 @@ class Plant:
         self.h_max = params.servo.period / params.model.substeps
         self.torque_limit = eff["torque_saturation"]["limit"] if "torque_saturation" in eff else math.inf
         self.delay = eff["input_delay"]["delay"] if "input_delay" in eff else 0.0
-        self.breakaway = max(m.cd, eff["stiction"]["breakaway"] if "stiction" in eff else 0.0)
+        self.breakaway = max(m.cd, eff["stiction"]["breakaway"] if "stiction" in eff else 0.0,
+                             eff["stribeck"]["static"] if "stribeck" in eff else 0.0)
+        if "stribeck" in eff and any(e in eff for e in _EXTENDED):
+            raise ParameterError("is not supported together with effects.backlash or "
+                                 "effects.second_mode", file=params.source, field="effects.stribeck")
         self.tip_limit = params.model.max_tip_fraction * params.link.length
         self.coefficients = Coefficients.from_model(m, eff)
         (self._acc_slide, self._acc_stuck, self._rk4_slide, self._rk4_stuck) = make_dynamics(
@@ -283,6 +296,8 @@ class Coefficients:
     cog_n: object   # cogging cycles per revolution
     cog_ph: object  # cogging phase, rad
     lagrangian: bool
+    st_excess: float = 0.0   # Stribeck fs - cd, N m (one plant only: not in batches)
+    st_velocity: float = 1.0  # Stribeck velocity vs, rad/s
 
     @classmethod
     def from_model(cls, m: FlexibleLinkModel, effects) -> "Coefficients":
@@ -290,9 +305,12 @@ class Coefficients:
         if "gravity" in effects:
             gp = effects["gravity"]["g"] * math.sin(effects["gravity"]["tilt"])
         cog = effects.get("cogging", {"amplitude": 0.0, "cycles_per_rev": 1, "phase": 0.0})
+        st = effects.get("stribeck")
+        st_excess = max(st["static"] - m.cd, 0.0) if st else 0.0
         return cls(m.J, m.Mtq, m.Mqq, m.Kqq, m.Kc, m.cq, m.bv, m.cd, m.integrals.S0,
                    m.integrals.Sphi, gp, cog["amplitude"], float(cog["cycles_per_rev"]),
-                   cog["phase"], m.form == "lagrangian")
+                   cog["phase"], m.form == "lagrangian", st_excess,
+                   st["velocity"] if st else 1.0)
 
     def subset(self, idx) -> "Coefficients":
         """The coefficients of the batch members idx (arrays only)."""
@@ -307,16 +325,24 @@ def make_dynamics(c: Coefficients, sin, cos):
     """Accelerations and RK4 steps of the sliding and the stuck hub.
 
     Closures over the coefficients: plain floats with math.sin for one plant (speed), numpy
-    arrays with np.sin for a batch; the arithmetic is the same.
+    arrays with np.sin for a batch; the arithmetic is the same. Stribeck friction (module
+    docstring) exists for one plant only (math.exp).
     """
     J, Mtq, Mqq, Kqq, Kc, cq, bv, cd = c.J, c.Mtq, c.Mqq, c.Kqq, c.Kc, c.cq, c.bv, c.cd
     S0, Sphi, gp, cog_a, cog_n, cog_ph = c.S0, c.Sphi, c.gp, c.cog_a, c.cog_n, c.cog_ph
     lag = c.lagrangian
+    st_excess, st_velocity = c.st_excess, c.st_velocity
+    stribeck = not hasattr(st_excess, "shape") and st_excess != 0.0
+    exp = math.exp
     ext = bool((gp != 0.0).any() or (cog_a != 0.0).any()) if hasattr(gp, "any") else (
         gp != 0.0 or cog_a != 0.0)
 
     def acc_slide(th, q, w, v, tau, d):
-        r1 = tau - bv * w - cd * d
+        if stribeck:  # d (cd + (fs - cd) exp(-(w/vs)^2)); d = sign(w) while sliding
+            x = w / st_velocity
+            r1 = tau - bv * w - (cd + st_excess * exp(-x * x)) * d
+        else:
+            r1 = tau - bv * w - cd * d
         if lag:
             m11 = J - Kc * q * q
             r1 = r1 + 2.0 * Kc * q * v * w
