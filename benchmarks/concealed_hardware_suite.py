@@ -37,7 +37,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from flexlink_ros.params import testbed_params  # noqa: E402
+from flexlink_ros.params import HARDWARE_SCHEMA, testbed_params  # noqa: E402
 
 DEG = math.pi / 180
 RATE = 50.0
@@ -56,6 +56,9 @@ LIBRARY = ("coulomb_friction", "stiction", "backlash", "torque_saturation", "inp
            "centrifugal_stiffening", "differenced_velocity")
 OUT_OF_LIBRARY = ("tip_drift", "tip_gain_error", "ripple_in_time", "dac_quantization",
                   "position_ripple", "tip_sensor_lag")
+#: Library names that are equally right for a case's effect: the hardware breaks away on a
+#: Stribeck curve, which `stiction` (its vs -> 0 limit) and `stribeck` both describe.
+EQUIVALENT = {"stiction": ("stribeck",)}
 PAIRS = (("coulomb_friction", "input_delay"), ("stiction", "gravity"), ("backlash", "cogging"))
 TARGETS = {"library_fully_right_min": 0.95, "clean_false_alarms_max": 0,
            "out_of_library_unexplained_min": 0.90, "parameter_error_median_max": 0.10}
@@ -82,9 +85,12 @@ def _effect(name: str, rng, P) -> tuple[dict, dict, dict, dict]:
     cd = P.actuator.coulomb
     if name == "coulomb_friction":
         return {}, {"actuator.coulomb": 0.0}, {"actuator.coulomb": cd}, {}
-    if name == "stiction":
+    if name == "stiction":   # the hardware's friction is a Stribeck curve (exponent 2)
         bk = cd * (1 + lu(0.2, 0.5))
-        return {"hardware.breakaway": bk}, {}, {"effects.stiction.breakaway": bk}, {}
+        vs = HARDWARE_SCHEMA["stribeck_velocity"].default
+        return {"hardware.breakaway": bk}, {}, {"effects.stiction.breakaway": bk,
+                                                "effects.stribeck.static": bk,
+                                                "effects.stribeck.velocity": vs}, {}
     if name == "backlash":
         w = lu(0.02, 0.05) * DEG
         return ({"hardware.backlash": w, "hardware.mesh_frequency": lu(50.0, 80.0)}, {},
@@ -154,9 +160,12 @@ def build_cases(seed: int) -> list[dict]:
             extra.update(x)
         mis = mistune(len(cases))
         expected = sorted(effects) if kind == "library" else []
+        accepted = [expected] + [sorted(alt if e == name else e for e in expected)
+                                 for name in expected for alt in EQUIVALENT.get(name, ())]
         cases.append({"label": f"s{seed} {label}", "seed": seed, "kind": kind,
                       "hardware": hw, "nominal": {**mis, **nom}, "mistuned": sorted(mis),
-                      "expected": expected, "true_values": true, "extra": extra})
+                      "expected": expected, "accepted": accepted, "true_values": true,
+                      "extra": extra})
 
     for k in range(4):
         add(f"clean-{k}", [], "clean")
@@ -241,7 +250,8 @@ def run_case(case: dict, duration: float = DURATION, n_null: int | None = None,
     elif kind == "clean":
         right = rep.verdict == "no_mismatch"
     else:
-        right = rep.verdict == "missing_physics" and named == case["expected"]
+        right = rep.verdict == "missing_physics" and named in case.get(
+            "accepted", [case["expected"]])
     return {"label": case["label"], "kind": kind, "expected": case["expected"],
             "mistuned": case["mistuned"], "verdict": rep.verdict, "named": named, "right": right,
             "parameter_errors": errors, "unexplained": [u["description"] for u in

@@ -25,8 +25,9 @@ def test_cases_cover_the_brief():
     cases = [c for seed in (1, 2, 3) for c in s.build_cases(seed)]
     kinds = [c["kind"] for c in cases]
     assert len(cases) >= 45 and kinds.count("clean") >= 10
-    named = {e for c in cases for e in c["expected"]}
+    named = {e for c in cases for alt in c["accepted"] for e in alt}
     assert named == set(CANDIDATE_NAMES)          # every library effect appears
+    assert all(c["accepted"][0] == c["expected"] for c in cases)
     assert any(len(c["expected"]) == 2 for c in cases)
     ool = {c["label"].split(": ")[1] for c in cases if c["kind"] == "out_of_library"}
     assert len(ool) >= 6

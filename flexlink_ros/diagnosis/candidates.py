@@ -8,6 +8,8 @@ identifier                  augmentation                                   param
 ==========================  =============================================  ===================
 coulomb_friction            actuator.coulomb when the nominal has 0         cd, N m
 stiction                    effects.stiction: breakaway above sliding       breakaway, N m
+stribeck                    effects.stribeck: friction falling from a       static, N m;
+                            static level to cd with speed                   velocity, rad/s
 backlash                    effects.backlash: dead band motor/hub           width, rad
 torque_saturation           effects.torque_saturation                       limit, N m
 input_delay                 effects.input_delay                             delay, s
@@ -90,6 +92,18 @@ def _absent(effect: str):
     return f
 
 
+def _absent_all(*effects: str):
+    """Applicable when none of effects is in the model (they exclude each other)."""
+    def f(params: Params, ctx: Context) -> str | None:
+        if params.model.type != "flexible":
+            return "needs the flexible model"
+        for e in effects:
+            if e in params.effects:
+                return f"effects.{e} is already in the model"
+        return None
+    return f
+
+
 def _first_field(effect, field_name):
     return lambda p: {field_name: float(p.effects[effect][field_name.split(".")[-1]])} \
         if effect in p.effects else {}
@@ -133,10 +147,43 @@ def _stiction() -> Candidate:
         return [{"effects.stiction.excess": s * a} for a in (0.3, 1.0, 2.5)]
 
     return Candidate("stiction", "static friction (breakaway) above the sliding level",
-                     "dynamics", _absent("stiction"), fixed, free, probes,
+                     "dynamics", _absent_all("stiction", "stribeck"), fixed, free, probes,
                      lambda p: {"effects.stiction.breakaway": p.effects["stiction"]["breakaway"]},
                      "the hub stays stuck longer before it moves, at breakaway",
                      magnitude="effects.stiction.excess")
+
+
+def _stribeck() -> Candidate:
+    """effects.stribeck: d (cd + (fs - cd) exp(-(w/vs)^2)) while sliding, breakaway at fs.
+
+    Free: the excess fs - cd (like stiction's, so that a refit of cd keeps it) and vs.
+    """
+    def scale(p, ctx):
+        return max(p.actuator.coulomb, ctx.kp * 0.3 * DEG)
+
+    def fixed(p, ctx):
+        return {"effects.stribeck.static": p.actuator.coulomb, "effects.stribeck.velocity": 0.05}
+
+    def free(p, ctx):
+        s = scale(p, ctx)
+        return [FreeParam("effects.stribeck.excess", s, 0.0, 10 * s),
+                FreeParam("effects.stribeck.velocity", 0.05, 0.002, 2.0)]
+
+    def probes(p, ctx):
+        s = scale(p, ctx)
+        # the excess is rescaled by the screening; vs, the curve's width, is probed
+        return [{"effects.stribeck.excess": s * a, "effects.stribeck.velocity": vs}
+                for a, vs in ((0.3, 0.05), (1.0, 0.05), (2.5, 0.05), (1.0, 0.01), (1.0, 0.25))]
+
+    return Candidate("stribeck", "Stribeck friction: a static level that fades to the sliding "
+                     "level with speed", "dynamics",
+                     _absent_all("stribeck", "stiction", "backlash", "second_mode"), fixed, free,
+                     probes,
+                     lambda p: {"effects.stribeck.static": p.effects["stribeck"]["static"],
+                                "effects.stribeck.velocity": p.effects["stribeck"]["velocity"]},
+                     "the hub stays stuck longer before it moves, and friction is higher at low "
+                     "speed (slow approaches, reversals)",
+                     magnitude="effects.stribeck.excess")
 
 
 def _backlash() -> Candidate:
@@ -147,7 +194,8 @@ def _backlash() -> Candidate:
         return [{"effects.backlash.width": a * DEG} for a in (0.02, 0.1, 0.5)]
 
     return Candidate("backlash", "a dead band between motor and hub", "dynamics",
-                     _absent("backlash"), lambda p, c: {"effects.backlash.width": 0.0}, free,
+                     _absent_all("backlash", "stribeck"),
+                     lambda p, c: {"effects.backlash.width": 0.0}, free,
                      probes, lambda p: {"effects.backlash.width": p.effects["backlash"]["width"]},
                      "at torque reversals and when the hub should hold still",
                      magnitude="effects.backlash.width")
@@ -264,7 +312,7 @@ def _second_mode() -> Candidate:
                  "effects.second_mode.damping": 0.02} for w in freqs]
 
     return Candidate("second_mode", "a second flexible mode of the link", "dynamics",
-                     _absent("second_mode"), fixed, free, probes,
+                     _absent_all("second_mode", "stribeck"), fixed, free, probes,
                      lambda p: {f"effects.second_mode.{k}": float(v)
                                 for k, v in p.effects["second_mode"].items()},
                      "a fast oscillation after each change of torque",
@@ -335,7 +383,7 @@ def _velocity() -> Candidate:
 
 def library() -> list[Candidate]:
     """Every candidate effect, in a fixed order."""
-    return [_coulomb(), _stiction(), _backlash(), _saturation(), _delay(), _flexible_mode(),
+    return [_coulomb(), _stiction(), _stribeck(), _backlash(), _saturation(), _delay(), _flexible_mode(),
             _second_mode(), _centrifugal(), _encoder(), _gravity(), _cogging(), _velocity()]
 
 
@@ -343,12 +391,16 @@ CANDIDATE_NAMES = tuple(c.name for c in library())
 
 
 def apply_values(params: Params, values: dict) -> Params:
-    """params with dotted values set; understands the stiction excess over sliding friction."""
+    """params with dotted values set; understands the stiction and Stribeck excess over sliding
+    friction (static level = cd + excess, kept when cd changes)."""
     upd = {}
     excess = None
+    st_excess = None
     for k, v in values.items():
         if k == "effects.stiction.excess":
             excess = float(v)
+        elif k == "effects.stribeck.excess":
+            st_excess = float(v)
         elif k in ("sensor.encoder_counts", "effects.cogging.cycles_per_rev"):
             upd[k] = int(round(v))
         elif k in ("model.type", "model.centrifugal_stiffening", "sensor.velocity"):
@@ -360,6 +412,11 @@ def apply_values(params: Params, values: dict) -> Params:
         if excess is None:
             excess = max(params.effects["stiction"]["breakaway"] - params.actuator.coulomb, 0.0)
         upd["effects.stiction.breakaway"] = cd + max(excess, 0.0)
+    if st_excess is not None or ("stribeck" in params.effects and "actuator.coulomb" in upd):
+        cd = upd.get("actuator.coulomb", params.actuator.coulomb)
+        if st_excess is None:
+            st_excess = max(params.effects["stribeck"]["static"] - params.actuator.coulomb, 0.0)
+        upd["effects.stribeck.static"] = cd + max(st_excess, 0.0)
     return params.replace(upd)
 
 
@@ -367,6 +424,8 @@ def current_value(params: Params, name: str) -> float:
     """Value of a free parameter name in params (including the virtual stiction excess)."""
     if name == "effects.stiction.excess":
         return params.effects["stiction"]["breakaway"] - params.actuator.coulomb
+    if name == "effects.stribeck.excess":
+        return params.effects["stribeck"]["static"] - params.actuator.coulomb
     return float(params.get(name))
 
 

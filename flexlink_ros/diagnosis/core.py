@@ -675,11 +675,16 @@ def _bootstrap(full: Problem, current: Stage, final_fit: FitResult, names: list[
             for j, nm in enumerate(names)}
 
 
+#: A reported static friction level and the free parameter it is fitted as (its excess over cd).
+_EXCESS_OF = {"effects.stiction.breakaway": "effects.stiction.excess",
+              "effects.stribeck.static": "effects.stribeck.excess"}
+
+
 def _apply_bootstrap(report: DiagnosisReport, boot: dict) -> None:
     """Raise each finding's standard error to the bootstrap's RMS error where that is larger."""
     for f in report.findings:
         for k in f["parameters"]:
-            b = boot.get("effects.stiction.excess" if k == "effects.stiction.breakaway" else k)
+            b = boot.get(_EXCESS_OF.get(k, k))
             if not b:
                 continue
             f.setdefault("bootstrap", {})[k] = b
@@ -745,8 +750,8 @@ def _build_report(nominal, recordings, signals, sigma, lattice, problem, full, a
     findings = []
     for row in accepted:
         params = row.parameters = _final_effect_parameters(row.name, final_fit.params)
-        stderr = {k: se.get(k, se.get("effects.stiction.excess") if k ==
-                            "effects.stiction.breakaway" else float("nan")) for k in params}
+        stderr = {k: se.get(k, se.get(_EXCESS_OF[k]) if k in _EXCESS_OF else float("nan"))
+                  for k in params}
         findings.append({
             "effect": row.name, "parameters": params, "stderr": stderr, "bootstrap": {},
             "evidence": _evidence(row, regime_all, corr_before, lattice),
