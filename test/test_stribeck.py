@@ -101,3 +101,32 @@ def test_not_with_stiction_or_the_extended_plant():
         _stribeck(base=P.replace({"effects.stiction": {"breakaway": FS}}))
     with pytest.raises(ParameterError, match="effects.stribeck"):
         Plant(_stribeck(base=P.replace({"effects.backlash": {"width": 0.01}})))
+
+
+# -- the finder's candidate ----------------------------------------------------------------------
+
+def _recordings(truth, seed):
+    from flexlink_ros.recording import Recording
+    from flexlink_ros.simulation import min_jerk, simulate
+    noise = {"sensor.noise_theta": 2e-4, "sensor.noise_theta_dot": 2e-3, "sensor.noise_tip": 3e-4}
+    cmds = [("step90", step(math.pi / 2, 5.0)), ("minjerk90", min_jerk(math.pi / 2, 2.0, 5.0))]
+    return [Recording.from_sim(simulate(truth.replace({**noise, "sensor.seed": 100 * seed + i}),
+                                        cmd), name=name) for i, (name, cmd) in enumerate(cmds)]
+
+
+@pytest.mark.parametrize("truth_effect", ["stribeck", "stiction"])
+def test_the_finder_tells_stribeck_from_stiction(truth_effect):
+    from flexlink_ros.diagnosis import diagnose
+    truth = (_stribeck(velocity=0.1) if truth_effect == "stribeck"
+             else P.replace({"effects.stiction": {"breakaway": FS}}))
+    rep = diagnose(P, _recordings(truth, seed=31), candidates=["stiction", "stribeck"],
+                   n_bootstrap=0)
+    assert rep.verdict == "missing_physics"
+    assert [f["effect"] for f in rep.findings] == [truth_effect]
+    par = rep.findings[0]["parameters"]
+    if truth_effect == "stribeck":
+        assert par["effects.stribeck.static"] == pytest.approx(FS, rel=0.1)
+        assert par["effects.stribeck.velocity"] == pytest.approx(0.1, rel=0.3)
+        assert rep.improved_params.effects["stribeck"]["static"] == pytest.approx(FS, rel=0.1)
+    else:
+        assert par["effects.stiction.breakaway"] == pytest.approx(FS, rel=0.1)
