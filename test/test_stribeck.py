@@ -130,3 +130,11 @@ def test_the_finder_tells_stribeck_from_stiction(truth_effect):
         assert rep.improved_params.effects["stribeck"]["static"] == pytest.approx(FS, rel=0.1)
     else:
         assert par["effects.stiction.breakaway"] == pytest.approx(FS, rel=0.1)
+
+
+def test_experiment_hypotheses_on_a_stribeck_model_all_run():
+    from flexlink_ros.experiment.hypotheses import default_hypotheses
+    hyps = default_hypotheses(_stribeck())
+    assert len(hyps) >= 3
+    for h in hyps:
+        Plant(h.params)  # every variant is a plant the reference can run

@@ -54,15 +54,17 @@ def default_effect_values(params: Params) -> dict[str, dict]:
     """Effect name -> dotted values of its default (small) magnitude, for effects params lacks."""
     cd = params.actuator.coulomb
     out: dict[str, dict] = {}
+    # Stribeck friction (reference plant only) excludes stiction, backlash and a second mode
+    stribeck = "stribeck" in params.effects
     if cd == 0.0:
         out["coulomb_friction"] = {"actuator.coulomb": params.servo.kp * 0.3 * DEG}
-    elif "stiction" not in params.effects:
+    elif "stiction" not in params.effects and not stribeck:
         out["stiction"] = {"effects.stiction.breakaway": 1.1 * cd}
-    if "backlash" not in params.effects:
+    if "backlash" not in params.effects and not stribeck:
         out["backlash"] = {"effects.backlash.width": 0.03 * DEG}
     if "input_delay" not in params.effects:
         out["input_delay"] = {"effects.input_delay.delay": 1e-3}
-    if "second_mode" not in params.effects:
+    if "second_mode" not in params.effects and not stribeck:
         out["second_mode"] = {"effects.second_mode.frequency": 75.0,
                               "effects.second_mode.coupling": 0.08,
                               "effects.second_mode.damping": 0.01}
