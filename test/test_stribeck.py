@@ -138,3 +138,12 @@ def test_experiment_hypotheses_on_a_stribeck_model_all_run():
     assert len(hyps) >= 3
     for h in hyps:
         Plant(h.params)  # every variant is a plant the reference can run
+
+
+def test_identification_keeps_the_static_level_above_coulomb():
+    from flexlink_ros.identification.grey_box import _physical_updates
+    p = _stribeck()
+    upd = _physical_updates(p, {"actuator.coulomb": 2 * FS})
+    assert upd["effects.stribeck.static"] == 2 * FS
+    p.replace(upd)  # valid
+    assert _physical_updates(p, {"actuator.coulomb": 0.5 * CD}) == {"actuator.coulomb": 0.5 * CD}

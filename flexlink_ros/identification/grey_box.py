@@ -213,13 +213,19 @@ def _quiet(params: Params) -> Params:
 
 
 def _physical_updates(params: Params, updates: dict[str, float]) -> dict[str, float]:
-    """Keep the breakaway torque >= the sliding friction (the plant does the same)."""
+    """Keep the breakaway (stiction or Stribeck static) torque >= the sliding friction."""
     if "stiction" in params.effects and ("effects.stiction.breakaway" in updates
                                         or "actuator.coulomb" in updates):
         bk = updates.get("effects.stiction.breakaway", params.effects["stiction"]["breakaway"])
         cd = updates.get("actuator.coulomb", params.actuator.coulomb)
         if bk < cd:
             updates = dict(updates, **{"effects.stiction.breakaway": cd})
+    if "stribeck" in params.effects and ("effects.stribeck.static" in updates
+                                        or "actuator.coulomb" in updates):
+        fs = updates.get("effects.stribeck.static", params.effects["stribeck"]["static"])
+        cd = updates.get("actuator.coulomb", params.actuator.coulomb)
+        if fs < cd:
+            updates = dict(updates, **{"effects.stribeck.static": cd})
     return updates
 
 
