@@ -383,8 +383,9 @@ def _velocity() -> Candidate:
 
 def library() -> list[Candidate]:
     """Every candidate effect, in a fixed order."""
-    return [_coulomb(), _stiction(), _stribeck(), _backlash(), _saturation(), _delay(), _flexible_mode(),
-            _second_mode(), _centrifugal(), _encoder(), _gravity(), _cogging(), _velocity()]
+    return [_coulomb(), _stiction(), _stribeck(), _backlash(), _saturation(), _delay(),
+            _flexible_mode(), _second_mode(), _centrifugal(), _encoder(), _gravity(), _cogging(),
+            _velocity()]
 
 
 CANDIDATE_NAMES = tuple(c.name for c in library())

@@ -12,9 +12,9 @@ friction is integrated as a hybrid system, not with sign() or tanh:
   Mtq), is within the breakaway level; the instant it leaves that band is located the same way.
 
 Hardware effects from ``effects:`` are part of the plant: stiction (breakaway > cd), Stribeck
-friction (below), amplifier torque saturation, input (transport) delay, a tilted axis (gravity), cogging, and (on their own
-hybrid integrator, at the end of this file, because they add states) backlash between motor and
-hub and a second flexible mode.
+friction (below), amplifier torque saturation, input (transport) delay, a tilted axis
+(gravity), cogging, and (on their own hybrid integrator, at the end of this file, because
+they add states) backlash between motor and hub and a second flexible mode.
 
 Stribeck friction (``effects.stribeck``, static level fs >= cd, Stribeck velocity vs): while
 sliding the friction torque falls from fs at rest to cd with speed,
@@ -70,7 +70,8 @@ class Plant:
                              eff["stribeck"]["static"] if "stribeck" in eff else 0.0)
         if "stribeck" in eff and any(e in eff for e in _EXTENDED):
             raise ParameterError("is not supported together with effects.backlash or "
-                                 "effects.second_mode", file=params.source, field="effects.stribeck")
+                                 "effects.second_mode", file=params.source,
+                                 field="effects.stribeck")
         self.tip_limit = params.model.max_tip_fraction * params.link.length
         self.coefficients = Coefficients.from_model(m, eff)
         (self._acc_slide, self._acc_stuck, self._rk4_slide, self._rk4_stuck) = make_dynamics(
