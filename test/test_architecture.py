@@ -1,4 +1,4 @@
-"""Promises the code layout keeps: ROS stays in flexlink_ros/nodes/."""
+"""Promises the code layout keeps: ROS stays in flexlink_ros/nodes/; the nodes' logic is in loop/."""
 from __future__ import annotations
 
 import ast
@@ -46,4 +46,21 @@ def test_the_topic_contract_is_written_once():
             code = line.split("#")[0]
             if '"/flexlink"' in code or "'/flexlink'" in code:
                 offenders.append(f"{path.relative_to(PACKAGE)}:{lineno}")
+    assert not offenders, offenders
+
+
+def test_the_node_cores_import_no_ros_at_all():
+    """flexlink_ros/loop/ (what the nodes do) imports no ROS module, not even inside a function."""
+    loop = PACKAGE / "loop"
+    assert (loop / "cores.py").exists()
+    offenders = []
+    for path in sorted(loop.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module]
+            offenders += [f"{path.relative_to(PACKAGE)}: import {n}" for n in names
+                          if n.split(".")[0] in ROS_MODULES]
     assert not offenders, offenders

@@ -12,7 +12,7 @@ from flexlink_ros.experiment import (ExperimentError, ExperimentProblem, chirp,
                                      default_hypotheses, design_experiment,
                                      hypotheses_from_report, prbs)
 from flexlink_ros.experiment.design import ExperimentDesign
-from flexlink_ros.nodes.cores import load_trajectory_file
+from flexlink_ros.loop.cores import load_trajectory_file
 from flexlink_ros.params import testbed_params
 from flexlink_ros.simulation import simulate
 

@@ -281,7 +281,7 @@ def test_factories_pick_the_plant_by_model_type(base):
 
 
 def test_plant_core_of_the_plant_node_runs_the_hardware_plant(base):
-    from flexlink_ros.nodes.cores import PlantCore
+    from flexlink_ros.loop.cores import PlantCore
     core = PlantCore(hw(base).replace({"sensor.encoder_counts": 4096}))
     core.set_command(0.5)
     for _ in range(10):

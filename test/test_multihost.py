@@ -46,7 +46,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexlink_ros.nodes.cores import reference_run
+from flexlink_ros.loop.cores import reference_run
 from flexlink_ros.params import testbed_params
 from flexlink_ros.simulation import min_jerk, pd_torque, simulate
 

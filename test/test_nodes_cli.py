@@ -103,7 +103,7 @@ def test_trajectory_message_checks():
     from builtin_interfaces.msg import Duration
     from trajectory_msgs.msg import JointTrajectory, JointTrajectoryPoint
 
-    from flexlink_ros.nodes.cores import BadMessage
+    from flexlink_ros.loop.cores import BadMessage
     from flexlink_ros.nodes.player import trajectory_message_samples
 
     def msg(names, points):

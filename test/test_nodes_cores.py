@@ -1,4 +1,4 @@
-"""The logic of the plant, servo and player nodes, without ROS (flexlink_ros.nodes.cores)."""
+"""The logic of the plant, servo and player nodes, without ROS (flexlink_ros.loop.cores)."""
 from __future__ import annotations
 
 import json
@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from flexlink_ros.errors import ParameterError
-from flexlink_ros.nodes.cores import (BadMessage, PeriodStats, PlantCore, PlayerCore, ServoCore,
+from flexlink_ros.loop.cores import (BadMessage, PeriodStats, PlantCore, PlayerCore, ServoCore,
                                       joint_values, load_trajectory_file, period_ns,
                                       reference_run, stamp_ns, trajectory_from_samples)
 from flexlink_ros.params import testbed_params
@@ -25,7 +25,7 @@ def params():
 
 
 def test_cores_and_bringup_import_no_ros():
-    code = ("import sys, flexlink_ros.nodes.cores, flexlink_ros.nodes.bringup, "
+    code = ("import sys, flexlink_ros.loop.cores, flexlink_ros.nodes.bringup, "
             "flexlink_ros.cli.bringup; print('rclpy' in sys.modules)")
     import subprocess
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,

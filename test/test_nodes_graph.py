@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from flexlink_ros.nodes.cores import BadMessage, joint_values, reference_run
+from flexlink_ros.loop.cores import BadMessage, joint_values, reference_run
 from flexlink_ros.params import testbed_params
 from flexlink_ros.simulation import min_jerk, simulate, step
 

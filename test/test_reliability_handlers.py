@@ -19,7 +19,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from flexlink_ros.errors import ParameterError  # noqa: E402
-from flexlink_ros.nodes.cores import (BadMessage, PlayerCore, ServoCore, joint_values,  # noqa: E402
+from flexlink_ros.loop.cores import (BadMessage, PlayerCore, ServoCore, joint_values,  # noqa: E402
                                       stamp_ns, trajectory_from_samples)
 
 CASES: Counter = Counter()

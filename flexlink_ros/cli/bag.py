@@ -146,7 +146,7 @@ def _simulate_input(args, params):
             raise ParameterError(f"{flag} cannot be combined with --trajectory-file (the file "
                                  "is the command: its final theta_c is the target, its length "
                                  "the move time)", file=args.trajectory_file)
-    from ..nodes.cores import load_trajectory_file  # ROS-free
+    from ..loop.cores import load_trajectory_file  # ROS-free
     traj = load_trajectory_file(args.trajectory_file, params.servo.rate)
     if args.duration < traj.duration - 1e-9:
         raise ParameterError(f"the trajectory lasts {traj.duration:g} s, longer than --duration "

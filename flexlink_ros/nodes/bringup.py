@@ -143,7 +143,7 @@ def child_environment(environ: dict, run_dir: str) -> tuple[dict, list[str]]:
 
 def make_plan(args, environ: dict | None = None) -> Plan:
     """Check the options and files; build the plan (raises FlexlinkError on bad input)."""
-    from .cores import PlantCore, load_trajectory_file  # no ROS import
+    from ..loop.cores import PlantCore, load_trajectory_file  # no ROS import
 
     params_path = str(Path(args.params).resolve()) if args.params else str(default_params_path())
     params = load_params(params_path)

@@ -35,7 +35,7 @@ from sensor_msgs.msg import JointState
 
 from ..errors import FlexlinkError, ParameterError
 from ..params import Params, default_params_path, load_params
-from .cores import NS_PER_S, stamp_ns
+from ..loop.cores import NS_PER_S, stamp_ns
 from .dds import dds_profile_env
 
 from .. import contract as C

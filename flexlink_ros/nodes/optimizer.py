@@ -37,7 +37,7 @@ from ..optimization import MODELS, DesignResult, SlewProblem, optimize
 from ..params import default_params_path, load_params
 from .common import (HUB, LAST_SETPOINT, NAMESPACE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode,
                      node_main)
-from .cores import check_trajectory, trajectory_from_samples
+from ..loop.cores import check_trajectory, trajectory_from_samples
 
 _D = SlewProblem()
 

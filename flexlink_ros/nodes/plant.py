@@ -5,7 +5,7 @@ Subscribes ``effort_command`` (JointState ["hub"], effort [tau]) and publishes
 [theta_dot, tip rate], effort [applied torque, 0]) at the sensor rate, optionally the true state
 on ``plant/state`` (["hub", "mode_1"]: [theta, q1], [theta_dot, q1_dot]), and in lockstep
 ``/clock``. The physics is :class:`flexlink_ros.simulation.Plant` behind
-:class:`flexlink_ros.nodes.cores.PlantCore`; this node only moves messages and keeps time.
+:class:`flexlink_ros.loop.cores.PlantCore`; this node only moves messages and keeps time.
 
 Lockstep tick protocol (the default): the plant publishes /clock t_k and the sample stamped t_k,
 the player answers /clock t_k with the command for t_(k+1) (so the command of each tick is
@@ -32,7 +32,7 @@ from .common import (ACK_WAIT, CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, EFFORT_COMMA
 from ..contract import HUB_FRAME
 from ..errors import SimulationError
 from ..model.shape import link_shape
-from .cores import NS_PER_S, BadMessage, PlantCore, Sample, joint_values
+from ..loop.cores import NS_PER_S, BadMessage, PlantCore, Sample, joint_values
 
 PARAMETERS = [
     PARAMS_FILE,

@@ -8,7 +8,7 @@ with "t" and "theta_c" lists as ``flexlink optimize --json`` writes, or CSV t,th
 Services: ``~/start`` and ``~/stop`` (std_srvs/Trigger), ``~/play`` (std_srvs/SetBool).
 Before start the player holds the first value, after the end the last one; stop holds the
 last value sent and start resumes from there, so the command never jumps because of the
-player (:class:`flexlink_ros.nodes.cores.PlayerCore`).
+player (:class:`flexlink_ros.loop.cores.PlayerCore`).
 
 In lockstep the player answers /clock t_k with the command for the next tick t_(k+1) (and for
 t_k itself if it has not sent it), so the servo never waits for it.
@@ -40,9 +40,8 @@ from .common import (CLOCK, COMMAND, DATA_QOS, HUB, INPUT_QOS, TRAJECTORY_INPUT_
                      InputMonitor, RosParam, check_parameter_update, declare_parameters,
                      joint_state, load_node_params, msg_stamp_ns, node_main, steady_clock,
                      apply_time_rules)
-from .cores import (BadMessage, PlayerCore, check_trajectory, joint_values, load_trajectory_file, period_ns,
-                    stamp_ns,
-                    trajectory_from_samples)
+from ..loop.cores import (BadMessage, PlayerCore, check_trajectory, joint_values,
+                          load_trajectory_file, period_ns, stamp_ns, trajectory_from_samples)
 
 MAX_CATCH_UP = 1000  # ticks published at once after a clock jump; more are skipped
 #: Rejoining: with no answer from the servo within REJOIN_PATIENCE_S (no servo, or discovery

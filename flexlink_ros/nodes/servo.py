@@ -5,7 +5,7 @@ publishes ``effort_command`` (JointState ["hub"], effort [tau]). Its service
 ``~/last_setpoint`` (std_srvs/Trigger) answers the theta_c its last torque was computed for, as
 JSON ``{"theta_c": rad, "stamp_ns": int}`` (success false before the first torque): a player
 restarted mid-run continues from it without a jump. The law is
-:func:`flexlink_ros.simulation.pd_torque` behind :class:`flexlink_ros.nodes.cores.ServoCore`.
+:func:`flexlink_ros.simulation.pd_torque` behind :class:`flexlink_ros.loop.cores.ServoCore`.
 
 In lockstep the servo answers each servo tick t_k exactly once, when it holds both the
 measurement and the command stamped t_k, and stamps the torque t_k. In real time it runs on
@@ -25,7 +25,7 @@ from .common import (COMMAND, DATA_QOS, INPUT_QOS, EFFORT_COMMAND, HUB, JOINT_ST
                      FlexlinkNode, InputMonitor, RosParam, check_parameter_update,
                      declare_parameters, joint_state, load_node_params, msg_stamp_ns, node_main,
                      steady_clock, apply_time_rules)
-from .cores import BadMessage, PeriodStats, ServoCore, joint_values, period_ns
+from ..loop.cores import BadMessage, PeriodStats, ServoCore, joint_values, period_ns
 from ..contract import check_command
 from ..errors import ParameterError
 

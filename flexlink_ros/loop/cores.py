@@ -1,7 +1,7 @@
 """What the plant, servo and player nodes do, in plain Python (no ROS import).
 
-The ROS nodes in this package are thin adapters: they turn messages into calls on these cores
-and the cores' results into messages. Everything here is deterministic and testable without
+The ROS nodes (:mod:`flexlink_ros.nodes`) are thin adapters: they turn messages into calls on
+these cores and the cores' results into messages. Everything here is deterministic and testable without
 rclpy, and :func:`reference_run` plays the same cores in a plain loop, so it reproduces a
 lockstep run of the ROS graph bit for bit (including a sensor faster than the servo).
 
