@@ -13,7 +13,8 @@ already there), the servo answers with effort_command stamped t_k once it holds 
 the command of t_k, and the plant advances one servo period (N sensor sub-steps) only when that
 effort arrives. If the servo stops answering for ``lockstep_timeout`` wall seconds the plant
 runs on in real time with the held torque, and the watchdog zeroes it after
-``watchdog_timeout`` of plant time, as an amplifier would.
+``watchdog_timeout`` of plant time, as an amplifier would. The protocol's state and decisions
+are :class:`flexlink_ros.loop.lockstep.Lockstep` (no ROS); this node acts on them.
 """
 from __future__ import annotations
 
@@ -33,6 +34,7 @@ from ..contract import HUB_FRAME
 from ..errors import SimulationError
 from ..model.shape import link_shape
 from ..loop.cores import NS_PER_S, BadMessage, PlantCore, Sample, joint_values
+from ..loop.lockstep import Effort, Lockstep, Wait
 
 PARAMETERS = [
     PARAMS_FILE,
@@ -89,7 +91,8 @@ class PlantNode(FlexlinkNode):
         self.lockstep = self.mode == "lockstep"
         self.local = local
         self.publish_state = v["publish_state"]
-        self.lockstep_timeout = v["lockstep_timeout"]
+        self.protocol = Lockstep(v["lockstep_timeout"], ACK_EVERY, STAMP_TOLERANCE_NS,
+                                 FIRST_ANSWER_WARN_S)
         self.wait_for_observers = v["wait_for_observers"]
         self._set_duration(v["duration"])
         self.add_on_set_parameters_callback(
@@ -110,15 +113,9 @@ class PlantNode(FlexlinkNode):
                 self.hot_subscriptions = [self.effort_sub]
         self._watchdog_warn = Throttle(1.0)
         self._ack_warn = Throttle(5.0)
-        self._since_ack = 0
         self._wait_log = Throttle(2.0)
         self.started = False
-        self.awaiting: int | None = None   # stamp (ns) whose effort the lockstep waits for
-        self.answered = False              # the servo has answered at least once
-        self.free_run = False              # lockstep lost its servo: running in real time
-        self.stale = 0                     # efforts for other ticks (duplicates, late)
         self._ready_since: float | None = None
-        self._wait_since = 0.0
         self._observer_seen: dict = {}
         self._started_at = time.monotonic()
         if not local:
@@ -148,7 +145,7 @@ class PlantNode(FlexlinkNode):
             elif p.name == "publish_state":
                 self.publish_state = p.value
             elif p.name == "lockstep_timeout":
-                self.lockstep_timeout = p.value
+                self.protocol.timeout_s = p.value
             elif p.name == "duration":
                 self._set_duration(p.value)
             elif p.name == "wait_for_observers":
@@ -193,12 +190,9 @@ class PlantNode(FlexlinkNode):
             self.state_pub.publish(joint_state(ns, ["hub", "mode_1"], [s.true_theta, s.true_q],
                                                [s.true_theta_dot, s.true_q_dot], []))
         self._publish_shape(ns, s.true_q + self.core.plant.q2)
-        # not while running on in real time: a subscriber cut off would stall the plant
-        if self.lockstep and self.wait_for_observers and not self.local and not self.free_run:
-            self._since_ack += 1
-            if self._since_ack >= ACK_EVERY:
-                self._since_ack = 0
-                self._await_observers()
+        if self.lockstep and self.wait_for_observers and not self.local \
+                and self.protocol.ack_due():
+            self._await_observers()
         return s
 
     def _await_observers(self) -> None:
@@ -240,7 +234,7 @@ class PlantNode(FlexlinkNode):
 
     def _fail(self, exc: SimulationError) -> None:
         """The model left its validity range (or diverged): stop, say why, exit with 3."""
-        self.awaiting = None
+        self.protocol.stop()
         self.failure = f"simulation stopped: {exc}"
         self.get_logger().error(self.failure)
         if not self.finished.done():
@@ -307,8 +301,7 @@ class PlantNode(FlexlinkNode):
         self.started = True
         self._started_at = time.monotonic()
         s = self._emit()
-        self.awaiting = s.stamp_ns
-        self._wait_since = time.monotonic()
+        self.protocol.wait_for(s.stamp_ns, time.monotonic())
         self.get_logger().info("lockstep started: t = 0 published")
         return s
 
@@ -318,23 +311,20 @@ class PlantNode(FlexlinkNode):
         Returns the sample of the next tick, or None when the plant has finished (``duration``
         reached, or the simulation had to stop: ``failure``).
         """
-        self.answered = True
-        if self.free_run:
-            self.free_run = False
-            self.get_logger().info(f"servo answered tick t = {self.awaiting / NS_PER_S:.3f} s: "
-                                   "lockstep resumed")
+        if self.protocol.answer():
+            self.get_logger().info(f"servo answered tick t = "
+                                   f"{self.protocol.awaiting / NS_PER_S:.3f} s: lockstep resumed")
         self._command(tau)
-        if self.end_ns is not None and self.awaiting >= self.end_ns:
+        if self.protocol.reached(self.end_ns):
             self._finish()
             return None
         s = self._step()
         if s is not None:
-            self.awaiting = s.stamp_ns
-            self._wait_since = time.monotonic()
+            self.protocol.wait_for(s.stamp_ns, time.monotonic())
         return s
 
     def _finish(self) -> None:
-        self.awaiting = None
+        self.protocol.stop()
         if not self.finished.done():
             sim = self.core.now_ns / NS_PER_S
             wall = time.monotonic() - self._started_at
@@ -362,22 +352,22 @@ class PlantNode(FlexlinkNode):
                                 f"({now / NS_PER_S:.3f} s)")
                 return
             self._command(tau)
-        elif stamp == self.awaiting:
+            return
+        verdict = self.protocol.receive(stamp)
+        awaiting = self.protocol.awaiting
+        if verdict is Effort.ANSWER:
             self.answer(tau)
-        elif self.free_run and self.awaiting is not None:
+        elif verdict is Effort.HOLD:
             # running on in real time: a servo that is back but behind, or an unstamped
             # command (stamp 0, as ``ros2 topic pub`` sends), is held like hardware holds it
-            if stamp and not self.awaiting - STAMP_TOLERANCE_NS <= stamp <= self.awaiting:
-                self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is not within "
-                                f"{STAMP_TOLERANCE_NS / NS_PER_S:g} s before the plant's t = "
-                                f"{self.awaiting / NS_PER_S:.3f} s")
-                return
             self._command(tau)
-        else:
-            self.stale += 1
-            if self.awaiting is not None and self.answered and stamp > self.awaiting:
-                self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is ahead of the "
-                                f"tick the plant waits for ({self.awaiting / NS_PER_S:.3f} s)")
+        elif verdict is Effort.OUT_OF_WINDOW:
+            self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is not within "
+                            f"{STAMP_TOLERANCE_NS / NS_PER_S:g} s before the plant's t = "
+                            f"{awaiting / NS_PER_S:.3f} s")
+        elif verdict is Effort.AHEAD:
+            self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is ahead of the "
+                            f"tick the plant waits for ({awaiting / NS_PER_S:.3f} s)")
 
     def _command(self, tau: float) -> None:
         """Hand a torque to the amplifier; say (throttled) when it had to clamp."""
@@ -410,29 +400,26 @@ class PlantNode(FlexlinkNode):
             return
         if not self.lockstep:
             return
-        if self.awaiting is None:
+        protocol = self.protocol
+        waited = now - protocol.wait_since
+        action = protocol.supervise(now)
+        if action is Wait.NOTHING:
             return
-        waited = now - self._wait_since
-        if not self.answered:
-            if waited >= FIRST_ANSWER_WARN_S:
-                self.get_logger().warning(
-                    f"no effort command for t = 0 after {waited:.0f} s: is the servo running "
-                    f"in lockstep with the same params file (servo.rate)?")
-                self._wait_since = now
-            return
-        if not self.free_run and waited < self.lockstep_timeout:
-            return
-        if not self.free_run:
-            self.free_run = True
+        if action is Wait.WARN_FIRST:
             self.get_logger().warning(
-                f"no effort command for tick t = {self.awaiting / NS_PER_S:.3f} s within "
-                f"{self.lockstep_timeout:g} s: running on in real time with the held torque")
-        if self.end_ns is not None and self.awaiting >= self.end_ns:
+                f"no effort command for t = 0 after {waited:.0f} s: is the servo running "
+                f"in lockstep with the same params file (servo.rate)?")
+            return
+        if action is Wait.LOST:
+            self.get_logger().warning(
+                f"no effort command for tick t = {protocol.awaiting / NS_PER_S:.3f} s within "
+                f"{protocol.timeout_s:g} s: running on in real time with the held torque")
+        if protocol.reached(self.end_ns):
             self._finish()
             return
         s = self._step()
         if s is not None:
-            self.awaiting = s.stamp_ns
+            protocol.wait_for(s.stamp_ns, now)
 
     # -- real time ----------------------------------------------------------------------------
     def _start_realtime(self) -> None:
