@@ -1,9 +1,10 @@
 """What the plant, servo and player nodes do, in plain Python (no ROS import).
 
 The ROS nodes (:mod:`flexlink_ros.nodes`) are thin adapters: they turn messages into calls on
-these cores and the cores' results into messages. Everything here is deterministic and testable without
-rclpy, and :func:`reference_run` plays the same cores in a plain loop, so it reproduces a
-lockstep run of the ROS graph bit for bit (including a sensor faster than the servo).
+these cores and the cores' results into messages. Everything here is deterministic and
+testable without rclpy, and :func:`reference_run` plays the same cores in a plain loop, so it
+reproduces a lockstep run of the ROS graph bit for bit (including a sensor faster than the
+servo).
 
 Time is counted in integer nanoseconds on the wire (message stamps) so that "the sample of
 tick k" is an exact comparison; the physics keeps the float periods of the parameter file
