@@ -85,6 +85,17 @@ LINK_SHAPE = Topic("plant/link_shape", MARKER, (), MARKER_QOS, MARKER_QOS,
 #: In the order a lockstep tick publishes them.
 TOPICS = (CLOCK, JOINT_STATES, PLANT_STATE, COMMAND, EFFORT_COMMAND, TRAJECTORY, LINK_SHAPE)
 
+#: A lockstep node's loop subscriptions live on a companion node named ``<node>_loop`` (same
+#: namespace and process), spun by its own executor so a tick does not wait for the node's
+#: services and timers; graph code counts ``servo_loop`` as ``servo``.
+LOOP_NODE_SUFFIX = "_loop"
+
+
+def owner_node(node_name: str) -> str:
+    """The flexlink node a graph endpoint belongs to (``servo_loop`` -> ``servo``)."""
+    return node_name.removesuffix(LOOP_NODE_SUFFIX)
+
+
 # services (relative to the namespace)
 LAST_SETPOINT = "servo/last_setpoint"   # Trigger: JSON {"theta_c": rad, "stamp_ns": int}
 OPTIMIZE = "optimizer/optimize"         # Trigger

@@ -58,6 +58,9 @@ import pytest
 
 DOMAIN_ID_MIN = 1
 DOMAIN_ID_MAX = 101  # highest domain id whose ports are safe on Linux
+# Highest id FLEXLINK_TEST_DOMAINS may name: ROS 2 accepts up to 232 (RTPS ports below 65536);
+# above 101 the ports lie in Linux's ephemeral range, so such ids are used only when named.
+DOMAIN_ID_NAMED_MAX = 232
 _DOMAIN_SPAN = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1  # 101: prime, so any stride cycles
 
 # Variables that would let DDS discovery leave loopback.
@@ -159,7 +162,8 @@ PROBED_PARTICIPANTS = 8   # DDS participant slots checked per domain
 
 
 def allowed_domains(text: str | None) -> set[int] | None:
-    """The domain ids FLEXLINK_TEST_DOMAINS allows (None: all of 1..101)."""
+    """The domain ids FLEXLINK_TEST_DOMAINS allows (None: all of 1..101; named ids may go up
+    to 232)."""
     if not text or not text.strip():
         return None
     out: set[int] = set()
@@ -170,10 +174,10 @@ def allowed_domains(text: str | None) -> set[int] | None:
         except ValueError:
             raise pytest.UsageError(f'{DOMAINS_ENV}={text!r}: expected ids or ranges '
                                     f'such as 40-60,70') from None
-        out.update(d for d in range(a, b + 1) if DOMAIN_ID_MIN <= d <= DOMAIN_ID_MAX)
+        out.update(d for d in range(a, b + 1) if DOMAIN_ID_MIN <= d <= DOMAIN_ID_NAMED_MAX)
     if not out:
         raise pytest.UsageError(f'{DOMAINS_ENV}={text!r}: no domain id in '
-                                f'{DOMAIN_ID_MIN}..{DOMAIN_ID_MAX}')
+                                f'{DOMAIN_ID_MIN}..{DOMAIN_ID_NAMED_MAX}')
     return out
 
 
@@ -193,10 +197,17 @@ def domain_in_use(domain_id: int) -> bool:
 
 
 def free_domain(allowed: set[int] | None = None) -> int:
-    """The next handed-out domain id that is allowed and has no participant on it."""
+    """The next handed-out domain id that is allowed and has no participant on it.
+
+    With ``allowed`` the handed-out sequence indexes the sorted allowed ids, so a named
+    range (ids above 101 too) is used in turn.
+    """
+    ids = sorted(allowed) if allowed is not None else None
     for _ in range(_DOMAIN_SPAN):
         domain_id = _DOMAINS.next()
-        if (allowed is None or domain_id in allowed) and not domain_in_use(domain_id):
+        if ids is not None:
+            domain_id = ids[(domain_id - DOMAIN_ID_MIN) % len(ids)]
+        if not domain_in_use(domain_id):
             return domain_id
     raise RuntimeError(f'no free ROS domain id (every allowed id has DDS participants; '
                        f'set {DOMAINS_ENV})')

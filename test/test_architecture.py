@@ -1,4 +1,5 @@
-"""Promises the code layout keeps: ROS stays in flexlink_ros/nodes/; the nodes' logic is in loop/."""
+"""Promises the code layout keeps: ROS stays in flexlink_ros/nodes/ (public rclpy API only); the
+nodes' logic is in loop/."""
 from __future__ import annotations
 
 import ast
@@ -63,4 +64,25 @@ def test_the_node_cores_import_no_ros_at_all():
                 names = [node.module]
             offenders += [f"{path.relative_to(PACKAGE)}: import {n}" for n in names
                           if n.split(".")[0] in ROS_MODULES]
+    assert not offenders, offenders
+
+
+def test_no_private_rclpy_api():
+    """No module imports rclpy.impl, rclpy's _rclpy binding or another private rclpy name."""
+    offenders = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        rel = path.relative_to(PACKAGE)
+        for node in ast.walk(ast.parse(path.read_text())):
+            names = []
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom) and node.level == 0 and node.module:
+                names = [node.module] + [f"{node.module}.{a.name}" for a in node.names]
+            for name in names:
+                parts = name.split(".")
+                if parts[0] == "rclpy" and ("impl" in parts or
+                                            any(p.startswith("_") for p in parts)):
+                    offenders.append(f"{rel}: import {name}")
+            if isinstance(node, ast.Name) and node.id == "_rclpy":
+                offenders.append(f"{rel}:{node.lineno}: _rclpy")
     assert not offenders, offenders

@@ -25,9 +25,17 @@ def test_the_environment_variable_limits_the_domains():
     assert allowed_domains("") is None
     with pytest.raises(pytest.UsageError):
         allowed_domains("abc")
+    assert allowed_domains("112-114") == {112, 113, 114}   # named ids may exceed 101
+    assert allowed_domains("230-300") == {230, 231, 232}
     with pytest.raises(pytest.UsageError):
-        allowed_domains("200-300")
+        allowed_domains("233-300")
 
 
 def test_the_fixture_domain_is_free(ros_domain_id):
     assert not domain_in_use(ros_domain_id)
+
+
+def test_a_named_range_above_101_is_used():
+    allowed = allowed_domains("112-129")
+    picked = {free_domain(allowed) for _ in range(40)}
+    assert picked <= allowed and len(picked) > 1

@@ -11,7 +11,6 @@ import signal
 import sys
 import threading
 import time
-from contextlib import ExitStack
 from dataclasses import dataclass
 from typing import Any, Callable, Sequence
 
@@ -22,10 +21,6 @@ from rclpy.clock import Clock, ClockType
 from rclpy.duration import Duration
 from rclpy.exceptions import ParameterException
 from rclpy.executors import ExternalShutdownException, SingleThreadedExecutor
-try:  # the wait-set binding rclpy.wait_for_message uses; without it spin() uses the executor
-    from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
-except ImportError:  # pragma: no cover
-    _rclpy = None
 from rclpy.node import Node
 from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -345,19 +340,41 @@ class FlexlinkNode(Node):
     """A Node in the /flexlink namespace with a drop counter and a ``finished`` future.
 
     A slow steady timer keeps the executor waking up, so Ctrl-C (a Python KeyboardInterrupt)
-    is handled within 0.1 s even when no message arrives. ``hot_subscriptions`` lists the
-    subscriptions of the lockstep loop, which :func:`spin` serves without the executor.
+    is handled within 0.1 s even when no message arrives. The lockstep loop's subscriptions
+    are made with :meth:`create_loop_subscription`.
     """
 
     def __init__(self, name: str, namespace: str = NAMESPACE, **kwargs):
         super().__init__(name, namespace=namespace, **kwargs)
         self.finished = Future()
         self.drops = DropCounter(self.get_logger())
-        self.hot_subscriptions: list = []
         self.failure = ""   # set when the node had to stop (main exits with code 3)
         self.start_wall_ns = time.time_ns()
         self.history_skipped = 0
         self._wake_timer = self.create_timer(0.1, _noop, clock=steady_clock())
+        self.loop_node: Node | None = None
+        self.loop_calls = 0   # loop callbacks run so far (spin() serves the node when idle)
+
+    def create_loop_subscription(self, msg_type, topic: str, callback, qos: QoSProfile):
+        """A subscription of the lockstep loop, on the companion node ``<name>_loop``.
+
+        rclpy's executor rebuilds its wait set over every entity of its nodes for each wait,
+        so with the node's parameter services, timers and time source a lockstep tick would
+        pay for all of them. The companion (same namespace and context, no services, no
+        rosout, no global arguments: the topic is resolved by this node, remaps included)
+        holds only the loop's subscriptions and gets its own executor in :func:`spin`.
+        """
+        if self.loop_node is None:
+            self.loop_node = Node(
+                self.get_name() + C.LOOP_NODE_SUFFIX, namespace=self.get_namespace(),
+                context=self.context, use_global_arguments=False, enable_rosout=False, start_parameter_services=False,
+                parameter_overrides=[Parameter("start_type_description_service", value=False)])
+
+        def counted(msg, info):
+            self.loop_calls += 1
+            callback(msg, info)
+        return self.loop_node.create_subscription(msg_type, self.resolve_topic_name(topic),
+                                                  counted, qos)
 
     def is_history(self, info) -> bool:
         """True for a sample published before this node started (transient-local history of
@@ -367,58 +384,51 @@ class FlexlinkNode(Node):
             return True
         return False
 
+    def destroy_node(self) -> None:
+        if self.loop_node is not None:
+            self.loop_node.destroy_node()
+            self.loop_node = None
+        super().destroy_node()
+
 
 def _noop() -> None:
     pass
 
 
-HOT_WAIT_NS = 2_000_000     # the lean wait returns at least this often (ns)
-FULL_SPIN_PERIOD_S = 0.01   # the executor serves everything else at least this often
+LOOP_WAIT_S = 0.002        # the loop executor's wait returns at least this often (s)
+FULL_SPIN_PERIOD_S = 0.01   # the node's own executor serves it at least this often (s)
 
 
 def spin(node: FlexlinkNode, executor) -> None:
-    """Spin ``node`` until ``node.finished``; hot subscriptions get a lean wait loop.
+    """Spin ``node`` until ``node.finished``; its loop node (if any) on an executor of its own.
 
-    rclpy's executor rebuilds its whole wait set in Python for every callback (~0.3 ms here),
-    which would dominate a lockstep tick. The loop tick's subscriptions are instead waited
-    on alone (the same wait-set calls rclpy.wait_for_message makes) and drained in order;
-    every other entity (timers, parameter services, /clock for the node clock) is served by
-    the executor between them, at least every FULL_SPIN_PERIOD_S.
+    The loop node's executor waits on the loop's subscriptions only; the node's executor
+    (timers, parameter services, the time source's /clock) is served whenever a loop wait
+    ran no callback, and at least every FULL_SPIN_PERIOD_S while the loop is busy.
     """
-    hot = [s for s in node.hot_subscriptions if s is not None]
-    wait_set_type = getattr(_rclpy, "WaitSet", None) if _rclpy is not None else None
-    if not hot or wait_set_type is None:
+    loop = node.loop_node
+    if loop is None:
         executor.spin_until_future_complete(node.finished)
         return
+    loop_executor = SingleThreadedExecutor(context=node.context)
+    loop_executor.add_node(loop)
     context = node.context
-    wait_set = wait_set_type(len(hot), 0, 0, 0, 0, 0, context.handle)
     last_full = 0.0
     finished = node.finished.done
     monotonic = time.monotonic
-    while not finished():
-        with ExitStack() as stack:
-            for sub in hot:
-                stack.enter_context(sub.handle)
-            wait_set.clear_entities()
-            for sub in hot:
-                wait_set.add_subscription(sub.handle)
-            wait_set.wait(HOT_WAIT_NS)
-            ready = wait_set.get_ready_entities("subscription")
-        for sub in hot:
-            if sub.handle.pointer not in ready:
-                continue
-            while True:
-                with sub.handle:
-                    got = sub.handle.take_message(sub.msg_type, sub.raw)
-                if got is None:
-                    break
-                sub.callback(*got)
-        now = monotonic()
-        if not ready or now - last_full >= FULL_SPIN_PERIOD_S:
-            last_full = now
-            executor.spin_once(timeout_sec=0)
-        if not context.ok():
-            raise ExternalShutdownException()
+    try:
+        while not finished():
+            calls = node.loop_calls
+            loop_executor.spin_once(timeout_sec=LOOP_WAIT_S)
+            now = monotonic()
+            if node.loop_calls == calls or now - last_full >= FULL_SPIN_PERIOD_S:
+                last_full = now
+                executor.spin_once(timeout_sec=0)
+            if not context.ok():
+                raise ExternalShutdownException()
+    finally:
+        loop_executor.remove_node(loop)
+        loop_executor.shutdown(timeout_sec=0)
 
 
 # --------------------------------------------------------------------------------------------

@@ -30,7 +30,7 @@ from .common import (ACK_WAIT, CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, EFFORT_COMMA
                      JOINT_STATES, LINK_SHAPE, MARKER_QOS, MODE, PARAMS_FILE, PLANT_STATE, FlexlinkNode, RosParam,
                      Throttle, WRITER_DEPTH, await_acks, check_parameter_update, declare_parameters, joint_state, load_node_params,
                      msg_stamp_ns, node_main, steady_clock, apply_time_rules)
-from ..contract import HUB_FRAME
+from ..contract import HUB_FRAME, owner_node
 from ..errors import SimulationError
 from ..model.shape import link_shape
 from ..loop.cores import NS_PER_S, BadMessage, PlantCore, Sample, joint_values
@@ -107,10 +107,8 @@ class PlantNode(FlexlinkNode):
         self.clock_pub = self.create_publisher(Clock, CLOCK, CLOCK_QOS) if self.lockstep else None
         self.effort_sub = None
         if not local:
-            self.effort_sub = self.create_subscription(JointState, EFFORT_COMMAND,
-                                                       self.on_effort, INPUT_QOS)
-            if self.lockstep:
-                self.hot_subscriptions = [self.effort_sub]
+            make = self.create_loop_subscription if self.lockstep else self.create_subscription
+            self.effort_sub = make(JointState, EFFORT_COMMAND, self.on_effort, INPUT_QOS)
         self._watchdog_warn = Throttle(1.0)
         self._ack_warn = Throttle(5.0)
         self._wait_log = Throttle(2.0)
@@ -277,7 +275,8 @@ class PlantNode(FlexlinkNode):
             since = self._observer_seen.setdefault(("", UNKNOWN_NODE), time.monotonic())
             if time.monotonic() - since < OBSERVER_PATIENCE_S:
                 return "waiting for the graph to name every endpoint's node"
-        nodes = {t: {(i.node_namespace, i.node_name) for i in found} for t, found in infos.items()}
+        nodes = {t: {(i.node_namespace, owner_node(i.node_name)) for i in found}
+                 for t, found in infos.items()}
         servos = nodes.pop("effort publishers")
         readers = nodes[js]
         if in_loop and not readers & servos:

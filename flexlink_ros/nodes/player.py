@@ -149,8 +149,7 @@ class PlayerNode(FlexlinkNode):
         self._rejoin: _Rejoin | None = None  # joining a running loop: what to hold, pending
         self._can_rejoin = self.lockstep and not local
         if self.lockstep and not local:
-            self.hot_subscriptions = [self.create_subscription(Clock, CLOCK, self.on_clock,
-                                                               INPUT_QOS)]
+            self.create_loop_subscription(Clock, CLOCK, self.on_clock, INPUT_QOS)
             self.inputs = InputMonitor(self, "no command is sent until the clock is back")
         elif not self.lockstep:
             self.create_timer(1.0 / self.rate, self._realtime_tick, clock=steady_clock())

@@ -69,12 +69,9 @@ class ServoNode(FlexlinkNode):
         self.js_sub = self.cmd_sub = None
         self._js_seq: int | None = None   # last joint_states publication sequence number
         if not local:
-            self.js_sub = self.create_subscription(JointState, JOINT_STATES, self.on_joint_state,
-                                                   INPUT_QOS)
-            self.cmd_sub = self.create_subscription(JointState, COMMAND, self.on_command,
-                                                    INPUT_QOS)
-            if self.lockstep:
-                self.hot_subscriptions = [self.js_sub, self.cmd_sub]
+            make = self.create_loop_subscription if self.lockstep else self.create_subscription
+            self.js_sub = make(JointState, JOINT_STATES, self.on_joint_state, INPUT_QOS)
+            self.cmd_sub = make(JointState, COMMAND, self.on_command, INPUT_QOS)
         self.timing = PeriodStats(1.0 / self.rate)
         self.inputs = InputMonitor(self, "no torque is sent without a fresh measurement "
                                    "and command" if self.lockstep else "torque from the last "
