@@ -480,18 +480,49 @@ def _wait_children(pid: int, count: int, timeout: float) -> list[int]:
     return _children(pid)
 
 
+def _wait_node_children(pid: int, names: tuple[str, ...], timeout: float) -> dict[str, int]:
+    """name -> pid of the children of ``pid`` that run ``flexlink-<name>`` (a child counts
+    only once it has exec'd its node: between fork and exec it still shows bringup's command
+    line)."""
+    end = time.monotonic() + timeout
+    found: dict[str, int] = {}
+    while time.monotonic() < end and len(found) < len(names):
+        for kid in _children(pid):
+            line = _cmdline(kid)
+            for name in names:
+                if f"flexlink-{name} " in line or f"nodes.{name} " in line:
+                    found[name] = kid
+        time.sleep(0.05)
+    return found
+
+
 def test_bringup_reports_a_dead_node_and_stops_the_rest(spawn, ros_context):
     proc = spawn(bringup_cmd("--realtime", "--duration", "60"))
-    kids = _wait_children(proc.pid, 3, 30)
-    servo = [p for p in kids if "nodes.servo" in _cmdline(p) or "flexlink-servo" in _cmdline(p)]
-    assert len(kids) == 3 and servo, spawn.output(proc)
-    time.sleep(1.0)
-    os.kill(servo[0], signal.SIGKILL)
-    assert proc.wait(30) == 1
+    kids = _wait_node_children(proc.pid, ("plant", "servo", "player"), 60)
+    assert len(kids) == 3, spawn.output(proc)
+    # kill the servo once it runs the loop (its torque arrives), not at a fixed time: on a
+    # loaded machine it may still be starting DDS after a second
+    col = Collector()
+    running = col.spin_until(lambda: len(col.raw["effort_command"]) > 5, 60)
+    col.close()
+    assert running, spawn.output(proc)
+    started = {pid: _start_time(pid) for pid in kids.values()}
+    os.kill(kids["servo"], signal.SIGKILL)
+    assert proc.wait(60) == 1, spawn.output(proc)
     spawn.clean_shared_memory()
     out = spawn.output(proc)
     assert "node 'servo' died (killed by SIGKILL)" in out
-    assert not [p for p in kids if Path(f"/proc/{p}").exists()], out
+    # bringup reaped every node (not even a zombie is left; a pid in /proc with another
+    # start time is a new process that reused it)
+    assert not [p for p, t in started.items() if _start_time(p) == t], out
+
+
+def _start_time(pid: int) -> int | None:
+    """The start time of process ``pid`` (clock ticks since boot), None if there is none."""
+    try:
+        return int(Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[19])
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def test_bringup_ctrl_c_stops_every_node_and_finalizes_the_bag(spawn, ros_context, tmp_path):
