@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 import math
 import os
+import re
 import time
 from pathlib import Path
 
@@ -127,6 +128,11 @@ def test_lockstep_and_free_run_plant_survive_1e9_and_a_1e6_rad_trajectory(spawn,
             ns = stamp(m)
             if ns % 20_000_000 == 0 and ns not in answered:
                 answered.add(ns)
+                if len(answered) <= 10:   # NaN and a wrong name for the awaited tick first
+                    eff.publish(effort(math.nan, ns))
+                    wrong = effort(1.0, ns)
+                    wrong.name = ["motor"]
+                    eff.publish(wrong)
                 eff.publish(effort(1e9, ns))
     end = time.monotonic() + 60
     while len(answered) < 100 and time.monotonic() < end:
@@ -145,7 +151,13 @@ def test_lockstep_and_free_run_plant_survive_1e9_and_a_1e6_rad_trajectory(spawn,
     assert col.spin_until(lambda: "running on in real time" in Path(plant.stderr_path)
                           .read_text(), 30), spawn.output(plant)
     n = len(col.raw["joint_states"])
-    for _ in range(150):
+    for k in range(150):
+        # a wrong name and NaN in free run too, 1.2 s apart: warnings come at most once a
+        # second, so the last one reports the total
+        if k == 0:
+            eff.publish(JointState(name=["motor"], effort=[1.0]))
+        if k == 120:
+            eff.publish(effort(math.nan))
         eff.publish(effort(1e9))
         col.spin(0.01)
     col.spin(0.3)
@@ -159,6 +171,11 @@ def test_lockstep_and_free_run_plant_survive_1e9_and_a_1e6_rad_trajectory(spawn,
     assert max(abs(v) for v in cmd) < 1.0, "the 1e6 rad trajectory was played"
     assert "refused" in spawn.output(player) and "beyond" in spawn.output(player)
     assert "clamped" in out and "validity range" in out, out
+    # 10 NaN and 10 wrong names in lockstep, one of each in free run: all dropped, counted
+    log = Path(plant.stderr_path).read_text()
+    totals = [int(t) for t in re.findall(r"on /flexlink/effort_command \((\d+) in total\)",
+                                         log)]
+    assert totals and max(totals) >= 22, out
 
 
 def test_default_publishers_reach_the_servo_and_the_player(spawn, ros_context, tmp_path):

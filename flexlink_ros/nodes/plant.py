@@ -364,6 +364,11 @@ class PlantNode(FlexlinkNode):
             self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is not within "
                             f"{STAMP_TOLERANCE_NS / NS_PER_S:g} s before the plant's t = "
                             f"{awaiting / NS_PER_S:.3f} s")
+        elif verdict is Effort.STALE and stamp == 0:
+            # what `ros2 topic pub` sends: in lockstep only the servo's answer for the awaited
+            # tick moves the plant, so say why nothing happens
+            self.drops.drop(topic, "unstamped effort (stamp 0) in lockstep: only the "
+                            "servo's answer stamped with the awaited tick is taken")
         elif verdict is Effort.AHEAD:
             self.drops.drop(topic, f"stamp {stamp / NS_PER_S:.3f} s is ahead of the "
                             f"tick the plant waits for ({awaiting / NS_PER_S:.3f} s)")

@@ -29,6 +29,7 @@ import math
 import sys
 import time
 
+from rclpy.event_handler import SubscriptionEventCallbacks
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import JointState
 from std_srvs.srv import SetBool, Trigger
@@ -159,9 +160,12 @@ class PlayerNode(FlexlinkNode):
         # latched designs (the optimizer's) and default volatile publishers both reach it
         # (two-argument callbacks: rclpy then passes the message info used to take a design
         # that both subscriptions deliver once)
+        # a volatile publisher cannot match the transient-local subscription: its twin takes
+        # it, so rclpy's "incompatible QoS" warning would be misleading here
         self.traj_sub = self.create_subscription(
             JointTrajectory, TRAJECTORY, lambda msg, info: self.on_trajectory(msg, info),
-            TRAJECTORY_QOS)
+            TRAJECTORY_QOS,
+            event_callbacks=SubscriptionEventCallbacks(incompatible_qos=lambda event: None))
         self.traj_sub_volatile = self.create_subscription(
             JointTrajectory, TRAJECTORY, lambda msg, info: self.on_trajectory(msg, info),
             TRAJECTORY_INPUT_QOS)
