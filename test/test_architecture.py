@@ -86,3 +86,9 @@ def test_no_private_rclpy_api():
             if isinstance(node, ast.Name) and node.id == "_rclpy":
                 offenders.append(f"{rel}:{node.lineno}: _rclpy")
     assert not offenders, offenders
+
+
+def test_a_loop_node_counts_as_its_owner():
+    from flexlink_ros.contract import owner_node
+    assert owner_node("servo" + "_loop") == "servo"
+    assert owner_node("recorder") == "recorder"
