@@ -80,8 +80,8 @@ class JobOptions:
                 bad(option, value, "noise must be >= 0")
         if not (math.isfinite(self.robust_frequency) and 0.0 <= self.robust_frequency < 1.0):
             bad("--robust-frequency", self.robust_frequency, "must be >= 0 and < 1")
-        if self.domain_id is not None and not 0 < self.domain_id <= 101:
-            bad("--domain-id", self.domain_id, "must be in 1..101")
+        if self.domain_id is not None and not 0 < self.domain_id <= MAX_DOMAIN_ID:
+            bad("--domain-id", self.domain_id, f"must be in 1..{MAX_DOMAIN_ID}")
 
 
 @dataclass
@@ -101,11 +101,16 @@ class StepFailed(FlexlinkError):
         super().__init__(f"step {step.number} ({step.name}) failed: {message}")
 
 
+#: The highest ROS_DOMAIN_ID ROS 2 accepts (its RTPS ports stay below 65536); an id the job
+#: picks itself is in 1..101, whose ports lie below Linux's ephemeral range.
+MAX_DOMAIN_ID = 232
+
+
 def _domain_id(requested: int | None) -> int:
     if requested is not None:
         return requested
     env = os.environ.get("ROS_DOMAIN_ID")
-    if env and env.isdigit() and 0 < int(env) <= 101:
+    if env and env.isdigit() and 0 < int(env) <= MAX_DOMAIN_ID:
         return int(env)
     return 1 + os.getpid() % 101
 
