@@ -174,3 +174,29 @@ def test_batch_errors_are_the_references():
 def test_load_time_is_reported():
     simulate(P, SLEW)
     assert kernel.load_seconds() is not None and kernel.load_seconds() > 0
+
+
+@pytest.mark.parametrize("members", [1, 2, 5])
+def test_batch_in_pairs_is_bitwise_the_member_loop(members):
+    """The paired batch kernel (two members stepped side by side) gives exactly the results of
+    the member-by-member kernel, also for an odd last member."""
+    p = P.replace({"effects.stiction": {"breakaway": 0.03}, "effects.gravity": {"tilt": 0.03}})
+    rng = np.random.default_rng(members)
+    values = {"actuator.coulomb": rng.uniform(0.0, 0.04, members),
+              "effects.gravity.tilt": rng.uniform(-0.05, 0.05, members)}
+    captured = {}
+    run = kernel.run_batch
+
+    def spy(Cb, cmd, dt, pairs=True):
+        captured["args"] = (Cb, cmd, dt)
+        return run(Cb, cmd, dt, pairs)
+    try:
+        kernel.run_batch = spy
+        simulate_batch(p, STEP, values=values)
+    finally:
+        kernel.run_batch = run
+    paired = kernel.run_batch(*captured["args"], pairs=True)
+    single = kernel.run_batch(*captured["args"], pairs=False)
+    for a, b in zip(paired, single):
+        assert np.array_equal(a, b)
+    assert paired[1].min() > 0  # stick-slip events happened

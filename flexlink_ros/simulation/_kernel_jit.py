@@ -14,7 +14,7 @@ from .kernel import (BAD_TORQUE, BRK, BV, CD, CHATTER, COG_A, COG_N, COG_PH, CQ,
                      H_MAX, INVALID, J, KC, KD, KP, KQQ, LAG, LIMIT, MQQ, MTQ, OK, PHI_L, RES, S0,
                      SPHI, TIP_LIMIT)
 
-jit = njit(cache=True, nogil=True)
+jit = njit(cache=True, nogil=True, error_model="numpy")
 
 
 @jit
@@ -346,3 +346,119 @@ def batch(Cb, cmd, dt, out, events, status, fail_tick):
                     break
         out[:, i, :] = buf  # one member's rows at once (scattered writes cost more)
         events[i] = int(S[5] + S[6] + S[7])
+
+
+# -- the batch in pairs: two members advance side by side ------------------------------------
+#
+# One member's RK4 step is a chain of dependent divisions the processor waits on. Stepping two
+# members together, stage by stage, gives it independent work to overlap. Each member's
+# arithmetic is the scalar kernel's, operation for operation, so the results are identical to
+# :func:`batch`; a member whose step has an event (or that is stuck) takes the scalar
+# :func:`hybrid_step` for that step, as :func:`integrate` does.
+
+
+@jit
+def rk4_slide2(C0, C1, th0, q0, w0, v0, tau0, d0, th1, q1, w1, v1, tau1, d1, h):
+    """rk4_slide of two members, their stages interleaved."""
+    hh = 0.5 * h
+    a1, b1 = acc_slide(C0, th0, q0, w0, v0, tau0, d0)
+    e1, f1 = acc_slide(C1, th1, q1, w1, v1, tau1, d1)
+    a2, b2 = acc_slide(C0, th0 + hh * w0, q0 + hh * v0, w0 + hh * a1, v0 + hh * b1, tau0, d0)
+    e2, f2 = acc_slide(C1, th1 + hh * w1, q1 + hh * v1, w1 + hh * e1, v1 + hh * f1, tau1, d1)
+    a3, b3 = acc_slide(C0, th0 + hh * (w0 + hh * a1), q0 + hh * (v0 + hh * b1), w0 + hh * a2,
+                       v0 + hh * b2, tau0, d0)
+    e3, f3 = acc_slide(C1, th1 + hh * (w1 + hh * e1), q1 + hh * (v1 + hh * f1), w1 + hh * e2,
+                       v1 + hh * f2, tau1, d1)
+    a4, b4 = acc_slide(C0, th0 + h * (w0 + hh * a2), q0 + h * (v0 + hh * b2), w0 + h * a3,
+                       v0 + h * b3, tau0, d0)
+    e4, f4 = acc_slide(C1, th1 + h * (w1 + hh * e2), q1 + h * (v1 + hh * f2), w1 + h * e3,
+                       v1 + h * f3, tau1, d1)
+    h6 = h / 6.0
+    return ((th0 + h * (w0 + h6 * (a1 + a2 + a3)), q0 + h * (v0 + h6 * (b1 + b2 + b3)),
+             w0 + h6 * (a1 + 2.0 * (a2 + a3) + a4), v0 + h6 * (b1 + 2.0 * (b2 + b3) + b4)),
+            (th1 + h * (w1 + h6 * (e1 + e2 + e3)), q1 + h * (v1 + h6 * (f1 + f2 + f3)),
+             w1 + h6 * (e1 + 2.0 * (e2 + e3) + e4), v1 + h6 * (f1 + 2.0 * (f2 + f3) + f4)))
+
+
+@jit
+def _tau(C, S, cmd_k):
+    """The servo's torque (quantised angle, exact rate) and the amplifier clamp."""
+    res = C[RES]
+    th_m = math.floor(S[0] / res + 0.5) * res if res != 0.0 else S[0]
+    tau = C[KP] * (cmd_k - th_m) - C[KD] * S[2]
+    limit = C[LIMIT]
+    return min(max(tau, -limit), limit)
+
+
+@jit
+def _record(out, i, k, C, S, tau):
+    out[0, i, k], out[1, i, k], out[2, i, k] = S[0], S[2], S[1]
+    out[3, i, k], out[4, i, k], out[5, i, k] = S[3], C[PHI_L] * S[1], tau
+
+
+@jit
+def _finish_step(C, S, x, tau, h):
+    """integrate()'s step for one member given its fast-path trial x; False on chattering."""
+    d = S[4]
+    if d != 0.0 and x[2] * d > 0.0:
+        S[0], S[1], S[2], S[3] = x
+        return True
+    return hybrid_step(C, S, tau, h)
+
+
+@jit
+def _check(C, S, tau):
+    """advance()'s checks (torque before the step, state after): a status code."""
+    if not (math.isfinite(S[0]) and math.isfinite(S[1]) and math.isfinite(S[2])
+            and math.isfinite(S[3])):
+        return INVALID
+    if abs(C[PHI_L] * (S[1] + 0.0)) > C[TIP_LIMIT]:
+        return INVALID
+    return OK
+
+
+@jit
+def batch_pairs(Cb, cmd, dt, out, events, status, fail_tick):
+    """:func:`batch` two members at a time (no input delay: the batch never has one)."""
+    B, n1 = cmd.shape
+    n = n1 - 1
+    nsub = max(1, math.ceil(dt / Cb[0, H_MAX] - 1e-9))
+    h = dt / nsub
+    S0 = np.zeros(9)
+    S1 = np.zeros(9)
+    for i0 in range(0, B, 2):
+        i1 = i0 + 1 if i0 + 1 < B else i0  # an odd last member runs twice, written once
+        C0, C1 = as_tuple(Cb[i0]), as_tuple(Cb[i1])
+        S0[:] = 0.0
+        S1[:] = 0.0
+        live0 = live1 = True
+        for k in range(n + 1):
+            tau0 = _tau(C0, S0, cmd[i0, k])
+            tau1 = _tau(C1, S1, cmd[i1, k])
+            if live0:
+                _record(out, i0, k, C0, S0, tau0)
+            if live1:
+                _record(out, i1, k, C1, S1, tau1)
+            if k == n:
+                break
+            if live0 and not math.isfinite(tau0):
+                status[i0], fail_tick[i0], live0 = BAD_TORQUE, k + 1, False
+            if live1 and not math.isfinite(tau1):
+                status[i1], fail_tick[i1], live1 = BAD_TORQUE, k + 1, False
+            if not (live0 or live1):
+                break
+            for _ in range(nsub):
+                x0, x1 = rk4_slide2(C0, C1, S0[0], S0[1], S0[2], S0[3], tau0, S0[4],
+                                    S1[0], S1[1], S1[2], S1[3], tau1, S1[4], h)
+                if live0 and not _finish_step(C0, S0, x0, tau0, h):
+                    status[i0], fail_tick[i0], live0 = CHATTER, k + 1, False
+                if live1 and not _finish_step(C1, S1, x1, tau1, h):
+                    status[i1], fail_tick[i1], live1 = CHATTER, k + 1, False
+            if live0 and _check(C0, S0, tau0) != OK:
+                status[i0], fail_tick[i0], live0 = INVALID, k + 1, False
+            if live1 and _check(C1, S1, tau1) != OK:
+                status[i1], fail_tick[i1], live1 = INVALID, k + 1, False
+            if not (live0 or live1):
+                break
+        events[i0] = int(S0[5] + S0[6] + S0[7])
+        events[i1] = int(S1[5] + S1[6] + S1[7])

@@ -104,8 +104,12 @@ def run_single(C, cmd, noise, dist, theta0: float, dt: float):
     return status, rows, counts, fail
 
 
-def run_batch(Cb, cmd, dt: float):
+def run_batch(Cb, cmd, dt: float, pairs: bool = True):
     """Every member of a batch (rows of Cb) through the noise-free loop of simulate_batch.
+
+    ``pairs``: step two members side by side (``_kernel_jit.batch_pairs``, the default: the
+    processor overlaps their independent RK4 chains), or one after the other
+    (``_kernel_jit.batch``); the results are identical.
 
     Returns (out (6, B, n + 1): theta, theta_dot, q, q_dot, tip, tau; events (B,), status (B,),
     fail_tick (B,)): fail_tick is the tick after which a member left the validity range.
@@ -116,7 +120,7 @@ def run_batch(Cb, cmd, dt: float):
     events = np.zeros(B, dtype=np.int64)
     status = np.zeros(B, dtype=np.int64)
     fail_tick = np.full(B, n1, dtype=np.int64)
-    k["batch"](Cb, cmd, dt, out, events, status, fail_tick)
+    k["batch_pairs" if pairs else "batch"](Cb, cmd, dt, out, events, status, fail_tick)
     return out, events, status, fail_tick
 
 
@@ -139,4 +143,4 @@ def _load():
 def _build():
     from . import _kernel_jit as kj  # compiles, or loads numba's on-disk cache
 
-    return {"loop": kj.loop, "batch": kj.batch}
+    return {"loop": kj.loop, "batch": kj.batch, "batch_pairs": kj.batch_pairs}
