@@ -23,8 +23,9 @@ SIGNALS = ("theta", "theta_dot", "q", "q_dot", "tip", "tip_rate", "tau", "theta_
 
 #: What the kernel covers and what takes the reference path. A new effect added to the
 #: schema lands in neither list and fails test_every_effect_is_classified: decide, then list it.
-COVERED = {"stiction", "torque_saturation", "gravity", "cogging", "input_delay"}
-REFERENCE_ONLY = {"backlash", "second_mode", "stribeck"}
+COVERED = {"stiction", "torque_saturation", "gravity", "cogging", "input_delay", "stribeck",
+           "backlash", "second_mode"}
+REFERENCE_ONLY: set[str] = set()
 
 pytestmark = pytest.mark.skipif(not kernel.available(), reason="numba is not installed")
 
@@ -47,6 +48,7 @@ def _assert_same(a, b, what):
 
 
 SLEW = min_jerk(math.pi / 2, 2.0, 4.0)
+BACKLASH = {"effects.backlash": {"width": 0.1 * math.pi / 180}}
 STEP = step(math.pi / 2, 6.0)
 CASES = {
     "step (stick, slip, reversals)": ({}, STEP, {}),
@@ -73,6 +75,29 @@ CASES = {
         {"model.form": "paper", "model.centrifugal_stiffening": False, "model.substeps": 3},
         SLEW, {"theta0": 0.2}),
     "frictionless": ({"actuator.coulomb": 0.0}, SLEW, {}),
+    "stribeck": ({"effects.stribeck": {"static": 0.035, "velocity": 0.05}}, STEP, {}),
+    "stribeck, encoder, noise": ({"effects.stribeck": {"static": 0.03, "velocity": 0.1},
+                                  "sensor.encoder_counts": 4096, "sensor.noise_theta": 1e-4,
+                                  "sensor.seed": 3}, SLEW, {}),
+    "sensor.velocity: difference": ({"sensor.velocity": "difference",
+                                     "sensor.encoder_counts": 4096}, STEP, {}),
+    "difference with noise": ({"sensor.velocity": "difference", "sensor.noise_theta": 2e-4,
+                               "sensor.noise_theta_dot": 1e-3, "sensor.seed": 5}, SLEW, {}),
+    "backlash (impacts, separations)": (BACKLASH, STEP, {}),
+    "backlash on the slew": ({"effects.backlash": {"width": 0.5 * math.pi / 180,
+                                                   "motor_fraction": 0.3}}, SLEW, {}),
+    "backlash, gravity, cogging, paper form": (
+        {**BACKLASH, "effects.gravity": {"tilt": 0.05}, "model.form": "paper",
+         "effects.cogging": {"amplitude": 0.005, "cycles_per_rev": 8}}, STEP, {}),
+    "second_mode": ({"effects.second_mode": {"frequency": 60.0, "coupling": 0.3}}, STEP, {}),
+    "second_mode and backlash, delay, stiction, disturbance": (
+        {**BACKLASH, "effects.second_mode": {"frequency": 45.0, "damping": 0.02, "coupling": 0.2},
+         "effects.input_delay": {"delay": 0.007}, "effects.stiction": {"breakaway": 0.03}},
+        STEP, {"torque_disturbance": lambda t: 0.004 * math.sin(7 * t)}),
+    "second_mode, saturation, difference": (
+        {"effects.second_mode": {"frequency": 80.0, "coupling": 0.15},
+         "effects.torque_saturation": {"limit": 0.3}, "sensor.velocity": "difference"},
+        STEP, {"theta0": 0.1}),
 }
 
 
@@ -99,8 +124,9 @@ def test_kernel_result_is_bitwise_identical_on_the_testbed_slew():
     assert np.array_equal(a.theta, b.theta) and np.array_equal(a.q, b.q)
 
 
-def test_errors_are_the_references():
-    p = P.replace({"model.max_tip_fraction": 0.1})
+@pytest.mark.parametrize("upd", [{}, BACKLASH], ids=["one-mode plant", "backlash"])
+def test_errors_are_the_references(upd):
+    p = P.replace({"model.max_tip_fraction": 0.1, **upd})
     with pytest.raises(SimulationError) as ref:
         simulate_reference(p, STEP)
     with pytest.raises(SimulationError) as ker:
@@ -110,12 +136,28 @@ def test_errors_are_the_references():
         simulate(P, SLEW, torque_disturbance=lambda t: float("nan"))
 
 
-@pytest.mark.parametrize("effect", sorted(REFERENCE_ONLY))
-def test_uncovered_effects_take_the_reference_path(effect, monkeypatch):
-    upd = {"backlash": {"effects.backlash": {"width": 0.01}},
-           "second_mode": {"effects.second_mode": {"frequency": 60.0, "coupling": 0.2}},
-           "stribeck": {"effects.stribeck": {"static": 0.03, "velocity": 0.05}}}[effect]
-    p = P.replace(upd)
+def test_backlash_cases_have_contact_events(monkeypatch):
+    """The backlash cases close and open the gap (impacts, separations), the same number of
+    times in the kernel as in the reference plant."""
+    from flexlink_ros import hardware
+    plants = []
+    real = hardware.make_plant
+    monkeypatch.setattr(hardware, "make_plant", lambda *a, **k: plants.append(real(*a, **k))
+                        or plants[-1])
+    p = P.replace(BACKLASH)
+    simulate_reference(p, STEP)
+    C = kernel.coefficients_for(p, closed_loop.Plant, 0.0)
+    status, _, counts, _ = kernel.run_single(
+        C, closed_loop.command_samples(STEP, STEP.size - 1), np.zeros((0, 3)), np.zeros((0, 1)),
+        0.0, p.servo.period)
+    assert status == kernel.OK
+    assert counts[3] == plants[0].contact_events > 2
+
+
+def test_uncovered_effects_take_the_reference_path(monkeypatch):
+    """An effect taken out of KERNEL_EFFECTS runs on the reference path."""
+    monkeypatch.setattr(kernel, "KERNEL_EFFECTS", kernel.KERNEL_EFFECTS - {"backlash"})
+    p = P.replace(BACKLASH)
     assert not kernel.covers(p)
     calls = []
     real = closed_loop.simulate_reference

@@ -254,7 +254,7 @@ def _kernel_batch(params: Params, cmd, n, values, B) -> BatchResult:
     c, I, extra = _coefficients(params, values, B)
     counts = params.sensor.encoder_counts
     dt = params.servo.period
-    Cb = np.empty((B, _kernel.N_COEF))
+    Cb = np.zeros((B, _kernel.N_COEF))  # slots of effects the batch lacks stay 0
     K = _kernel
     for slot, name in ((K.J, "J"), (K.MTQ, "Mtq"), (K.MQQ, "Mqq"), (K.KQQ, "Kqq"), (K.KC, "Kc"),
                        (K.CQ, "cq"), (K.BV, "bv"), (K.CD, "cd"), (K.S0, "S0"), (K.SPHI, "Sphi"),

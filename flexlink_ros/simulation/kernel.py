@@ -21,11 +21,23 @@ import time
 import numpy as np
 
 #: Effects the kernel implements; any other effect in ``params.effects`` takes the reference.
-KERNEL_EFFECTS = frozenset({"stiction", "torque_saturation", "gravity", "cogging", "input_delay"})
+KERNEL_EFFECTS = frozenset({"stiction", "torque_saturation", "gravity", "cogging", "input_delay",
+                            "stribeck", "backlash", "second_mode"})
 
-# Slots of the coefficient vector (one row per batch member).
+# Slots of the coefficient vector (one row per batch member). ST_EX, ST_V: Stribeck excess
+# fs - cd and velocity; DIFF: rate by backward difference of the measured angle; XT: the
+# extended plant (backlash and/or second mode) with its inertias Jh (hub + link), Jr (motor
+# side), Je (seen by impacts), second mode M2, K2, c2, Mtq2, half gap, and a2 = Mtq/Mqq,
+# a3 = Mtq2/M2, schur = Mtq a2 + Mtq2 a3 (plant._ExtendedPlant).
 (J, MTQ, MQQ, KQQ, KC, CQ, BV, CD, S0, SPHI, GP, COG_A, COG_N, COG_PH, LAG, EXT, BRK, LIMIT,
- DELAY, H_MAX, TIP_LIMIT, PHI_L, KP, KD, RES, N_COEF) = range(26)
+ DELAY, H_MAX, TIP_LIMIT, PHI_L, KP, KD, RES, ST_EX, ST_V, DIFF, XT, JH, JR, JE, M2, K2, C2,
+ MTQ2, GAP, A2, A3, SCHUR, N_COEF) = range(41)
+
+# Slots of the state vector S: hub angle, link mode, their rates, the hub's friction mode (0
+# stuck, +-1 sliding), stick / slip / reversal counts, time, then (extended plant only) second
+# mode and its rate, motor - hub angle, motor rate, contact (+-1, 0 in the gap, 2 locked), the
+# friction mode of the motor side, contact events.
+N_STATE = 16
 
 # Kernel status codes (0: ran to the end).
 OK, CHATTER, INVALID, BAD_TORQUE = 0, 1, 2, 3
@@ -41,8 +53,6 @@ def covers(params, torque_disturbance=None) -> bool:
         return False
     if not set(params.effects) <= KERNEL_EFFECTS:
         return False
-    if getattr(params.sensor, "velocity", "tachometer") != "tachometer":
-        return False  # a differenced-encoder rate runs on the reference path
     return available()
 
 
@@ -59,14 +69,26 @@ def load_seconds() -> float | None:
     return _load_seconds
 
 
-def pack_coefficients(plant, kp: float, kd: float, resolution: float) -> np.ndarray:
-    """The coefficient vector of one :class:`~.plant.Plant` (slots above), float64."""
+def pack_coefficients(plant, kp: float, kd: float, resolution: float,
+                      difference: bool = False) -> np.ndarray:
+    """The coefficient vector of one :class:`~.plant.Plant` (slots above), float64.
+
+    ``difference``: the servo's rate is the backward difference of the measured angle
+    (``sensor.velocity: difference``).
+    """
     c = plant.coefficients
+    ext = [0.0] * (N_COEF - XT)
+    x = plant._ext
+    if x is not None:  # the extended plant's own numbers (the same floats it computes with)
+        a2, a3 = x.Mtq / x.Mqq, x.Mtq2 / x.M2
+        ext = [1.0, x.Jh, x.Jr, x.Je, x.M2, x.K2, x.c2, x.Mtq2, x.gap, a2, a3,
+               x.Mtq * a2 + x.Mtq2 * a3]
     C = np.array([c.J, c.Mtq, c.Mqq, c.Kqq, c.Kc, c.cq, c.bv, c.cd, c.S0, c.Sphi, c.gp, c.cog_a,
                   c.cog_n, c.cog_ph, 1.0 if c.lagrangian else 0.0,
                   1.0 if (c.gp != 0.0 or c.cog_a != 0.0) else 0.0, plant.breakaway,
                   plant.torque_limit, plant.delay, plant.h_max, plant.tip_limit,
-                  plant.model.integrals.phi_L, kp, kd, resolution], dtype=float)
+                  plant.model.integrals.phi_L, kp, kd, resolution, c.st_excess, c.st_velocity,
+                  1.0 if difference else 0.0] + ext, dtype=float)
     assert C.size == N_COEF
     return C
 
@@ -80,7 +102,8 @@ def coefficients_for(params, plant_factory, resolution: float) -> np.ndarray:
     hit = _CACHE.get(id(params))
     if hit is not None and hit[0] is params:
         return hit[1]
-    C = pack_coefficients(plant_factory(params), params.servo.kp, params.servo.kd, resolution)
+    C = pack_coefficients(plant_factory(params), params.servo.kp, params.servo.kd, resolution,
+                          getattr(params.sensor, "velocity", "tachometer") == "difference")
     if len(_CACHE) >= 16:
         _CACHE.pop(next(iter(_CACHE)))
     _CACHE[id(params)] = (params, C)
@@ -91,14 +114,14 @@ def run_single(C, cmd, noise, dist, theta0: float, dt: float):
     """Run the closed loop of :func:`~.closed_loop.simulate` in the kernel.
 
     Returns (status, rows (11, n + 1): SimResult's columns in order, counts [stick, slip,
-    reversals], fail [t, th, q, w, v]).
+    reversals, contact events], fail [t, th, q, w, v]).
     ``noise`` is (n + 1, 3) standard normal draws (or (0, 3): no noise), ``dist`` (n, sub) the
     torque disturbance per sub-interval (or (0, 1): none).
     """
     k = _load()
     n = cmd.size - 1
     rows = np.empty((11, n + 1))
-    counts = np.zeros(3, dtype=np.int64)
+    counts = np.zeros(4, dtype=np.int64)
     fail = np.zeros(5)
     status = k["loop"](C, cmd, noise, dist, theta0, dt, rows, counts, fail)
     return status, rows, counts, fail

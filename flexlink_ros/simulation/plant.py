@@ -22,8 +22,8 @@ sliding the friction torque falls from fs at rest to cd with speed,
     f(theta_dot) = sign(theta_dot) (cd + (fs - cd) exp(-(theta_dot / vs)^2))     [N m]
 
 (the exponential Stribeck curve, exponent 2), and the stuck hub breaks away above fs, exactly as
-with ``stiction``. With fs = cd it is the Coulomb plant. It runs on this plant only (the compiled
-kernel and the batch simulator fall back here), and not together with backlash or a second mode.
+with ``stiction``. With fs = cd it is the Coulomb plant. The compiled kernel has it too; the
+batch simulator runs it member by member; it does not run together with backlash or a second mode.
 """
 from __future__ import annotations
 
