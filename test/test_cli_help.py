@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-HEAVY = ("scipy", "matplotlib", "numba", "rclpy", "rosbags", "mcap")
+HEAVY = ("numpy", "scipy", "matplotlib", "numba", "rclpy", "rosbags", "mcap")
 PROBE = """
 import json, sys
 from flexlink_ros.cli.main import build_parser, main
@@ -52,6 +52,10 @@ def test_help_choices_mirror_their_homes():
     assert _choices.SHAPE_BASES == tuple(BASES)
     assert _choices.SHAPE_MODE_CHOICES == tuple(MODE_CHOICES)
     assert _choices.GREY_BOX_DEFAULT_FREE == tuple(DEFAULT_FREE)
+    from flexlink_ros.optimization.problem import SlewProblem
+    d = SlewProblem()
+    assert _choices.SLEW_PROBLEM_DEFAULTS == {k: getattr(d, k)
+                                              for k in _choices.SLEW_PROBLEM_DEFAULTS}
 
 
 def test_optimization_package_names_resolve():

@@ -13,3 +13,9 @@ GREY_BOX_DEFAULT_FREE = ("actuator.inertia", "actuator.viscous", "actuator.coulo
                          "link.structural_damping")         # identification.DEFAULT_FREE
 EXPERIMENT_INTERVALS = 12                                   # experiment.ExperimentProblem.intervals
 EXPERIMENT_MAX_ITERATIONS = 5                               # experiment.ExperimentProblem.max_iterations
+# optimization.problem.SlewProblem's defaults that `flexlink optimize/shape --help` print
+SLEW_PROBLEM_DEFAULTS = {"target": 1.5707963267948966, "tf": 2.0, "intervals": 20,
+                         "terminal_weight": 5.0, "stage1_weights": (1.0, 1.0, 1.0),
+                         "effort_weight": 0.5, "stage2_terminal_weight": 20.0,
+                         "friction_smoothing": 0.003, "substeps": 2, "max_iterations": 200,
+                         "robust_weight": 30.0, "robust_torque_ratio": 1.3}

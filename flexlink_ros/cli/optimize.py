@@ -4,10 +4,11 @@ from __future__ import annotations
 import json
 import math
 import shlex
+from types import SimpleNamespace
 from typing import TYPE_CHECKING
 
 from ..errors import OptimizationError
-from ._choices import OPTIMIZATION_MODELS, ROBUST_DEFAULT_COVERAGE
+from ._choices import OPTIMIZATION_MODELS, ROBUST_DEFAULT_COVERAGE, SLEW_PROBLEM_DEFAULTS
 
 if TYPE_CHECKING:  # imported inside the functions: --help must not import numpy's users
     from ..optimization.problem import SlewProblem
@@ -29,8 +30,7 @@ def _floats(text: str, count: int, name: str) -> tuple[float, ...]:
 
 def add_problem_arguments(p) -> None:
     """Options shared by `flexlink optimize` and `flexlink shape --compare`."""
-    from ..optimization.problem import SlewProblem
-    d = SlewProblem()
+    d = SimpleNamespace(**SLEW_PROBLEM_DEFAULTS)  # SlewProblem's defaults, without numpy
     p.add_argument("--target-deg", type=float, default=math.degrees(d.target),
                    help="target hub angle, degrees (default %(default)g)")
     p.add_argument("--tf", type=float, default=d.tf, help="move time, s (default %(default)g)")
