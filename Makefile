@@ -37,6 +37,7 @@ unexport RMW_IMPLEMENTATION
 venv: $(VENV)/.deps-stamp
 	rm -rf build/lib build/bdist.*
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation --force-reinstall .
+	$(PY) -P scripts/stamp_kernel_cache.py
 
 $(VENV)/.deps-stamp: Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)

@@ -9,6 +9,10 @@ candidate, write report.json, the HTML page and the improved model. Prints JSON.
     PYTHONPATH=. python benchmarks/bench_diagnose.py [--repeat 1] [--smoke]
 
 --smoke: the clean case, one bag, one candidate, few iterations (checks that it runs).
+
+Before the cases, one short simulation through each kernel entry loads the compiled kernel
+(or compiles it, once per installed source: see docs/speed.md); that one-off time is reported
+as ``kernel_first_calls_s`` and not counted in the cases.
 """
 from __future__ import annotations
 
@@ -27,6 +31,7 @@ from flexlink_ros.bags import read_recording, write_bag_from_sim  # noqa: E402
 from flexlink_ros.diagnosis import CANDIDATE_NAMES, diagnose  # noqa: E402
 from flexlink_ros.params import testbed_params  # noqa: E402
 from flexlink_ros.simulation import min_jerk, simulate, step  # noqa: E402
+from flexlink_ros.simulation.batch import simulate_batch  # noqa: E402
 
 NOISE = {"sensor.noise_theta": 2e-4, "sensor.noise_theta_dot": 2e-3, "sensor.noise_tip": 3e-4}
 TARGET_S = 10.0
@@ -74,6 +79,10 @@ def main(argv=None) -> int:
     cases = [("clean", P, P),
              ("paper: nominal without Coulomb friction", P, P.replace({"actuator.coulomb": 0.0})),
              ("backlash 0.1 deg", P.replace({"effects.backlash": {"width": 0.1 * math.pi / 180}}), P)]
+    t0 = time.perf_counter()  # one-off per process: load (or compile) the kernel
+    simulate(P, step(0.1, 0.1))
+    simulate_batch(P, step(0.1, 0.1), values={"actuator.coulomb": [0.01, 0.02]})
+    first_calls = time.perf_counter() - t0
     candidates = None
     if args.smoke:
         cases, candidates = cases[:1], list(CANDIDATE_NAMES)[:1]
@@ -90,6 +99,7 @@ def main(argv=None) -> int:
     print(json.dumps({"benchmark": "bench_diagnose", "bags": 3, "bag_duration_s": 6.0,
                       "candidates": list(CANDIDATE_NAMES), "cpu_count": os.cpu_count(),
                       "target_s": TARGET_S, "worst_total_s": worst,
+                      "kernel_first_calls_s": first_calls,
                       "within_target": worst <= TARGET_S, "smoke": args.smoke,
                       "machine": f"{os.cpu_count()} cores, load average {os.getloadavg()[0]:.1f}",
                       "targets": {"worst_total_s_max": TARGET_S},
