@@ -54,7 +54,7 @@ def time_case(label, truth, nominal, folder: Path, seed: int, candidates=None) -
     kw = {}
     if candidates is not None:  # smoke
         bags, kw = bags[:1], {"n_bootstrap": 1, "max_iter": 2, "candidate_iter": 1}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     recs = [read_recording(b) for b in bags]
     t_read = time.perf_counter() - t0
     rep = diagnose(nominal, recs, output_params=str(folder / "improved.yaml"),
@@ -63,9 +63,11 @@ def time_case(label, truth, nominal, folder: Path, seed: int, candidates=None) -
     rep.write_json(folder / "report.json")
     rep.write_html(folder / "report.html")
     total = time.perf_counter() - t0
+    cpu = time.process_time() - c0  # on a shared machine wall time is partly waiting
     return {"case": label, "verdict": rep.verdict,
             "findings": [f["effect"] for f in rep.findings], "read_s": t_read,
-            "diagnose_s": t_diag, "total_s": total, "simulations": rep.simulations,
+            "diagnose_s": t_diag, "total_s": total, "total_cpu_s": cpu,
+            "simulations": rep.simulations,
             "html_bytes": os.path.getsize(folder / "report.html"),
             "within_target": total <= TARGET_S}
 

@@ -6,7 +6,11 @@ kernel is tested against, `simulate_reference` / `simulate_batch_reference`):
 * one 2 s 90 deg min-jerk slew (exact stick-slip, 2 RK4 steps per servo period) through
   `simulate()` (kernel) and `simulate_reference()`: speed-up target >= 30x;
 * 1000 parameter sets of the same slew through `simulate_batch()` and
-  `simulate_batch_reference()`: speed-up target >= 10x;
+  `simulate_batch_reference()`: speed-up target >= 10x (and, for the record, the batch
+  kernel stepping members one after the other instead of in pairs);
+* the slew with each effect that runs on the extended hybrid integrator or changes the
+  friction law (backlash, second mode, Stribeck) and with a differenced-encoder rate:
+  kernel against reference;
 * agreement of kernel and reference (max |theta difference|, rad): target <= 1e-12;
 * the first simulate() and simulate_batch() call in a fresh process: with an empty numba
   cache (they compile) and with the cache that run wrote (they load it).
@@ -46,8 +50,18 @@ simulate(p, cmd)
 t1 = time.perf_counter()
 simulate_batch(p, cmd, values={"actuator.coulomb": [0.01, 0.02]})
 t2 = time.perf_counter()
-print(t0 - t, t1 - t0, t2 - t1)
+c = time.process_time()
+print(t0 - t, t1 - t0, t2 - t1, c)
 """
+
+
+EFFECT_CASES = {
+    "backlash 0.1 deg": {"effects.backlash": {"width": math.radians(0.1)}},
+    "second mode 60 rad/s": {"effects.second_mode": {"frequency": 60.0, "coupling": 0.3}},
+    "stribeck": {"effects.stribeck": {"static": 0.035, "velocity": 0.05}},
+    "sensor.velocity: difference": {"sensor.velocity": "difference",
+                                    "sensor.encoder_counts": 4096},
+}
 
 
 def best_of(fn, repeat: int) -> dict:
@@ -67,9 +81,9 @@ def first_calls(cache_dir: str) -> dict:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
     out = subprocess.run([sys.executable, "-c", FIRST_CALL_PROBE], env=env,
                          capture_output=True, text=True, check=True)
-    imports, single, batch = map(float, out.stdout.strip().splitlines()[-1].split())
+    imports, single, batch, cpu = map(float, out.stdout.strip().splitlines()[-1].split())
     return {"imports_wall_s": imports, "first_simulate_wall_s": single,
-            "first_simulate_batch_wall_s": batch}
+            "first_simulate_batch_wall_s": batch, "process_cpu_s": cpu}
 
 
 def main() -> int:
@@ -102,6 +116,18 @@ def main() -> int:
     ba = simulate_batch(p, move, values=values)
     bb = simulate_batch_reference(p, move, values=values)
     batch_err = float(np.max(np.abs(ba.theta - bb.theta)))
+    kernel.BATCH_PAIRS = False
+    batch_serial = best_of(lambda: simulate_batch(p, move, values=values), brep)
+    kernel.BATCH_PAIRS = True
+
+    effects = {}
+    for name, upd in EFFECT_CASES.items():
+        pe = p.replace(upd)
+        ke = best_of(lambda: simulate(pe, move), max(3, reps // 3))
+        re = best_of(lambda: simulate_reference(pe, move), 3)
+        err = float(np.max(np.abs(simulate(pe, move).theta - simulate_reference(pe, move).theta)))
+        effects[name] = {"kernel": ke, "reference": re, "speedup_cpu": re["cpu_s"] / ke["cpu_s"],
+                         "kernel_used": kernel.covers(pe), "max_abs_theta_diff_rad": err}
 
     compile_s = cached_s = None
     if not args.smoke and kernel_ok:
@@ -111,7 +137,8 @@ def main() -> int:
     speedup = single_ref["cpu_s"] / single["cpu_s"]
     speedup_fresh = single_ref["cpu_s"] / single_fresh["cpu_s"]
     batch_speedup = batch_ref["cpu_s"] / batch["cpu_s"]
-    agreement = max(single_err, batch_err)
+    agreement = max([single_err, batch_err] + [e["max_abs_theta_diff_rad"]
+                                               for e in effects.values()])
     targets = {"single_speedup_min": 30.0, "batch_speedup_min": 10.0,
                "agreement_rad_max": 1e-12}
     met = {"single_speedup": speedup >= 30.0, "batch_speedup": batch_speedup >= 10.0,
@@ -135,8 +162,12 @@ def main() -> int:
                                "max_abs_theta_diff_rad": single_err},
         f"batch_{B}x2s": {"members": B, "kernel": batch, "reference": batch_ref,
                           "speedup_cpu": batch_speedup,
+                          "kernel_member_by_member": batch_serial,
+                          "pairs_over_member_by_member_cpu":
+                              batch_serial["cpu_s"] / batch["cpu_s"],
                           "mean_stick_slip_events": float(ba.events.mean()),
                           "max_abs_theta_diff_rad": batch_err},
+        "effects_2s_min_jerk": effects,
         "agreement_rad": agreement,
         "kernel_compile": compile_s,
         "kernel_cached_load": cached_s,

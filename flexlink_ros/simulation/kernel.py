@@ -127,12 +127,16 @@ def run_single(C, cmd, noise, dist, theta0: float, dt: float):
     return status, rows, counts, fail
 
 
-def run_batch(Cb, cmd, dt: float, pairs: bool = True):
+#: The batch kernel steps members in pairs (False: one after the other; the same results).
+BATCH_PAIRS = True
+
+
+def run_batch(Cb, cmd, dt: float, pairs: bool | None = None):
     """Every member of a batch (rows of Cb) through the noise-free loop of simulate_batch.
 
-    ``pairs``: step two members side by side (``_kernel_jit.batch_pairs``, the default: the
-    processor overlaps their independent RK4 chains), or one after the other
-    (``_kernel_jit.batch``); the results are identical.
+    ``pairs``: step two members side by side (``_kernel_jit.batch_pairs``, the default
+    :data:`BATCH_PAIRS`: the processor overlaps their independent RK4 chains), or one after
+    the other (``_kernel_jit.batch``); the results are identical.
 
     Returns (out (6, B, n + 1): theta, theta_dot, q, q_dot, tip, tau; events (B,), status (B,),
     fail_tick (B,)): fail_tick is the tick after which a member left the validity range.
@@ -143,6 +147,8 @@ def run_batch(Cb, cmd, dt: float, pairs: bool = True):
     events = np.zeros(B, dtype=np.int64)
     status = np.zeros(B, dtype=np.int64)
     fail_tick = np.full(B, n1, dtype=np.int64)
+    if pairs is None:
+        pairs = BATCH_PAIRS
     k["batch_pairs" if pairs else "batch"](Cb, cmd, dt, out, events, status, fail_tick)
     return out, events, status, fail_tick
 
