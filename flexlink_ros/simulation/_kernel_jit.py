@@ -16,6 +16,9 @@ from .kernel import (A2, A3, BAD_TORQUE, BRK, BV, C2, CD, CHATTER, COG_A, COG_N,
                      ST_EX, ST_V, TIP_LIMIT, XT)
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
+# inlined by numba itself: LLVM leaves some calls in place, and a call passes the coefficient
+# tuple element by element
+jit_inline = njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
 
 @jit
@@ -73,7 +76,7 @@ def acc_stuck(C, th, q, v, tau):
     return qdd, r1 - C[MTQ] * qdd
 
 
-@jit
+@jit_inline
 def rk4_slide(C, th, q, w, v, tau, d, h):
     a1, b1 = acc_slide(C, th, q, w, v, tau, d)
     hh = 0.5 * h
@@ -752,7 +755,7 @@ def batch(Cb, cmd, dt, out, events, status, fail_tick):
 # :func:`hybrid_step` for that step, as :func:`integrate` does.
 
 
-@jit
+@jit_inline
 def rk4_slide2(C0, C1, th0, q0, w0, v0, tau0, d0, th1, q1, w1, v1, tau1, d1, h):
     """rk4_slide of two members, their stages interleaved."""
     hh = 0.5 * h

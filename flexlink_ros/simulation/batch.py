@@ -142,8 +142,23 @@ def _simulate_batch(params, theta_c, duration, values, use_kernel: bool) -> Batc
 def _value(params: Params, values: dict, name: str, B: int) -> np.ndarray:
     v = values.get(name)
     if v is None:
-        return np.full(B, float(params.get(name)))
+        return np.full(B, float(_field(params, name)))
     return np.broadcast_to(v, (B,)).astype(float)
+
+
+_LAST_DICT: list = [None, None]  # [params, params.to_dict()]: params are frozen
+
+
+def _field(params: Params, name: str):
+    """params.get(name), with the last parameter set's dict kept (a batch reads ~30 fields)."""
+    if _LAST_DICT[0] is not params:
+        _LAST_DICT[:] = [params, params.to_dict()]
+    node = _LAST_DICT[1]
+    for part in name.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return params.get(name)  # raises its error
+        node = node[part]
+    return node
 
 
 def _fallback(params, cmd, duration, values, B) -> BatchResult:
