@@ -54,12 +54,24 @@ def table(folder: Path) -> str:
                      f"{ms(b['kernel']['cpu_s'])} | {ms(b['reference']['cpu_s'])} "
                      f"(`simulate_batch_reference`) | {b['speedup_cpu']:.1f}x | >= 10x | "
                      f"{yes(sim['met']['batch_speedup'])} |")
+        if "kernel_member_by_member" in b:
+            lines.append(f"| same batch, kernel member by member instead of in pairs | "
+                         f"{ms(b['kernel_member_by_member']['cpu_s'])} | "
+                         f"{ms(b['reference']['cpu_s'])} | "
+                         f"{b['reference']['cpu_s'] / b['kernel_member_by_member']['cpu_s']:.1f}x"
+                         f" | | |")
+        for name, e in sim.get("effects_2s_min_jerk", {}).items():
+            lines.append(f"| 2 s slew with {name}, `simulate()` (CPU time) | "
+                         f"{ms(e['kernel']['cpu_s'])} | {ms(e['reference']['cpu_s'])} | "
+                         f"{e['speedup_cpu']:.1f}x | | |")
         lines.append(f"| agreement kernel vs reference, max abs theta | {sim['agreement_rad']:.1g} rad "
                      f"| | | <= 1e-12 rad | {yes(sim['met']['agreement'])} |")
         if sim.get("kernel_compile") is not None:
             c, k = sim["kernel_compile"], sim["kernel_cached_load"]
+            cpu = (f" ({c['process_cpu_s']:.1f} s CPU for the whole process)"
+                   if "process_cpu_s" in c else "")
             lines.append(f"| first `simulate()` in a fresh process, empty numba cache (compiles) | "
-                         f"{c['first_simulate_wall_s']:.1f} s | | | reported | |")
+                         f"{c['first_simulate_wall_s']:.1f} s{cpu} | | | reported | |")
             lines.append(f"| first `simulate_batch()` after that, empty cache (compiles) | "
                          f"{c['first_simulate_batch_wall_s']:.1f} s | | | reported | |")
             lines.append(f"| first `simulate()` / `simulate_batch()`, cache on disk | "
@@ -90,6 +102,13 @@ def table(folder: Path) -> str:
         lines.append(f"| diagnosis, 3 bags x 6 s, whole library (worst case, wall) | "
                      f"{dia['worst_total_s']:.1f} s | ({per}) | | <= 10 s | "
                      f"{yes(dia['met']['worst_total_s'])} |")
+        if all("total_cpu_s" in r for r in dia["runs"]):
+            per = ", ".join(f"{r['case']}: {r['total_cpu_s']:.1f} s" for r in dia["runs"])
+            worst = max(r["total_cpu_s"] for r in dia["runs"])
+            lines.append(f"| same, CPU time (worst case) | {worst:.1f} s | ({per}) | | | |")
+        if dia.get("kernel_first_calls_s") is not None:
+            lines.append(f"| diagnosis benchmark's kernel load before its cases (wall) | "
+                         f"{dia['kernel_first_calls_s']:.2f} s | | | reported | |")
     else:
         notes.append("bench_diagnose: no full run in the folder")
     out = "\n".join(lines) + "\n\nMachine and load during each run: " + "; ".join(machines) + "."
