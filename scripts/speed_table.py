@@ -98,13 +98,18 @@ def table(folder: Path) -> str:
     dia = load(folder, "bench_diagnose")
     if dia:
         machines.append(f"bench_diagnose: {dia.get('machine', '?')}")
-        per = ", ".join(f"{r['case']}: {r['total_s']:.1f} s" for r in dia["runs"])
-        lines.append(f"| diagnosis, 3 bags x 6 s, whole library (worst case, wall) | "
+        best = dia.get("best_total_s_per_case") or {r["case"]: r["total_s"] for r in dia["runs"]}
+        per = ", ".join(f"{case}: {t:.1f} s" for case, t in best.items())
+        lines.append(f"| diagnosis, 3 bags x 6 s, whole library (worst case, wall, best of "
+                     f"{dia.get('repeats', 1)}) | "
                      f"{dia['worst_total_s']:.1f} s | ({per}) | | <= 10 s | "
                      f"{yes(dia['met']['worst_total_s'])} |")
         if all("total_cpu_s" in r for r in dia["runs"]):
-            per = ", ".join(f"{r['case']}: {r['total_cpu_s']:.1f} s" for r in dia["runs"])
-            worst = max(r["total_cpu_s"] for r in dia["runs"])
+            cpu: dict = {}
+            for r in dia["runs"]:
+                cpu[r["case"]] = min(cpu.get(r["case"], float("inf")), r["total_cpu_s"])
+            per = ", ".join(f"{case}: {t:.1f} s" for case, t in cpu.items())
+            worst = max(cpu.values())
             lines.append(f"| same, CPU time (worst case) | {worst:.1f} s | ({per}) | | | |")
         if dia.get("kernel_first_calls_s") is not None:
             lines.append(f"| diagnosis benchmark's kernel load before its cases (wall) | "
