@@ -2,14 +2,16 @@
 
 :class:`~.plant.Plant` and :func:`~.closed_loop.simulate_reference` stay the readable reference;
 this module repeats their hybrid RK4 step, the Illinois location of stick-slip events, the ZOH PD
-servo, the sensor model and the plant effects listed in :data:`KERNEL_EFFECTS`, operation for
-operation, compiled with numba (``cache=True``: compiled once per installed source, then loaded
-from numba's on-disk cache). Tests check agreement with the reference to 1e-12 rad on every
-event kind and every covered effect.
+servo, the sensor model and the plant effects listed in :data:`KERNEL_EFFECTS` (backlash and
+the second mode on a port of the extended hybrid integrator, ``_kernel_jit.ext_*``), operation
+for operation, compiled with numba (``cache=True``: compiled once per installed source, then
+loaded from numba's on-disk cache). Tests check agreement with the reference to 1e-12 rad on
+every event kind and every covered effect.
 
 Adding an effect to the kernel is a local change: give its parameters slots in the coefficient
-vector (:func:`pack_coefficients`), add its term where the reference has it (external torques
-in :func:`_forces`, torque limits or delays in :func:`_advance`), list it in
+vector (:func:`pack_coefficients`), add its term where the reference has it (friction in
+``acc_slide``, external torques in ``_forces`` / ``ext_external``, torque limits or delays in
+``advance``, all in ``_kernel_jit``), list it in
 :data:`KERNEL_EFFECTS` and add its case to the agreement test. An effect not listed there
 never runs in the kernel: :func:`covers` says no and the callers take the reference path.
 """
