@@ -142,8 +142,23 @@ def _simulate_batch(params, theta_c, duration, values, use_kernel: bool) -> Batc
 def _value(params: Params, values: dict, name: str, B: int) -> np.ndarray:
     v = values.get(name)
     if v is None:
-        return np.full(B, float(params.get(name)))
+        return np.full(B, float(_field(params, name)))
     return np.broadcast_to(v, (B,)).astype(float)
+
+
+_LAST_DICT: list = [None, None]  # [params, params.to_dict()]: params are frozen
+
+
+def _field(params: Params, name: str):
+    """params.get(name), with the last parameter set's dict kept (a batch reads ~30 fields)."""
+    if _LAST_DICT[0] is not params:
+        _LAST_DICT[:] = [params, params.to_dict()]
+    node = _LAST_DICT[1]
+    for part in name.split("."):
+        if not isinstance(node, dict) or part not in node:
+            return params.get(name)  # raises its error
+        node = node[part]
+    return node
 
 
 def _fallback(params, cmd, duration, values, B) -> BatchResult:
@@ -254,7 +269,7 @@ def _kernel_batch(params: Params, cmd, n, values, B) -> BatchResult:
     c, I, extra = _coefficients(params, values, B)
     counts = params.sensor.encoder_counts
     dt = params.servo.period
-    Cb = np.empty((B, _kernel.N_COEF))
+    Cb = np.zeros((B, _kernel.N_COEF))  # slots of effects the batch lacks stay 0
     K = _kernel
     for slot, name in ((K.J, "J"), (K.MTQ, "Mtq"), (K.MQQ, "Mqq"), (K.KQQ, "Kqq"), (K.KC, "Kc"),
                        (K.CQ, "cq"), (K.BV, "bv"), (K.CD, "cd"), (K.S0, "S0"), (K.SPHI, "Sphi"),
