@@ -209,6 +209,33 @@ def test_robust_design_keeps_the_plant_quiet_and_on_target_over_the_frequency_ba
     assert abs(dm.tip(end[1])) < 1e-8 and abs(dm.tip(end[3])) < 1e-8
 
 
+def test_robust_coulomb_alone_makes_the_stop_insensitive_to_friction(params):
+    """--robust-coulomb 0.3 on the stick-slip plant with the link and tip mass nominal.
+
+    While the hub slides one way a Coulomb change dcd moves it by -dcd g(t) (g the loop's
+    torque step response, 1.06 / Kp at 2 s: 0.29 deg for 30 %). A hub that first slides back
+    for t0 and then forward sees -dcd (g(tf) - 2 g(tf - t0)), zero where g(tf - t0) =
+    g(tf) / 2: near g's first minimum, t0 ~ 0.5 s. The robust design finds that backward
+    start. Measured: |final error| <= 0.016 deg over cd -30 .. +30 % (paper design 0.3 deg).
+    """
+    nominal = optimize(params, SlewProblem())
+    robust = optimize(params, SlewProblem(robust_coulomb=0.3))
+    coulomb = (-0.3, -0.15, 0.0, 0.15, 0.3)
+    g = robustness_grid(params, robust.theta_c, TARGET, robust.tf, (0.0,), coulomb, (0.0,))
+    g0 = robustness_grid(params, nominal.theta_c, TARGET, nominal.tf, (0.0,), coulomb, (0.0,))
+    err = np.degrees(np.abs(g.final_error_rad.ravel()))
+    err0 = np.degrees(np.abs(g0.final_error_rad.ravel()))
+    text = f"robust {np.round(err, 3)} deg, paper {np.round(err0, 3)} deg"
+    assert np.max(err) <= 0.05 and np.max(err0) >= 0.2, text
+    assert np.max(g.residual_tip_max_m) <= 1e-3, text
+    # the mechanism: the hub first moves backward (theta < 0), then forward to the target
+    hub = robust.playback_series.theta
+    t = robust.playback_series.t
+    early = t < 0.8
+    assert np.min(hub[early]) < -math.radians(0.5), text
+    assert robust.playback.peak_torque_nm <= 1.3 * nominal.playback.peak_torque_nm * 1.01
+
+
 def test_comparison_adds_the_robust_row_and_the_grid_table(params):
     comp = compare(params, SlewProblem(intervals=10, robust_frequency=0.1),
                    rows=("zvd", "high_fidelity"), insensitivity=False, grid=True,
