@@ -221,6 +221,46 @@ def plant_rows(params, rows: list[dict], paper_peak: float) -> list[dict]:
     return out
 
 
+def checks(params, rows: list[dict]) -> dict:
+    """The figures the text around the table quotes (docs/optimization.md)."""
+    from flexlink_ros.optimization.robust import Uncertainty
+
+    out = {}
+    n = SlewProblem().ticks(params.servo.rate)
+    S = rate_to_samples(2.0, 20, params.servo.rate)
+    coulomb = params.actuator.coulomb * (1 + np.array(GRID_COULOMB))
+    for label, key in (("paper design", "paper"), ("Coulomb only", "coulomb_only")):
+        theta_c = S @ next(r["u"] for r in rows if r["label"] == label)
+        for name, scale in (("nominal", 1.0), ("softer_10pct", 0.9 ** 2)):
+            res = simulate_batch(params, theta_c, 6.0, values={
+                "actuator.coulomb": coulomb,
+                "link.stiffness_scale": np.full(3, params.link.stiffness_scale * scale)})
+            out[f"{key}_final_error_deg_cd_-30_0_30_{name}"] = \
+                np.degrees(TARGET - res.theta[:, -1]).tolist()
+        if key == "coulomb_only":
+            res = simulate_batch(params, theta_c, 2.0)
+            k = int(np.argmin(res.theta[0]))
+            out["coulomb_only_hub_minimum_deg"] = math.degrees(res.theta[0, k])
+            out["coulomb_only_hub_minimum_t_s"] = float(res.t[k])
+    # the all-three design: design-model amplitude at tf vs the plant's max |tip| after tf
+    d = optimize(params, SlewProblem(**FULL), play=False)
+    rob = d.info["robust"]
+    ps = [Uncertainty.apply(params, e) for e in rob["samples"]]
+    res = simulate_batch(params, d.theta_c, 6.0, values={
+        "link.stiffness_scale": np.array([p.link.stiffness_scale for p in ps]),
+        "actuator.coulomb": np.array([p.actuator.coulomb for p in ps]),
+        "link.tip_mass": np.array([p.link.tip_mass for p in ps])})
+    plant = np.max(np.abs(res.tip[:, n:]), axis=1)
+    model = np.array(rob["design_residual_tip_m"])
+    line = np.array([set(e) == {"frequency"} for e in rob["samples"]])
+    ratio = plant / model
+    out["all_three_plant_over_design_model_frequency_line"] = [float(ratio[line].min()),
+                                                               float(ratio[line].max())]
+    out["all_three_plant_over_design_model_corners"] = [float(ratio[~line].min()),
+                                                        float(ratio[~line].max())]
+    return out
+
+
 def markdown(rows: list[dict]) -> str:
     out = ["| design | options | plants | peak torque / paper's | worst residual tip mm | "
            "worst final error deg | design model's worst sample: tip mm / error deg | "
@@ -253,9 +293,14 @@ def main(argv=None) -> int:
     rows = design_rows(params, paper_peak)
     if not args.skip_plant:
         rows += plant_rows(params, rows, paper_peak)
+    quoted = checks(params, rows)
     print(markdown(rows))
+    print()
+    for k, v in quoted.items():
+        print(f"{k}: {np.round(v, 3).tolist()}")
     if args.json:
-        write_json(args.json, {"paper_peak_torque_nm": paper_peak, "rows": rows})
+        write_json(args.json, {"paper_peak_torque_nm": paper_peak, "rows": rows,
+                               "checks": quoted})
     return 0
 
 
