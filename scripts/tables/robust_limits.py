@@ -12,13 +12,14 @@ Two measurements on config/testbed.yaml, every number judged on the exact stick-
    design does not cover stays nominal). The design model's own worst sample (residual
    amplitude and hub error at tf on the sampled design models) says whether the miss is the
    design problem's optimum or the smooth design model's mismatch with the plant.
-2. A plant-in-the-loop correction (``--skip-plant`` leaves it out): from the robust design,
+2. A plant-in-the-loop correction (``--skip-plant`` leaves it out): from a robust design,
    trust-region steps on the minimax of max(|tip| / 1.5 mm, |final error| / 0.1 deg) over 81
-   stick-slip plants (frequency -20..+20 % in 5 % steps x the Coulomb and tip-mass levels),
-   every tick of [tf, tf + 2 s], each step a linear programme of the linearisation (forward
-   differences through simulate_batch), |tau| <= 1.3x the paper design's peak on the nominal
-   plant as a linearised constraint. An experiment, not part of the package: it shows what the
-   exact plant allows from these starts when the design model is taken out of the way.
+   stick-slip plants (frequency -20..+20 % in 5 % steps x the Coulomb and tip-mass levels; the
+   9 at the nominal frequency for the Coulomb + tip-mass rows) at every tick of [tf, tf + 2 s],
+   each step a linear programme of the linearisation (forward differences through
+   simulate_batch), |tau| <= 1.3x (or 3x) the paper design's peak on the nominal plant as a
+   linearised constraint. An experiment, not part of the package: it shows what the exact
+   plant allows from these starts when the design model is taken out of the way.
 
 Prints the markdown table of docs/optimization.md ("Why the whole-grid targets are missed").
 """
@@ -185,30 +186,40 @@ class PlantMinimax:
 
 
 def plant_rows(params, rows: list[dict], paper_peak: float) -> list[dict]:
-    fe = np.linspace(-0.2, 0.2, 9)
     ce, me = np.array(GRID_COULOMB), np.array(GRID_TIP_MASS)
-    C, M, F = (a.ravel() for a in np.meshgrid(ce, me, fe, indexing="ij"))
-    plants = {"link.stiffness_scale": params.link.stiffness_scale * (1 + F) ** 2,
-              "actuator.coulomb": params.actuator.coulomb * (1 + C),
-              "link.tip_mass": params.link.tip_mass * (1 + M)}
-    nominal = int(np.flatnonzero((C == 0) & (M == 0) & (F == 0))[0])
+    full_line, nominal_line = np.linspace(-0.2, 0.2, 9), np.array([0.0])
+    inf, err = math.inf, math.radians(0.1)
     out = []
-    for label, start, tf, error_scale in (
-            ("plant minimax, residual only", "all three", 2.0, math.inf),
-            ("plant minimax, residual and final error", "all three", 2.0, math.radians(0.1)),
+    # (label, start row, tf, frequency levels, final-error scale, torque ratio)
+    for label, start, tf, fe, error_scale, ratio in (
+            ("plant minimax, residual only", "all three", 2.0, full_line, inf, 1.3),
+            ("plant minimax, residual and final error", "all three", 2.0, full_line, err, 1.3),
+            ("plant minimax, residual and final error, torque 3x", "all three, torque 3x", 2.0,
+             full_line, err, 3.0),
             ("plant minimax, residual and final error, tf 2.5 s", "all three, tf 2.5 s", 2.5,
-             math.radians(0.1))):
+             full_line, err, 1.3),
+            ("plant minimax, Coulomb + tip mass", "Coulomb + tip mass", 2.0, nominal_line, err,
+             1.3),
+            ("plant minimax, Coulomb + tip mass, torque 3x", "Coulomb + tip mass, torque 3x",
+             2.0, nominal_line, err, 3.0)):
+        C, M, F = (a.ravel() for a in np.meshgrid(ce, me, fe, indexing="ij"))
+        plants = {"link.stiffness_scale": params.link.stiffness_scale * (1 + F) ** 2,
+                  "actuator.coulomb": params.actuator.coulomb * (1 + C),
+                  "link.tip_mass": params.link.tip_mass * (1 + M)}
+        nominal = int(np.flatnonzero((C == 0) & (M == 0) & (F == 0))[0])
         u0 = next(r["u"] for r in rows if r["label"] == start)
         pr = SlewProblem(tf=tf)
-        mm = PlantMinimax(params, pr, plants, nominal, 1.5e-3, error_scale, 1.3 * paper_peak)
+        mm = PlantMinimax(params, pr, plants, nominal, 1.5e-3, error_scale, ratio * paper_peak)
         t0 = time.perf_counter()
         u, history = mm.solve(u0)
         wall = time.perf_counter() - t0
         theta_c = mm.S @ u
-        g = robustness_grid(params, theta_c, TARGET, tf)
+        g = robustness_grid(params, theta_c, TARGET, tf,
+                            frequency_errors=GRID_FREQUENCY if fe.size > 1 else (0.0,))
         w = g.worst()
         peak = float(np.max(np.abs(simulate_batch(params, theta_c, tf + 4.0).tau)))
-        out.append({"label": label, "options": {"start": start, "plants": C.size},
+        out.append({"label": label, "options": {"start": start, "plants": C.size,
+                                                "torque_bound": ratio},
                     "design_s": wall, "torque_ratio": peak / paper_peak,
                     "grid_plants": int(g.residual_tip_max_m.size),
                     "grid_tip_mm": 1000 * w["grid_tip_m"],
@@ -285,7 +296,7 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="FILE", help="also write every number as JSON")
     ap.add_argument("--skip-plant", action="store_true",
-                    help="leave out the plant-in-the-loop experiment (about a minute)")
+                    help="leave out the plant-in-the-loop experiment (a few minutes)")
     args = ap.parse_args(argv)
     params = testbed_params()
     paper = optimize(params, SlewProblem())
