@@ -8,7 +8,9 @@ through the 50 Hz PD loop (flexlink_ros.simulation.simulate) with:
   * the hardware plant with two modes and every effect on (mesh + backlash, Stribeck,
     current lag, DAC, saturation, 1 ms delay, tilt, cogging, ripple, encoder, noisy
     tachometer, tip noise), with each of its integrators.
-Best of N wall times, runs interleaved. Also the hardware run's accuracy at its default step
+"Today's plant" is the Python plant the issue measured against (`simulate_reference`, the
+readable reference the compiled kernel is tested against); the same runs through the kernel
+(`simulate`) are reported beside it, without a target. Best of N wall times, runs interleaved. Also the hardware run's accuracy at its default step
 against the same run at 1/8 of it. Target (issue): hardware <= 5x today's plant.
 Prints one JSON object. Run: .venv/bin/python benchmarks/bench_hardware_plant.py [--smoke]
 """
@@ -26,6 +28,7 @@ import numpy as np
 
 from flexlink_ros.params import load_params, testbed_params
 from flexlink_ros.simulation import simulate
+from flexlink_ros.simulation.closed_loop import simulate_reference
 
 REPO = Path(__file__).resolve().parent.parent
 TODAY_EFFECTS = {"stiction": {"breakaway": 0.026}, "torque_saturation": {"limit": 3.0},
@@ -56,13 +59,16 @@ def main() -> int:
               "hardware_rk4": hw,
               "hardware_exponential": hw.replace({"hardware.integrator": "exponential",
                                                   "hardware.max_step": 0.01})}
+    kernel_rows = {"kernel_nominal": plants["today_nominal"],
+                   "kernel_with_effects": plants["today_with_effects"]}
     runs = {}
     for cname, cmd in commands(nominal.servo.rate, args.smoke).items():
-        best = {k: math.inf for k in plants}
+        best = {k: math.inf for k in (*plants, *kernel_rows)}
         for _ in range(repeat):
-            for k, p in plants.items():
+            for k, p in (*plants.items(), *kernel_rows.items()):
+                run = simulate_reference if k.startswith("today_") else simulate
                 t0 = time.perf_counter()
-                simulate(p, cmd, 6.0)
+                run(p, cmd, 6.0)
                 best[k] = min(best[k], time.perf_counter() - t0)
         ref = simulate(hw.replace({"hardware.max_step": hw.hardware["max_step"] / 8}), cmd, 6.0)
         err = {k: float(np.max(np.abs(simulate(plants[k], cmd, 6.0).theta - ref.theta)))
