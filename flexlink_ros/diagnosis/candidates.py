@@ -201,6 +201,12 @@ def _backlash() -> Candidate:
                      magnitude="effects.backlash.width")
 
 
+#: Trial limits as fractions of the largest recorded torque command. A clip shows only on the
+#: few periods where the command exceeds it, so its effect grows steeply below the peak and a
+#: coarse grid steps over a limit a few per cent under it; the grid is dense near 1.
+SATURATION_FRACTIONS = (0.99, 0.975, 0.96, 0.94, 0.91, 0.87, 0.8, 0.7, 0.6)
+
+
 def _saturation() -> Candidate:
     def free(p, ctx):
         return [FreeParam("effects.torque_saturation.limit", ctx.peak_tau, 0.1 * ctx.peak_tau,
@@ -208,7 +214,7 @@ def _saturation() -> Candidate:
 
     def probes(p, ctx):
         return [{"effects.torque_saturation.limit": ctx.peak_tau * a}
-                for a in (1.0, 0.93, 0.8, 0.6)]
+                for a in SATURATION_FRACTIONS]
 
     return Candidate("torque_saturation", "the amplifier limits the motor torque", "dynamics",
                      _absent("torque_saturation"),
