@@ -780,7 +780,8 @@ def _build_report(nominal, recordings, signals, sigma, lattice, problem, full, a
     if structure is not None:
         # calibrated: a series is structured when it is beyond the null of the selected model;
         # what the fixed tests flag inside the null is a note, not a verdict
-        flagged = {(r["bag"], r["signal"]) for r in structure.structured_series()}
+        flagged = {(r["bag"], r["signal"]) for r in structure.material_series()}
+        notes += _immaterial_notes(structure)
         for w in after_windows:
             if (w.bag, w.signal) not in flagged:
                 notes.append(f"{w.bag} {w.signal} {w.t_start:.2f}-{w.t_end:.2f} s: residual "
@@ -842,6 +843,21 @@ def _build_report(nominal, recordings, signals, sigma, lattice, problem, full, a
                     "loglik_held": s.loglik_held, "k": len(s.free)} for s in stages],
         heldout_scheme={"bags": list(heldout_bags)} if heldout_bags else {"block_s": block_s},
         wall_time_s=time.perf_counter() - t_start, simulations=budget.sims, notes=notes)
+
+
+def _immaterial_notes(structure) -> list[str]:
+    """Notes for series beyond the null statistically but not materially (null.material)."""
+    out = []
+    for r in structure.immaterial_series():
+        tests = [name for name in ("mean_square", "ljung_box", "window_mean_square")
+                 if r.get(f"{name}_p", 1.0) < structure.alpha / max(3 * len(structure.rows), 1)]
+        out.append(f"{r['bag']} {r['signal']}: beyond the null ({', '.join(tests) or 'test'}; "
+                   f"Ljung-Box {r['ljung_box']:.0f} against the null's median "
+                   f"{r['ljung_box_null_median']:.0f}) but immaterial: mean square "
+                   f"{r['mean_square']:.2f} x noise^2 against the null's {r['mean_square_null_median']:.2f}, "
+                   f"largest 0.3 s window {r['window_mean_square']:.2f} against "
+                   f"{r['window_mean_square_null_median']:.2f}")
+    return out
 
 
 def _final_effect_parameters(name: str, params: Params) -> dict:

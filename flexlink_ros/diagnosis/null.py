@@ -196,6 +196,14 @@ class StructureTest:
     def structured_series(self) -> list[dict]:
         return [r for r in self.rows if r["structured"]]
 
+    def material_series(self) -> list[dict]:
+        """Series beyond the null whose structure is also material (see :func:`material`)."""
+        return [r for r in self.rows if r["structured"] and r.get("material", True)]
+
+    def immaterial_series(self) -> list[dict]:
+        """Series beyond the null statistically but not materially: reported as notes."""
+        return [r for r in self.rows if r["structured"] and not r.get("material", True)]
+
 
 def structure_test(problem: Problem, residuals: Sequence[dict], null: NullSample,
                    masks=None, alpha: float = ALPHA) -> StructureTest:
@@ -220,8 +228,43 @@ def structure_test(problem: Problem, residuals: Sequence[dict], null: NullSample
             row[f"{name}_p"] = p
             bad |= p < level
         row["structured"] = bool(bad)
+        row.update(material(row))
         out.rows.append(row)
     return out
+
+
+# -- effect size -------------------------------------------------------------------------------
+
+#: A structured series is material when the energy it carries beyond what the fitted model with
+#: noise in the loop leaves is at least this, in noise^2 (a component of at least 0.2 noise RMS)
+#: over the whole series ...
+MATERIAL_MEAN_SQUARE = 0.04
+#: ... or at least this in its largest 0.3 s window (a local component of 0.5 noise RMS).
+MATERIAL_WINDOW = 0.25
+
+
+def material(row: dict, mean_square: float = MATERIAL_MEAN_SQUARE,
+             window: float = MATERIAL_WINDOW) -> dict:
+    """Effect size of a series' structure: its excess over the null, in noise^2.
+
+    The structure test says whether a series is beyond the null; with a few hundred samples a
+    Ljung-Box rejection can come from a re-coloured residual that carries no more energy than
+    the null's (e.g. stick events a sample apart). Here the excess of the normalised mean square
+    over the replicas' median, ms - median(ms_null), and the same for the largest 0.3 s
+    window, are the energy of what the model misses per sample, in units of the noise variance:
+    below ``mean_square`` and ``window`` the missing component's RMS is under 0.2 (0.5 locally)
+    noise RMS, smaller than any prediction the model is used for can resolve.
+
+    Returns
+    -------
+    dict with 'excess_mean_square', 'excess_window_mean_square' (noise^2) and 'material'.
+    """
+    ex = float(row["mean_square"] - row["mean_square_null_median"])
+    ew = float(row["window_mean_square"] - row["window_mean_square_null_median"])
+    ok = (math.isfinite(ex) and ex >= mean_square) or (math.isfinite(ew) and ew >= window)
+    if not (math.isfinite(ex) or math.isfinite(ew)):
+        ok = True   # no replicas to compare with: keep the statistical decision
+    return {"excess_mean_square": ex, "excess_window_mean_square": ew, "material": bool(ok)}
 
 
 # -- the screening's look-elsewhere null -----------------------------------------------------
