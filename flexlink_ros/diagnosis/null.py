@@ -228,7 +228,7 @@ def structure_test(problem: Problem, residuals: Sequence[dict], null: NullSample
             row[f"{name}_p"] = p
             bad |= p < level
         row["structured"] = bool(bad)
-        row.update(material(row))
+        row.update(material(row, level=level))
         out.rows.append(row)
     return out
 
@@ -239,21 +239,24 @@ def structure_test(problem: Problem, residuals: Sequence[dict], null: NullSample
 #: noise in the loop leaves is at least this, in noise^2 (a component of at least 0.2 noise RMS)
 #: over the whole series ...
 MATERIAL_MEAN_SQUARE = 0.04
-#: ... or at least this in its largest 0.3 s window (a local component of 0.5 noise RMS).
+#: ... or, when the largest 0.3 s window is itself beyond the null, at least this there (a
+#: local component of 0.5 noise RMS).
 MATERIAL_WINDOW = 0.25
 
 
 def material(row: dict, mean_square: float = MATERIAL_MEAN_SQUARE,
-             window: float = MATERIAL_WINDOW) -> dict:
+             window: float = MATERIAL_WINDOW, level: float = 1.0) -> dict:
     """Effect size of a series' structure: its excess over the null, in noise^2.
 
     The structure test says whether a series is beyond the null; with a few hundred samples a
     Ljung-Box rejection can come from a re-coloured residual that carries no more energy than
     the null's (e.g. stick events a sample apart). Here the excess of the normalised mean square
-    over the replicas' median, ms - median(ms_null), and the same for the largest 0.3 s
-    window, are the energy of what the model misses per sample, in units of the noise variance:
-    below ``mean_square`` and ``window`` the missing component's RMS is under 0.2 (0.5 locally)
-    noise RMS, smaller than any prediction the model is used for can resolve.
+    over the replicas' median, ms - median(ms_null), is the energy per sample of what the model
+    misses, in units of the noise variance; below ``mean_square`` the missing component's RMS is
+    under 0.2 noise RMS, smaller than any prediction the model is used for can resolve. A local
+    structure counts through its window only when the window statistic itself is beyond the
+    null (p below ``level``; a re-coloured residual has larger window maxima without being
+    local) and its excess reaches ``window`` (0.5 noise RMS over the window).
 
     Returns
     -------
@@ -261,7 +264,8 @@ def material(row: dict, mean_square: float = MATERIAL_MEAN_SQUARE,
     """
     ex = float(row["mean_square"] - row["mean_square_null_median"])
     ew = float(row["window_mean_square"] - row["window_mean_square_null_median"])
-    ok = (math.isfinite(ex) and ex >= mean_square) or (math.isfinite(ew) and ew >= window)
+    local = row.get("window_mean_square_p", 0.0) < level
+    ok = (math.isfinite(ex) and ex >= mean_square) or (local and math.isfinite(ew) and ew >= window)
     if not (math.isfinite(ex) or math.isfinite(ew)):
         ok = True   # no replicas to compare with: keep the statistical decision
     return {"excess_mean_square": ex, "excess_window_mean_square": ew, "material": bool(ok)}
