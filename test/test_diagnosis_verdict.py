@@ -99,3 +99,16 @@ def test_the_shipped_nominal_physics_tilt_bags_give_gravity_and_missing_physics(
     assert [f["effect"] for f in rep.findings] == ["gravity"]
     assert rep.findings[0]["parameters"]["effects.gravity.tilt"] == pytest.approx(
         0.5 * math.pi / 180, rel=0.03)
+
+
+def test_a_static_friction_level_needs_a_sliding_level_first():
+    """With cd = 0 Coulomb friction is named first; stiction and Stribeck sit on top of it."""
+    from flexlink_ros.diagnosis import candidates as C
+    ctx = C.Context(peak_tau=2.0, kp=P.servo.kp, theta_span=1.6, first_mode=10.0,
+                    residual_peaks=[], lattice=None)
+    lib = {c.name: c for c in C.library()}
+    bare = P.replace({"actuator.coulomb": 0.0})
+    for name in ("stiction", "stribeck"):
+        assert "no Coulomb friction" in (lib[name].applicable(bare, ctx) or "")
+        assert lib[name].applicable(P, ctx) is None
+    assert lib["coulomb_friction"].applicable(bare, ctx) is None

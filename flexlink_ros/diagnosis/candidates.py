@@ -131,6 +131,21 @@ def _coulomb() -> Candidate:
                      magnitude="actuator.coulomb")
 
 
+def _on_a_sliding_level(*effects: str):
+    """Absent ``effects`` and a model with Coulomb friction: a static level is an excess over
+    the sliding level, so with cd = 0 Coulomb friction is named first (then this, on top)."""
+    absent = _absent_all(*effects)
+
+    def f(params: Params, ctx: Context) -> str | None:
+        why = absent(params, ctx)
+        if why:
+            return why
+        if params.actuator.coulomb <= 0.0:
+            return "the model has no Coulomb friction to add a static level to"
+        return None
+    return f
+
+
 def _stiction() -> Candidate:
     def scale(p, ctx):
         return max(p.actuator.coulomb, ctx.kp * 0.3 * DEG)
@@ -147,7 +162,8 @@ def _stiction() -> Candidate:
         return [{"effects.stiction.excess": s * a} for a in (0.3, 1.0, 2.5)]
 
     return Candidate("stiction", "static friction (breakaway) above the sliding level",
-                     "dynamics", _absent_all("stiction", "stribeck"), fixed, free, probes,
+                     "dynamics", _on_a_sliding_level("stiction", "stribeck"), fixed, free,
+                     probes,
                      lambda p: {"effects.stiction.breakaway": p.effects["stiction"]["breakaway"]},
                      "the hub stays stuck longer before it moves, at breakaway",
                      magnitude="effects.stiction.excess")
@@ -177,8 +193,8 @@ def _stribeck() -> Candidate:
 
     return Candidate("stribeck", "Stribeck friction: a static level that fades to the sliding "
                      "level with speed", "dynamics",
-                     _absent_all("stribeck", "stiction", "backlash", "second_mode"), fixed, free,
-                     probes,
+                     _on_a_sliding_level("stribeck", "stiction", "backlash", "second_mode"),
+                     fixed, free, probes,
                      lambda p: {"effects.stribeck.static": p.effects["stribeck"]["static"],
                                 "effects.stribeck.velocity": p.effects["stribeck"]["velocity"]},
                      "the hub stays stuck longer before it moves, and friction is higher at low "
