@@ -51,10 +51,11 @@ def test_a_recoloured_residual_at_the_noise_level_is_structured_but_immaterial()
     st = structure_test(prob, res, null)
     row = next(r for r in st.rows if r["bag"] == "r0" and r["signal"] == "tip")
     assert row["structured"] and row["ljung_box_p"] < 1e-4 and row["mean_square_p"] > 0.01
-    assert not row["material"] and row in st.immaterial_series(), {k: v for k, v in row.items() if "mean_square" in k}
+    assert not row["material"] and row in st.immaterial_series(), row
     assert not st.material_series()
     note = _immaterial_notes(st)
-    assert len(note) == 1 and note[0].startswith("r0 tip: beyond the null") and "immaterial" in note[0]
+    assert len(note) == 1 and note[0].startswith("r0 tip: beyond the null")
+    assert "immaterial" in note[0]
     # an added 1.3 Hz oscillation of 5 noise RMS is material
     bad_prob, bad_out = _problem(offset=1.5e-3)
     bad = structure_test(bad_prob, bad_prob.residuals(bad_out), null)

@@ -854,7 +854,8 @@ def _immaterial_notes(structure) -> list[str]:
         out.append(f"{r['bag']} {r['signal']}: beyond the null ({', '.join(tests) or 'test'}; "
                    f"Ljung-Box {r['ljung_box']:.0f} against the null's median "
                    f"{r['ljung_box_null_median']:.0f}) but immaterial: mean square "
-                   f"{r['mean_square']:.2f} x noise^2 against the null's {r['mean_square_null_median']:.2f}, "
+                   f"{r['mean_square']:.2f} x noise^2 against the null's "
+                   f"{r['mean_square_null_median']:.2f}, "
                    f"largest 0.3 s window {r['window_mean_square']:.2f} against "
                    f"{r['window_mean_square_null_median']:.2f}")
     return out

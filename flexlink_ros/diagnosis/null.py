@@ -265,7 +265,8 @@ def material(row: dict, mean_square: float = MATERIAL_MEAN_SQUARE,
     ex = float(row["mean_square"] - row["mean_square_null_median"])
     ew = float(row["window_mean_square"] - row["window_mean_square_null_median"])
     local = row.get("window_mean_square_p", 0.0) < level
-    ok = (math.isfinite(ex) and ex >= mean_square) or (local and math.isfinite(ew) and ew >= window)
+    ok = ((math.isfinite(ex) and ex >= mean_square)
+          or (local and math.isfinite(ew) and ew >= window))
     if not (math.isfinite(ex) or math.isfinite(ew)):
         ok = True   # no replicas to compare with: keep the statistical decision
     return {"excess_mean_square": ex, "excess_window_mean_square": ew, "material": bool(ok)}

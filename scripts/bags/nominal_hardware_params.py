@@ -1,5 +1,5 @@
 #!/usr/bin/env python3
-"""Parameter files for bags of the hardware-grade plant with only the nominal physics plus one effect.
+"""Parameter files for hardware-plant bags with only the nominal physics plus one effect.
 
 The bags in bags/hardware/ made from config/testbed_hardware.yaml also carry the hardware
 plant's baseline physics (two clamped-free modes, a compliant mesh with backlash, Stribeck
@@ -10,7 +10,7 @@ CLEAN_HARDWARE: one polynomial mode, rigid mesh, no backlash, plain Coulomb fric
 amplifier, no cogging), give the sensors the suite's noise (hub 0.3 mrad, tachometer 3 mrad/s,
 tip 0.2 mm; no encoder quantisation) and then hide exactly one effect.
 
-    PYTHONPATH=. python scripts/bags/nominal_hardware_params.py      # writes bags/hardware/nominal_*.yaml
+    PYTHONPATH=. python scripts/bags/nominal_hardware_params.py   # bags/hardware/nominal_*.yaml
 """
 from __future__ import annotations
 
@@ -38,14 +38,15 @@ def write(stem: str, out_dir: Path = ROOT / "bags" / "hardware") -> Path:
         {**CLEAN_HARDWARE, **NOISE, "sensor.encoder_counts": 0, "sensor.seed": 0, **settings})
     path = out_dir / f"{stem}.yaml"
     dump_params(p, path, header=(
-        f"Concealed-effect bag parameters: the hardware plant with only the nominal model's physics\n"
+        "Concealed-effect bag parameters: the hardware plant with only the nominal model's "
+        f"physics\n"
         f"and {what}. Written by scripts/bags/nominal_hardware_params.py; see bags/README.md."))
     return path
 
 
 def main() -> int:
     for stem in EFFECTS:
-        print(write(stem))
+        print(write(stem).relative_to(ROOT))
     return 0
 
 
