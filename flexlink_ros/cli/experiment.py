@@ -43,6 +43,18 @@ def register(sub) -> None:
     p.add_argument("--effects", default=None, metavar="A,B",
                    help="without --report: library effects to tell apart (default: all with "
                    "a default magnitude)")
+    p.add_argument("--criterion", default="discrimination",
+                   choices=("discrimination", "d-optimal"),
+                   help="discrimination: tell the hypotheses apart (default); d-optimal: "
+                   "maximise log det of the Fisher information of --parameters (or the weakly "
+                   "identified ones of --identification) under the sensor noise")
+    p.add_argument("--parameters", default=None, metavar="A,B",
+                   help="with --criterion d-optimal: dotted parameter names to pin down, e.g. "
+                   "actuator.viscous,link.structural_damping")
+    p.add_argument("--identification", metavar="JSON", default=None,
+                   help="with --criterion d-optimal: a grey-box result (`flexlink identify "
+                   "--json`); its not identifiable parameters and those with a relative "
+                   "standard error above 10 %% are pinned down")
     p.add_argument("--standard-slew", metavar="JSON", default=None,
                    help="the 2 s optimized slew scored among the standard manoeuvres (default "
                    f"{SLEW} of the working directory or the source tree; skipped if absent)")
@@ -55,10 +67,26 @@ def _problem(args):
     for flag, v in (("--duration", args.duration), ("--travel-deg", args.travel_deg)):
         if not (math.isfinite(v) and v > 0):
             raise ExperimentError(f"{flag} {v!r}: must be a number > 0")
+    from ..experiment import parse_effects, read_json, weak_parameters
+    parameters = tuple(parse_effects(args.parameters) or ())
+    if args.criterion != "d-optimal" and (parameters or args.identification):
+        raise ExperimentError("--parameters and --identification: only with --criterion "
+                              "d-optimal")
+    if args.identification:
+        if parameters:
+            raise ExperimentError("--parameters or --identification, not both")
+        parameters = tuple(weak_parameters(read_json(args.identification, "--identification"),
+                                           f"--identification {args.identification}"))
+        if not parameters:
+            raise ExperimentError(f"--identification {args.identification}: every parameter is "
+                                  "identified to 10 % or better; name --parameters to pin down")
+    if args.criterion == "d-optimal" and not parameters:
+        raise ExperimentError("--criterion d-optimal needs --parameters or --identification")
     prob = ExperimentProblem(duration=args.duration, intervals=args.intervals,
                              torque_limit=args.torque_limit, tip_limit=args.tip_limit,
                              travel=math.radians(args.travel_deg),
-                             max_iterations=args.max_iterations)
+                             max_iterations=args.max_iterations, criterion=args.criterion,
+                             parameters=parameters)
     try:
         prob.check()
     except ExperimentError as exc:
@@ -68,10 +96,8 @@ def _problem(args):
 
 
 def run(args) -> int:
-    import numpy as np
-
-    from ..experiment import (ExperimentError, default_hypotheses, design_experiment,
-                              hypotheses_from_report)
+    from ..experiment import (ExperimentError, design_experiment, load_hypotheses, load_slew,
+                              parse_effects)
     problem = _problem(args)
     out = Path(args.json)
     if not out.parent.exists():
@@ -79,32 +105,8 @@ def run(args) -> int:
     if args.report and args.effects:
         raise ExperimentError("--effects: only without --report (the report names the effects)")
     params = load_params(args.model or default_params_path())
-    noise = {}
-    if args.report:
-        try:
-            report = json.loads(Path(args.report).read_text())
-        except FileNotFoundError:
-            raise ExperimentError(f"--report {args.report}: file not found") from None
-        except (OSError, json.JSONDecodeError) as exc:
-            raise ExperimentError(f"--report {args.report}: not readable JSON ({exc})") from None
-        hyps = hypotheses_from_report(report, params)
-        noise = {k: v for k, v in (report.get("noise") or {}).items() if isinstance(v, float)}
-    else:
-        effects = [e.strip() for e in args.effects.split(",") if e.strip()] if args.effects \
-            else None
-        hyps = default_hypotheses(params, effects)
-        s = params.sensor
-        noise = {k: v for k, v in (("theta", s.noise_theta), ("tip", s.noise_tip)) if v > 0}
-    slew = None
-    if args.standard_slew and not Path(args.standard_slew).exists():
-        raise ExperimentError(f"--standard-slew {args.standard_slew}: file not found")
-    for f in ([Path(args.standard_slew)] if args.standard_slew else SLEW_FILES):
-        if f.exists():
-            try:
-                slew = np.asarray(json.loads(f.read_text())["theta_c"], dtype=float)
-            except (OSError, ValueError, KeyError, TypeError):
-                raise ExperimentError(f"--standard-slew {f}: no 'theta_c' list") from None
-            break
+    hyps, noise = load_hypotheses(params, args.report, parse_effects(args.effects))
+    slew = load_slew(args.standard_slew, SLEW_FILES)
     result = design_experiment(hyps, noise, problem, slew=slew)
     print(result.summary())
     d = result.as_dict()
@@ -116,6 +118,8 @@ def run(args) -> int:
                           ("--intervals", args.intervals),
                           ("--max-iterations", args.max_iterations),
                           ("--effects", args.effects), ("--json", args.json))
+        + (("--criterion", args.criterion), ("--parameters", ",".join(problem.parameters)))
+        * (args.criterion == "d-optimal")
         if v is not None for x in (flag, f"{v:g}" if isinstance(v, float) else str(v))])
     write_json(args.json, d)
     return 0

@@ -5,14 +5,17 @@ diagnosis report.json or the candidate library's defaults) :func:`design_experim
 the command theta_c that maximises the soft minimum over hypothesis pairs of the noise-weighted
 output distance (2 x the Kullback-Leibler distance under Gaussian noise) after the nuisance
 refit, within the torque, tip and travel limits, and scores the standard manoeuvres, a PRBS
-and a chirp by the same criterion.
+and a chirp by the same criterion; or, with the d-optimal criterion, the command that best
+pins down weakly identified parameters (log det of their Fisher information).
 """
-from .design import (DEFAULT_NOISE, NUISANCE, CommandScore, ExperimentDesign, ExperimentProblem,
+from .design import (CRITERIA, DEFAULT_NOISE, NUISANCE, CommandScore, ExperimentDesign, ExperimentProblem,
                      ExperimentResult, chirp, design_experiment, prbs, standard_commands)
 from .hypotheses import (ExperimentError, Hypothesis, default_effect_values, default_hypotheses,
                          hypotheses_from_report)
+from .sources import load_hypotheses, load_slew, parse_effects, read_json, weak_parameters
 
-__all__ = ["CommandScore", "DEFAULT_NOISE", "ExperimentDesign", "ExperimentError",
+__all__ = ["CRITERIA", "CommandScore", "DEFAULT_NOISE", "ExperimentDesign", "ExperimentError",
            "ExperimentProblem", "ExperimentResult", "Hypothesis", "NUISANCE", "chirp",
            "default_effect_values", "default_hypotheses", "design_experiment",
-           "hypotheses_from_report", "prbs", "standard_commands"]
+           "hypotheses_from_report", "load_hypotheses", "load_slew", "parse_effects", "prbs", "read_json",
+           "standard_commands", "weak_parameters"]

@@ -13,6 +13,12 @@ nuisance parameters of :data:`NUISANCE`, on the base model) the difference is pr
 complement of span(S) first (``nuisance=True``). The design maximises a soft minimum over the
 pairs of log D_ij (temperature ``softmin``, in log units), so the worst-told pair counts most.
 
+D-optimal criterion (``criterion="d-optimal"``, for parameters a fit left weakly identified):
+log det F, F = J^T J the Fisher information of the logarithms of ``parameters`` under the same
+Gaussian noise (J: noise-weighted output sensitivities of the base model), after the nuisance
+parameters the fit also frees are projected out (Ds-optimality); F^-1 bounds the relative
+parameter errors (Cramer-Rao), reported per parameter.
+
 Command: a start command plus theta_c from piecewise-constant rates u on ``intervals`` equal
 intervals of the duration (as the optimizer's designs). Constraints, checked by simulation of
 every hypothesis: |tau| <= torque limit, |tip| <= tip limit, |theta_c| <= travel. During the
@@ -40,7 +46,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..errors import SimulationError
+from ..errors import FlexlinkError, SimulationError
 from ..params import Params
 from ..simulation import from_rates, min_jerk, step
 from ..simulation.batch import simulate_batch
@@ -53,6 +59,8 @@ NUISANCE = ("actuator.inertia", "actuator.viscous", "link.stiffness_scale",
 #: Sensor noise used when neither the report nor the parameter file gives any (rad, m).
 DEFAULT_NOISE = {"theta": 3e-4, "tip": 2e-4}
 SIGNALS = ("theta", "tip")
+#: The design criteria: tell hypotheses apart, or pin down weakly identified parameters.
+CRITERIA = ("discrimination", "d-optimal")
 
 
 @dataclass
@@ -78,6 +86,8 @@ class ExperimentProblem:
     penalty: float = 200.0
     fd_step: float = 0.25            # rad/s, central-difference step on u (large: the
     #                                  criterion jumps where the hub starts or stops sticking)
+    criterion: str = "discrimination"   # one of CRITERIA
+    parameters: tuple[str, ...] = ()    # d-optimal: dotted names of the parameters to pin down
 
     def check(self) -> None:
         def bad(name, value, why):
@@ -100,6 +110,11 @@ class ExperimentProblem:
             bad("softmin", self.softmin, "must be > 0")
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
             bad("max_iterations", self.max_iterations, "must be an integer >= 0")
+        if self.criterion not in CRITERIA:
+            bad("criterion", self.criterion, f"must be one of {', '.join(CRITERIA)}")
+        if self.criterion == "d-optimal" and not self.parameters:
+            bad("parameters", list(self.parameters), "the d-optimal criterion needs the "
+                "parameters to pin down (e.g. actuator.viscous,link.structural_damping)")
 
 
 @dataclass
@@ -115,13 +130,28 @@ class CommandScore:
     peak_tip: float                  # m
     peak_theta_c: float              # rad
     feasible: bool
+    #: d-optimal: predicted relative standard error of each parameter, sqrt(diag F^-1)
+    stderr: dict[str, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
-        return {"name": self.name, "criterion": self.criterion,
-                "min_distance": self.min_distance, "worst_pair": list(self.worst_pair),
-                "distances": dict(self.distances), "peak_torque_nm": self.peak_torque,
-                "peak_tip_m": self.peak_tip, "peak_theta_c_rad": self.peak_theta_c,
-                "feasible": self.feasible}
+        d = {"name": self.name, "criterion": self.criterion,
+             "min_distance": self.min_distance, "worst_pair": list(self.worst_pair),
+             "distances": dict(self.distances), "peak_torque_nm": self.peak_torque,
+             "peak_tip_m": self.peak_tip, "peak_theta_c_rad": self.peak_theta_c,
+             "feasible": self.feasible}
+        if self.stderr:
+            d["predicted_relative_stderr"] = dict(self.stderr)
+        return d
+
+    def line(self) -> str:
+        """One line: the criterion and what limits it."""
+        if self.stderr:
+            worst = max(self.stderr, key=self.stderr.get)
+            return (f"log det F {self.criterion:.3f}, predicted relative stderr "
+                    + ", ".join(f"{k} {100 * v:.3g} %" for k, v in self.stderr.items())
+                    + f" (worst {worst})")
+        return (f"criterion {self.criterion:.3f}, min D {self.min_distance:.3g} "
+                f"({self.worst_pair[0]} vs {self.worst_pair[1]})")
 
 
 @dataclass
@@ -167,15 +197,15 @@ class ExperimentResult:
 
     def summary(self) -> str:
         s = self.score
+        what = (f"{len(self.hypotheses)} hypotheses" if not s.stderr else
+                f"d-optimal on {len(s.stderr)} parameters")
         lines = [f"experiment: {self.duration:g} s, {self.u.size} rate intervals, "
-                 f"{len(self.hypotheses)} hypotheses, {self.design_time_s:.1f} s "
+                 f"{what}, {self.design_time_s:.1f} s "
                  f"({self.iterations} iterations, {self.evaluations} simulations)",
-                 f"  design: criterion {s.criterion:.3f}, min D {s.min_distance:.3g} "
-                 f"({s.worst_pair[0]} vs {s.worst_pair[1]}), peak torque {s.peak_torque:.3f} "
+                 f"  design: {s.line()}, peak torque {s.peak_torque:.3f} "
                  f"N m of {self.torque_limit:.3f}, peak tip {s.peak_tip * 1000:.1f} mm"]
         for c in self.comparisons:
-            lines.append(f"  {c.name}: criterion {c.criterion:.3f}, min D {c.min_distance:.3g} "
-                         f"({c.worst_pair[0]} vs {c.worst_pair[1]})")
+            lines.append(f"  {c.name}: {c.line()}")
         return "\n".join(lines)
 
 
@@ -231,7 +261,16 @@ class ExperimentDesign:
     def __init__(self, hypotheses: list[Hypothesis], noise: dict[str, float],
                  problem: ExperimentProblem):
         problem.check()
-        if len(hypotheses) < 2:
+        self.d_optimal = problem.criterion == "d-optimal"
+        if self.d_optimal:   # the information is that of the base model's parameters
+            hypotheses = hypotheses[:1]
+            for name in problem.parameters:
+                try:
+                    float(hypotheses[0].params.get(name))
+                except (KeyError, AttributeError, TypeError, ValueError, FlexlinkError):
+                    raise ExperimentError(f"parameter {name!r}: not a numeric field of the "
+                                          "model (dotted name, e.g. actuator.viscous)") from None
+        elif len(hypotheses) < 2:
             raise ExperimentError("need at least two hypotheses to tell apart")
         rates = {h.params.servo.rate for h in hypotheses}
         if len(rates) != 1:
@@ -404,31 +443,89 @@ class ExperimentDesign:
              + np.maximum(th / self.problem.travel - 1, 0) ** 2)
         return v
 
+    def _information(self, cmds: np.ndarray):
+        """D-optimal: log det F (M,), F (M, P, P), peaks, of the base model.
+
+        F = J^T J with J the noise-weighted output sensitivities to the logarithm of each
+        parameter of ``problem.parameters`` (1 % steps; a parameter at 0 steps by 1 % of its
+        typical size and its sensitivity is per that size), after projecting out the
+        sensitivities of the nuisance parameters the fit also frees (Ds-optimality: the
+        information left once the other free parameters are refitted). F^-1 is then the
+        Cramer-Rao bound of the relative parameter errors under the sensor noise.
+        """
+        from ..identification.grey_box import TYPICAL_SCALE
+        M = cmds.shape[0]
+        wanted = list(self.problem.parameters)
+        others = [nm for nm in NUISANCE if nm not in wanted and float(self.base.get(nm)) > 0] \
+            if self.problem.nuisance else []
+        names = wanted + others
+        v0 = {nm: float(self.base.get(nm)) for nm in names}
+        G = len(names) + 1
+        values = {nm: np.repeat([v0[nm] + (0.01 * (abs(v0[nm]) or TYPICAL_SCALE.get(nm, 1.0))
+                                           if g == k + 1 else 0.0) for g in range(G)], M)
+                  for k, nm in enumerate(names)}
+        r = simulate_batch(self.base, np.tile(cmds, (G, 1)), self.problem.duration,
+                           values=values)
+        self.evaluations += M * G
+        w = [1.0 / self.noise[s] for s in SIGNALS]
+        y = np.concatenate([getattr(r, s) * w[i] for i, s in enumerate(SIGNALS)],
+                           axis=1).reshape(G, M, -1)
+        J = np.transpose((y[1:] - y[0][None]) / 0.01, (1, 2, 0))   # (M, n_out, P)
+        Pa = len(wanted)
+        F = np.empty((M, Pa, Pa))
+        for m in range(M):
+            Ja = J[m, :, :Pa]
+            if len(others):
+                Q = np.linalg.qr(J[m, :, Pa:])[0]
+                Ja = Ja - Q @ (Q.T @ Ja)
+            F[m] = Ja.T @ Ja
+        ev = np.linalg.eigvalsh(F)
+        logdet = np.sum(np.log(np.maximum(ev, 1e-12)), axis=1)
+        tau_pk = np.max(np.abs(r.tau[:M]), axis=1)
+        tip_pk = np.max(np.abs(r.tip[:M]), axis=1)
+        return logdet, F, tau_pk, tip_pk
+
     def evaluate(self, cmds: np.ndarray):
-        """Criterion (M,), penalised objective (M,), D (M, pairs), peaks of each command."""
+        """Criterion (M,), penalised objective (M,), D (M, pairs) or F (M, P, P) when
+        d-optimal, peaks of each command."""
         cmds = np.atleast_2d(np.asarray(cmds, dtype=float))
-        Y, S, tau_pk, tip_pk = self._simulate(cmds)
-        D = self._distances(Y, S)
-        crit = self._softmin(D)
+        if self.d_optimal:
+            crit, D, tau_pk, tip_pk = self._information(cmds)
+        else:
+            Y, S, tau_pk, tip_pk = self._simulate(cmds)
+            D = self._distances(Y, S)
+            crit = self._softmin(D)
         obj = -crit + self.problem.penalty * self._violation(cmds, tau_pk, tip_pk)
         return crit, obj, D, tau_pk, tip_pk
 
     def score(self, name: str, cmd: np.ndarray) -> CommandScore:
         cmd = _fit_length(np.asarray(cmd, dtype=float), self.n + 1)
         crit, _, D, tau, tip = self.evaluate(cmd[None])
+        th = float(np.max(np.abs(cmd)))
+        tol = 1e-9
+        feasible = bool(tau[0] <= self.torque_limit * (1 + tol)
+                        and tip[0] <= self.tip_limit * (1 + tol)
+                        and th <= self.problem.travel * (1 + tol))
+        if self.d_optimal:
+            F = D[0]
+            ev = np.linalg.eigvalsh(F)
+            try:
+                var = np.diag(np.linalg.inv(F)) if ev[0] > 1e-12 else np.full(len(F), np.inf)
+            except np.linalg.LinAlgError:
+                var = np.full(len(F), np.inf)
+            se = {nm: float(math.sqrt(v)) if v >= 0 else math.inf
+                  for nm, v in zip(self.problem.parameters, var)}
+            worst = max(se, key=se.get)
+            return CommandScore(name, float(crit[0]), float(ev[0]), (worst, ""), {},
+                                float(tau[0]), float(tip[0]), th, feasible, stderr=se)
         d = D[0]
         k = int(np.argmin(d))
         i, j = self.pairs[k]
         names = [h.name for h in self.hyps]
-        th = float(np.max(np.abs(cmd)))
-        tol = 1e-9
         return CommandScore(name, float(crit[0]), float(d[k]), (names[i], names[j]),
                             {f"{names[a]}|{names[b]}": float(d[p])
                              for p, (a, b) in enumerate(self.pairs)},
-                            float(tau[0]), float(tip[0]), th,
-                            bool(tau[0] <= self.torque_limit * (1 + tol)
-                                 and tip[0] <= self.tip_limit * (1 + tol)
-                                 and th <= self.problem.travel * (1 + tol)))
+                            float(tau[0]), float(tip[0]), th, feasible)
 
     def feasible_scale(self, make, lo: float = 0.0, hi: float = 1.0, iters: int = 7) -> float:
         """Largest factor s in (lo, hi] (bisection) with make(s) meeting every constraint."""
@@ -536,10 +633,11 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
         score = des.score("designed", theta_c)
     t = np.arange(des.n + 1) / des.rate
     return ExperimentResult(t=t, theta_c=theta_c, u=u, score=score, comparisons=comps,
-                            hypotheses=hypotheses, noise=des.noise,
+                            hypotheses=des.hyps, noise=des.noise,
                             torque_limit=des.torque_limit, tip_limit=des.tip_limit,
                             travel=problem.travel, duration=problem.duration, rate=des.rate,
                             iterations=iters, evaluations=des.evaluations, scale=scale,
                             design_time_s=time.perf_counter() - start,
                             extra={"prbs_amplitude_rad": a_prbs, "chirp_amplitude_rad": a_chirp,
-                                   "start": best.name})
+                                   "start": best.name, "criterion_name": problem.criterion,
+                                   "parameters": list(problem.parameters)})

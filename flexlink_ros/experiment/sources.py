@@ -1,0 +1,97 @@
+"""Where a design's inputs come from: a model, a diagnosis report, an identification result.
+
+One home for what `flexlink experiment` and the optimizer node's ``~/design_experiment`` both
+read, so the two agree: the hypotheses and sensor noise (:func:`load_hypotheses`), the
+weakly identified parameters of a grey-box fit (:func:`weak_parameters`) and the standard
+2 s slew scored among the comparisons (:func:`load_slew`). Errors are
+:class:`ExperimentError` naming the file and field.
+"""
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from ..params import Params
+from .hypotheses import ExperimentError, Hypothesis, default_hypotheses, hypotheses_from_report
+
+#: Relative standard error above which a fitted parameter counts as weakly identified.
+WEAK_RELATIVE_STDERR = 0.10
+
+
+def read_json(path: str | Path, what: str) -> dict:
+    """A JSON object from ``path``; ExperimentError naming ``what`` (an option) otherwise."""
+    try:
+        doc = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise ExperimentError(f"{what} {path}: file not found") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise ExperimentError(f"{what} {path}: not readable JSON ({exc})") from None
+    if not isinstance(doc, dict):
+        raise ExperimentError(f"{what} {path}: not a JSON object")
+    return doc
+
+
+def parse_effects(text: str | None) -> list[str] | None:
+    """'a, b' -> ['a', 'b']; None or '' -> None (every library effect)."""
+    if not text:
+        return None
+    return [e.strip() for e in text.split(",") if e.strip()] or None
+
+
+def load_hypotheses(params: Params, report: str | Path | None = None,
+                    effects: list[str] | None = None, what: str = "--report"
+                    ) -> tuple[list[Hypothesis], dict[str, float]]:
+    """(hypotheses, sensor noise) from a diagnosis report.json or from the model alone.
+
+    With ``report``: its improved model and undecided candidates, its estimated noise. Without:
+    the model and the library effects (``effects``, default all) at small magnitudes, the
+    parameter file's sensor noise. Noise levels that are 0 or absent are left out (the design
+    then uses :data:`flexlink_ros.experiment.DEFAULT_NOISE`).
+    """
+    if report and effects:
+        raise ExperimentError("effects can only be chosen without a report (the report names "
+                              "them)")
+    if report:
+        doc = read_json(report, what)
+        hyps = hypotheses_from_report(doc, params)
+        noise = {k: float(v) for k, v in (doc.get("noise") or {}).items()
+                 if isinstance(v, (int, float)) and not isinstance(v, bool) and v > 0}
+        return hyps, noise
+    s = params.sensor
+    noise = {k: v for k, v in (("theta", s.noise_theta), ("tip", s.noise_tip)) if v > 0}
+    return default_hypotheses(params, effects), noise
+
+
+def weak_parameters(identification: dict, what: str = "--identification") -> list[str]:
+    """Dotted names a grey-box fit (`flexlink identify --json`, GreyBoxResult.to_dict) left
+    weakly identified: marked not identifiable, or relative standard error above
+    :data:`WEAK_RELATIVE_STDERR`. Not identifiable ones first."""
+    ident = identification.get("identifiable")
+    rel = identification.get("relative_stderr") or {}
+    if not isinstance(ident, dict):
+        raise ExperimentError(f"{what}: no 'identifiable' table (not a grey-box result)")
+    out = [n for n, ok in ident.items() if ok is False]
+    for n, r in rel.items():
+        if n in out or not isinstance(r, (int, float)):
+            continue
+        if not math.isfinite(r) or r > WEAK_RELATIVE_STDERR:
+            out.append(n)
+    return out
+
+
+def load_slew(path: str | Path | None, defaults: tuple[Path, ...] = (),
+              what: str = "--standard-slew") -> np.ndarray | None:
+    """theta_c samples of the standard optimized slew: ``path``, else the first of
+    ``defaults`` that exists, else None."""
+    if path and not Path(path).exists():
+        raise ExperimentError(f"{what} {path}: file not found")
+    for f in ([Path(path)] if path else list(defaults)):
+        if f.exists():
+            try:
+                return np.asarray(json.loads(f.read_text())["theta_c"], dtype=float)
+            except (OSError, ValueError, KeyError, TypeError):
+                raise ExperimentError(f"{what} {f}: no 'theta_c' list") from None
+    return None
