@@ -88,6 +88,7 @@ TOPICS = (CLOCK, JOINT_STATES, PLANT_STATE, COMMAND, EFFORT_COMMAND, TRAJECTORY,
 # services (relative to the namespace)
 LAST_SETPOINT = "servo/last_setpoint"   # Trigger: JSON {"theta_c": rad, "stamp_ns": int}
 OPTIMIZE = "optimizer/optimize"         # Trigger
+DESIGN_EXPERIMENT = "optimizer/design_experiment"   # Trigger: the experiment_* parameters
 PLAYER_START = "player/start"           # Trigger
 PLAYER_STOP = "player/stop"             # Trigger
 PLAYER_PLAY = "player/play"             # SetBool

@@ -1,7 +1,6 @@
 """`flexlink experiment`: design the next recording that tells the competing hypotheses apart."""
 from __future__ import annotations
 
-import json
 import math
 import shlex
 from pathlib import Path
@@ -10,9 +9,7 @@ from ..params import default_params_path, load_params
 from ._choices import EXPERIMENT_INTERVALS, EXPERIMENT_MAX_ITERATIONS
 from ._common import write_json
 
-SLEW = Path("bags") / "designs" / "high_fidelity_90deg_2s.json"
-#: Where the standard 2 s optimized slew is looked for: the working directory, the source tree.
-SLEW_FILES = (SLEW, Path(__file__).resolve().parents[2] / SLEW)
+SLEW = Path("bags") / "designs" / "high_fidelity_90deg_2s.json"   # = sources.STANDARD_SLEW
 
 
 def register(sub) -> None:
@@ -98,6 +95,7 @@ def _problem(args):
 def run(args) -> int:
     from ..experiment import (ExperimentError, design_experiment, load_hypotheses, load_slew,
                               parse_effects)
+    from ..experiment.sources import STANDARD_SLEW_FILES
     problem = _problem(args)
     out = Path(args.json)
     if not out.parent.exists():
@@ -106,7 +104,7 @@ def run(args) -> int:
         raise ExperimentError("--effects: only without --report (the report names the effects)")
     params = load_params(args.model or default_params_path())
     hyps, noise = load_hypotheses(params, args.report, parse_effects(args.effects))
-    slew = load_slew(args.standard_slew, SLEW_FILES)
+    slew = load_slew(args.standard_slew, STANDARD_SLEW_FILES)
     result = design_experiment(hyps, noise, problem, slew=slew)
     print(result.summary())
     d = result.as_dict()

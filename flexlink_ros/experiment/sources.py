@@ -17,6 +17,11 @@ import numpy as np
 from ..params import Params
 from .hypotheses import ExperimentError, Hypothesis, default_hypotheses, hypotheses_from_report
 
+#: The standard 2 s optimized slew, scored among the comparison commands; looked for in the
+#: working directory, then in the source tree.
+STANDARD_SLEW = Path("bags") / "designs" / "high_fidelity_90deg_2s.json"
+STANDARD_SLEW_FILES = (STANDARD_SLEW, Path(__file__).resolve().parents[2] / STANDARD_SLEW)
+
 #: Relative standard error above which a fitted parameter counts as weakly identified.
 WEAK_RELATIVE_STDERR = 0.10
 

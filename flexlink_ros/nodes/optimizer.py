@@ -1,7 +1,9 @@
-"""The optimizer node: designs a slew on request and publishes it for the player.
+"""The optimizer node: designs a slew, or an experiment, on request and publishes it.
 
     ros2 run flexlink_ros optimizer --ros-args -p model:=high_fidelity -p tf:=2.0
     ros2 service call /flexlink/optimizer/optimize std_srvs/srv/Trigger
+    ros2 param set /flexlink/optimizer experiment_report diagnosis/report.json
+    ros2 service call /flexlink/optimizer/design_experiment std_srvs/srv/Trigger
 
 The problem is the node's parameters (validated as a whole whenever one changes: a value that
 makes the problem invalid is rejected with the reason). ``~/optimize`` (std_srvs/Trigger) runs
@@ -11,6 +13,13 @@ on ``trajectory`` (/flexlink/trajectory by default: trajectory_msgs/JointTraject
 iterations, wall time, playback figures), or success=false and the reason. The solve runs on
 its own callback group of a multi-threaded executor, so parameter services keep answering;
 a request while a solve is running is answered "busy".
+
+``~/design_experiment`` (std_srvs/Trigger) runs :func:`flexlink_ros.experiment.design_experiment`
+with the ``experiment_*`` parameters (the model: ``params_file``; the hypotheses: a diagnosis
+report or the library; the criterion: discrimination or d-optimal), shifted to start at the
+servo's last setpoint like a slew, and publishes, writes and answers it the same way (the
+answer: the criterion of the design and of the comparison commands). A design that misses
+its limits is not published (success=false and the reason).
 """
 from __future__ import annotations
 
@@ -20,6 +29,8 @@ import math
 import sys
 import threading
 import time
+from pathlib import Path
+from types import SimpleNamespace
 
 import numpy as np
 from builtin_interfaces.msg import Duration
@@ -108,6 +119,42 @@ PARAMETERS = {
 }
 
 
+# name -> (default, descriptor): the experiment of flexlink_ros.experiment (~/design_experiment)
+EXPERIMENT_PARAMETERS = {
+    "experiment_report": ("", ParameterDescriptor(
+        description="diagnosis report.json: its improved model and undecided candidates are "
+        "the hypotheses, its noise the noise ('' = the params_file model and the library "
+        "effects at small magnitudes)", type=ParameterType.PARAMETER_STRING)),
+    "experiment_hypotheses": ("", ParameterDescriptor(
+        description="without a report: library effects to tell apart, comma-separated ('' = "
+        "all with a default magnitude)", type=ParameterType.PARAMETER_STRING)),
+    "experiment_criterion": ("discrimination", ParameterDescriptor(
+        description="discrimination (tell the hypotheses apart) | d-optimal (log det of the "
+        "Fisher information of experiment_parameters)", type=ParameterType.PARAMETER_STRING,
+        additional_constraints="one of discrimination, d-optimal")),
+    "experiment_parameters": ("", ParameterDescriptor(
+        description="d-optimal: dotted parameter names to pin down, comma-separated ('' = the "
+        "weakly identified ones of experiment_identification)",
+        type=ParameterType.PARAMETER_STRING)),
+    "experiment_identification": ("", ParameterDescriptor(
+        description="d-optimal: grey-box result JSON (flexlink identify --json); its not "
+        "identifiable parameters and those above 10 % relative stderr are pinned down",
+        type=ParameterType.PARAMETER_STRING)),
+    "experiment_duration": (6.0, _float("experiment length, s", 1.0, 60.0)),
+    "experiment_torque_limit": (0.0, _float("experiment |tau| bound, N m (0: the 90 deg step's "
+                                            "peak on the model)", 0.0, 100.0)),
+    "experiment_tip_limit": (0.0, _float("experiment |tip| bound, m (0: 0.1 L)", 0.0, 10.0)),
+    "experiment_travel": (math.pi / 2, _float("experiment |theta_c - start| bound, rad",
+                                              0.01, math.pi)),
+    "experiment_intervals": (12, _int("experiment: rate intervals of the correction", 2, 200)),
+    "experiment_max_iterations": (5, _int("experiment: descent iterations", 0, 100)),
+    "experiment_standard_slew": ("", ParameterDescriptor(
+        description="experiment: the 2 s optimized slew JSON scored among the comparisons "
+        "('' = the shipped bags/designs/high_fidelity_90deg_2s.json when found)",
+        type=ParameterType.PARAMETER_STRING)),
+}
+PARAMETERS.update(EXPERIMENT_PARAMETERS)
+
 START_FROM = ("servo", "parameter")
 SETPOINT_WAIT_S = 1.0   # how long a request waits for the servo's last_setpoint service
 
@@ -160,8 +207,72 @@ def problem_from_values(values: dict, start: float | None = None):
     return params, problem, model, float(values["window"])
 
 
-def trajectory_message(result: DesignResult) -> JointTrajectory:
-    """One point per servo tick: positions [theta_c], velocities [theta_c_dot], time_from_start."""
+def _experiment_problem(values: dict, parameters: tuple[str, ...]):
+    """The ExperimentProblem of the experiment_* values, checked; FlexlinkError naming the
+    parameter."""
+    from ..experiment import ExperimentError, ExperimentProblem
+    problem = ExperimentProblem(
+        duration=float(values["experiment_duration"]),
+        intervals=int(values["experiment_intervals"]),
+        torque_limit=float(values["experiment_torque_limit"]) or None,
+        tip_limit=float(values["experiment_tip_limit"]) or None,
+        travel=float(values["experiment_travel"]),
+        max_iterations=int(values["experiment_max_iterations"]),
+        criterion=values["experiment_criterion"], parameters=parameters)
+    try:
+        problem.check()
+    except ExperimentError as exc:   # "duration 0.5: ..." -> "experiment_duration 0.5: ..."
+        raise FlexlinkError(f"experiment_{exc}") from None
+    return problem
+
+
+def experiment_from_values(values: dict, load: bool = True):
+    """(Params, hypotheses, noise, ExperimentProblem, slew) from parameter values; raises
+    FlexlinkError naming the parameter.
+
+    ``load=False`` (a parameter change) checks each value and that the named files exist; how
+    the values go together (criterion and parameters, report and hypotheses) is checked at
+    the request, so `ros2 param set` can change them one at a time.
+    """
+    from ..experiment import load_hypotheses, load_slew, parse_effects, read_json, \
+        weak_parameters
+    from ..experiment.sources import STANDARD_SLEW_FILES
+
+    for name in ("experiment_report", "experiment_identification", "experiment_standard_slew"):
+        if values[name] and not Path(values[name]).is_file():
+            raise FlexlinkError(f"{name} {values[name]}: file not found")
+    criterion = values["experiment_criterion"]
+    report, ident = values["experiment_report"], values["experiment_identification"]
+    parameters = tuple(parse_effects(values["experiment_parameters"]) or ())
+    effects = parse_effects(values["experiment_hypotheses"])
+    if not load:
+        _experiment_problem(values, ("any",))
+        return None
+    if report and effects:
+        raise FlexlinkError("experiment_hypotheses: only without experiment_report (the report "
+                            "names the hypotheses)")
+    if criterion != "d-optimal" and (parameters or ident):
+        raise FlexlinkError("experiment_parameters and experiment_identification: only with "
+                            "experiment_criterion d-optimal")
+    if parameters and ident:
+        raise FlexlinkError("experiment_parameters or experiment_identification, not both")
+    if ident:
+        parameters = tuple(weak_parameters(read_json(ident, "experiment_identification"),
+                                           f"experiment_identification {ident}"))
+        if not parameters:
+            raise FlexlinkError(f"experiment_identification {ident}: every parameter is "
+                                "identified to 10 % or better; name experiment_parameters")
+    problem = _experiment_problem(values, parameters)
+    params = load_params(values["params_file"] or str(default_params_path()))
+    hyps, noise = load_hypotheses(params, report or None, effects, what="experiment_report")
+    slew = load_slew(values["experiment_standard_slew"] or None, STANDARD_SLEW_FILES,
+                     what="experiment_standard_slew")
+    return params, hyps, noise, problem, slew
+
+
+def trajectory_message(result) -> JointTrajectory:
+    """One point per servo tick: positions [theta_c], velocities [theta_c_dot], time_from_start
+    (``result``: anything with t, theta_c and theta_c_dot samples)."""
     msg = JointTrajectory()
     msg.joint_names = [HUB]  # header.stamp zero: start on receipt
     for t, th, w in zip(result.t, result.theta_c, result.theta_c_dot):
@@ -223,13 +334,17 @@ class OptimizerNode(FlexlinkNode):
         self._setpoint = self.create_client(Trigger, LAST_SETPOINT)
         self._service = self.create_service(Trigger, "~/optimize", self._on_optimize,
                                             callback_group=self._solve_group)
+        self._experiment_service = self.create_service(
+            Trigger, "~/design_experiment", self._on_design_experiment,
+            callback_group=self._solve_group)
+        self.last_experiment = None
         try:
             problem_from_values(self._values)
         except FlexlinkError as exc:  # keep running: requests answer with the reason
             self.get_logger().error(f"the configured problem is invalid: {exc}")
         self.get_logger().info(
-            f"ready: {self.get_fully_qualified_name()}/optimize (std_srvs/Trigger) publishes on "
-            f"{self._publisher.topic_name}")
+            f"ready: {self.get_fully_qualified_name()}/optimize and /design_experiment "
+            f"(std_srvs/Trigger) publish on {self._publisher.topic_name}")
 
     # -- parameters -----------------------------------------------------------------------
     def _on_set_parameters(self, parameters) -> SetParametersResult:
@@ -242,6 +357,8 @@ class OptimizerNode(FlexlinkNode):
                 if len(candidate["stage1_weights"]) != 3:
                     raise FlexlinkError("stage1_weights needs three values")
                 problem_from_values(candidate)
+                if any(p.name.startswith("experiment_") for p in parameters):
+                    experiment_from_values(candidate, load=False)
             except FlexlinkError as exc:
                 return SetParametersResult(successful=False, reason=str(exc))
             except (TypeError, ValueError) as exc:
@@ -264,6 +381,82 @@ class OptimizerNode(FlexlinkNode):
         finally:
             self._busy.release()
         return response
+
+    def _on_design_experiment(self, request, response):
+        if not self._busy.acquire(blocking=False):
+            response.success = False
+            response.message = (f"busy: a solve has been running for "
+                                f"{time.monotonic() - self._busy_since:.2f} s")
+            return response
+        try:
+            self._busy_since = time.monotonic()
+            with self._values_lock:
+                values = dict(self._values)
+            self._design_experiment(values, response)
+        finally:
+            self._busy.release()
+        return response
+
+    def _design_experiment(self, values: dict, response) -> None:
+        """Design the experiment (flexlink_ros.experiment) from the servo's last setpoint,
+        publish it as ~/optimize publishes a slew, write result_file, answer compact JSON."""
+        from ..experiment import design_experiment
+        log = self.get_logger()
+        try:
+            params, hyps, noise, problem, slew = experiment_from_values(values)
+            start, source = self._start(values)
+            result = design_experiment(hyps, noise, problem, slew=slew)
+            design = result.as_dict()
+            theta_c = np.asarray(result.theta_c) + start   # designed from rest at 0
+            design.update(theta_c=theta_c, target_rad=float(theta_c[-1]), start_rad=start,
+                          params=params.source)
+            samples = SimpleNamespace(t=result.t, theta_c=theta_c,
+                                      theta_c_dot=design["theta_c_dot"])
+            traj = trajectory_from_samples(samples.t, theta_c, params.servo.rate,
+                                           samples.theta_c_dot, source="the experiment")
+            refused = check_trajectory(traj)
+            if refused:
+                raise FlexlinkError(f"the player would refuse the experiment: {refused}")
+            if not result.score.feasible:
+                raise FlexlinkError("the experiment does not meet its torque, tip and travel "
+                                    "limits on every hypothesis; not published")
+        except FlexlinkError as exc:
+            response.success = False
+            response.message = str(exc)
+            log.warning(f"design_experiment failed: {exc}")
+            self._write_result(values, {"model": "experiment", "success": False,
+                                        "message": str(exc)})
+            return
+        except Exception as exc:  # noqa: BLE001 - a node keeps serving whatever happened
+            response.success = False
+            response.message = f"internal error: {type(exc).__name__}: {exc}"
+            log.error(response.message)
+            return
+        self.last_experiment = result
+        topic = None
+        if values["publish"]:
+            self._publisher.publish(trajectory_message(samples))
+            topic = self._publisher.topic_name
+        written = self._write_result(values, design)
+        sc = result.score
+        best = max((c for c in result.comparisons if c.feasible),
+                   key=lambda c: c.criterion, default=None)
+        info = {"model": "experiment", "criterion_name": problem.criterion,
+                "criterion": sc.criterion, "min_distance": sc.min_distance,
+                "worst_pair": list(sc.worst_pair),
+                "predicted_relative_stderr": sc.stderr or None,
+                "best_comparison": best.name if best else None,
+                "best_comparison_criterion": best.criterion if best else None,
+                "comparisons": {c.name: c.criterion for c in result.comparisons},
+                "hypotheses": [h.name for h in result.hypotheses], "start_rad": start,
+                "points": int(result.t.size), "duration_s": result.duration,
+                "iterations": result.iterations, "simulations": result.evaluations,
+                "solve_time_s": round(result.design_time_s, 6), "published": topic}
+        response.success = True
+        response.message = json.dumps(_plain(info), separators=(",", ":"))
+        log.info(f"experiment ({problem.criterion}): {sc.line()}, from {start:.6g} rad "
+                 f"(start: {source}), {result.design_time_s:.1f} s; published {topic}"
+                 + (f"; wrote {written}" if written else ""))
 
     def servo_setpoint(self) -> tuple[float | None, str]:
         """(theta_c of the servo's last torque, '') or (None, why not); waits up to
