@@ -1,7 +1,8 @@
 """The main job (flexlink demo) end to end through the ROS graph, in its short mode.
 
 Run twice into the same folder (the second run replaces the first, which is kept as
-<out>.previous); the report is then loaded in a real headless browser (Debian's Chromium):
+<out>.previous; the first without the experiment step, which its clear diagnosis does not
+need, the second with it forced: --experiment always); the report is then loaded in a real headless browser (Debian's Chromium):
 every image must load and every table must have rows.
 """
 from __future__ import annotations
@@ -24,9 +25,9 @@ pytestmark = [pytest.mark.ros, pytest.mark.slow]
 _RUNS: dict[str, Path] = {}
 
 
-def _demo(spawn, out: Path, domain: int):
+def _demo(spawn, out: Path, domain: int, *extra: str):
     proc = spawn([sys.executable, "-m", "flexlink_ros.cli.main", "demo", "--quick", "--out",
-                  str(out), "--domain-id", str(domain)])
+                  str(out), "--domain-id", str(domain), *extra])
     rc = proc.wait(timeout=300)
     assert rc == 0, spawn.output(proc)
     return proc
@@ -37,17 +38,22 @@ def test_main_job_runs_twice_every_step_and_reports_it(tmp_path, spawn, ros_env,
     out = tmp_path / "demo"
     _demo(spawn, out, ros_domain_id)
     (out / "report.html").rename(out / "report_run1.html")  # to tell the runs apart below
-    second = _demo(spawn, out, ros_domain_id)
+    # the second run with the experiment step forced (auto: the quick diagnosis is clear)
+    second = _demo(spawn, out, ros_domain_id, "--experiment", "always")
     previous = tmp_path / "demo.previous"
     assert (previous / "report_run1.html").is_file()  # the first run kept, not destroyed
     assert not (out / "report_run1.html").exists()
+    first = json.loads((previous / "summary.json").read_text())
+    assert first["experiment"]["ran"] is False and "identified" in first["experiment"]["reason"]
+    assert [s["ok"] for s in first["steps"]] == [True] * 6 and len(first["bags"]) == 3
+    assert "<h2>Experiment design: not run</h2>" in (previous / "report_run1.html").read_text()
     stdout = second.stdout_path.read_text()
     assert f"previous run moved to {previous}" in stdout
     assert re.search(r"open it: xdg-open \S+report\.html", stdout.splitlines()[-1])
     _RUNS["out"] = out
 
     summary = json.loads((out / "summary.json").read_text())
-    assert [s["ok"] for s in summary["steps"]] == [True] * 6
+    assert [s["ok"] for s in summary["steps"]] == [True] * 7
     # the paper's figures, recovered through the graph and the bags
     assert summary["step_fit"]["wn"] == pytest.approx(4.147, rel=0.02)
     assert summary["step_fit"]["zeta"] == pytest.approx(0.145, rel=0.05)
@@ -56,21 +62,35 @@ def test_main_job_runs_twice_every_step_and_reports_it(tmp_path, spawn, ros_env,
     hf, so = summary["high_fidelity_design"], summary["second_order_design"]
     assert abs(hf["final_error_rad"]) <= hf["stiction_band_rad"]
     assert hf["residual_tip_true_m"] < so["residual_tip_true_m"]
-    assert len(summary["bags"]) == 3 and all((out / "bags").iterdir())
+    assert len(summary["bags"]) == 4 and all((out / "bags").iterdir())
+    # the experiment step: designed through the service, played, recorded, re-diagnosed
+    ex = summary["experiment"]
+    assert ex["ran"] and ex["criterion"] == "discrimination"
+    assert ex["bag"].endswith("04_experiment") and ex["bag"] in summary["bags"]
+    assert ex["design"]["feasible"] and ex["design"]["criterion"] >= max(
+        c["criterion"] for c in ex["comparisons"].values() if c["feasible"])
+    assert ex["before"]["bags"] == ["01_step", "02_second_order_design"]
+    assert ex["after"]["bags"][-1] == "04_experiment" and len(ex["after"]["bags"]) == 4
+    assert "coulomb_friction" in ex["after"]["effects"]
+    assert (out / "diagnosis_after_experiment" / "report.json").is_file()
+    design = json.loads((out / "models" / "design_experiment.json").read_text())
+    assert design["model"] == "experiment" and len(design["theta_c"]) == 201   # 4 s at 50 Hz
 
     html = (out / "report.html").read_text()
     # the story in the order it ran: every step with its status and time
     rows = re.findall(r"<tr><td>(\d)</td><td>[^<]+</td><td>ok</td><td>[\d.]+ s</td></tr>", html)
-    assert rows == ["1", "2", "3", "4", "5", "6"]
+    assert rows == ["1", "2", "3", "4", "5", "6", "7"]
     headings = re.findall(r"<h2>(.*?)</h2>", html)
     order = ["Steps", "The paper's figures vs this run", "Step 2.", "Step 3.", "Step 4.",
-             "Step 5.", "The two designs compared", "Bags and files"]
+             "Step 5.", "Experiment design: discrimination", "The two designs compared",
+             "Bags and files"]
     found = [next(i for i, h in enumerate(headings) if h.startswith(o)) for o in order]
     assert found == sorted(found), headings
     assert "<h3>Held-out prediction</h3>" in html
     assert " rad" not in re.sub(r"rad/s", "", html)  # deg, mm, N m and percent on the page
     for name in ("step.png", "design_second_order.png", "design_high_fidelity.png",
-                 "diagnosis.png", "robustness.png", "predicted.png", "slews.gif"):
+                 "diagnosis.png", "robustness.png", "predicted.png", "slews.gif",
+                 "experiment.png"):
         assert f'src="{name}"' in html
         assert (out / name).stat().st_size > 10_000, name
     from PIL import Image
@@ -179,8 +199,9 @@ def test_report_loads_in_a_headless_browser(tmp_path, spawn, ros_domain_id):
     out = _RUNS.get("out")
     if out is None or not (out / "report.html").is_file():  # run alone: make a small report
         out = tmp_path / "demo"
-        _demo(spawn, out, ros_domain_id)
-    for page, min_images in ((out / "report.html", 7), (out / "diagnosis" / "report.html", 2)):
+        _demo(spawn, out, ros_domain_id, "--experiment", "always")
+    for page, min_images in ((out / "report.html", 7), (out / "diagnosis" / "report.html", 2),
+                             (out / "diagnosis_after_experiment" / "report.html", 2)):
         result = _load_in_browser(chromium, page, tmp_path / f"profile_{page.parent.name}")
         images, tables = result["images"], result["tables"]
         assert len(images) >= min_images, (page, images)

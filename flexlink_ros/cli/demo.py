@@ -14,6 +14,9 @@ DESCRIPTION = """The paper's whole workflow on the simulated testbed, through th
   3. second-order optimized slew requested through the optimizer service, played, recorded;
   4. the recordings diagnosed against the friction-free model -> the missing physics, named;
   5. high-fidelity identification, high-fidelity slew requested, played, recorded;
+  5c. when the diagnosis is ambiguous (competing candidates) or a parameter is weakly
+     identified: the experiment that settles it, designed through the optimizer service
+     (~/design_experiment), played, recorded, and every bag diagnosed again (--experiment);
   6. OUT/report.html (+ PNG plots), OUT/summary.json, bags in OUT/bags/.
 Exit code 0 when every step ran, 1 when a step failed (it is named), 2 for bad options."""
 
@@ -42,6 +45,9 @@ def register(sub) -> None:
                    "the report)")
     p.add_argument("--robust-frequency", type=float, default=0.0, metavar="R",
                    help="with --robust: a flexible-frequency range of at least -+R (e.g. 0.2)")
+    p.add_argument("--experiment", choices=("auto", "always", "never"), default="auto",
+                   help="the experiment-design step: auto = only when the diagnosis is "
+                   "ambiguous or a parameter is not identifiable (default), always, never")
     p.add_argument("--no-animation", action="store_true", help="skip the animated GIF of the "
                    "two slews in the report (saves a few seconds)")
     p.set_defaults(func=run)
@@ -58,7 +64,7 @@ def run(args) -> int:
                       noise_theta=args.noise_theta, noise_tip=args.noise_tip, seed=args.seed,
                       domain_id=args.domain_id, quick=args.quick, robust=args.robust,
                       robust_frequency=args.robust_frequency,
-                      animation=not args.no_animation)
+                      animation=not args.no_animation, experiment=args.experiment)
     opts.check()  # every option before any work: a bad one is exit 2 at once
     print(f"flexlink demo: output in {opts.out.resolve()}", flush=True)
     try:
@@ -94,6 +100,14 @@ def _print_table(s: dict) -> None:
         print(f"| 6 robust design | final error, residual tip (measured / true) | "
               f"{deg(rb['final_error_rad']):+.3f} deg, {rb['residual_tip_max_m'] * 1000:.2f} / "
               f"{rb.get('residual_tip_true_m', float('nan')) * 1000:.2f} mm | - |")
+    ex = s.get("experiment") or {}
+    if ex.get("ran"):
+        b, a = ex["before"], ex["after"]
+        print(f"| experiment ({ex['criterion']}) | verdict, effects before -> after | "
+              f"{b['verdict']}: {', '.join(b['effects']) or '-'} -> {a['verdict']}: "
+              f"{', '.join(a['effects']) or '-'} | - |")
+    elif ex:
+        print(f"| experiment | not run | {ex.get('reason', '')} | - |")
     print()
     for st in s["steps"]:
         print(f"  step {st['number']}: {st['name']:<62} {st['seconds']:6.1f} s")

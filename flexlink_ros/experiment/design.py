@@ -59,6 +59,9 @@ NUISANCE = ("actuator.inertia", "actuator.viscous", "link.stiffness_scale",
 #: Sensor noise used when neither the report nor the parameter file gives any (rad, m).
 DEFAULT_NOISE = {"theta": 3e-4, "tip": 2e-4}
 SIGNALS = ("theta", "tip")
+#: A torque-saturation hypothesis with its limit above (1 - this) x the torque budget cannot be
+#: told from the base within the budget (ExperimentDesign sets it aside).
+SATURATION_MARGIN = 0.02
 #: The design criteria: tell hypotheses apart, or pin down weakly identified parameters.
 CRITERIA = ("discrimination", "d-optimal")
 
@@ -206,6 +209,8 @@ class ExperimentResult:
                  f"N m of {self.torque_limit:.3f}, peak tip {s.peak_tip * 1000:.1f} mm"]
         for c in self.comparisons:
             lines.append(f"  {c.name}: {c.line()}")
+        for name, why in (self.extra.get("untestable") or {}).items():
+            lines.append(f"  set aside: {name} ({why})")
         return "\n".join(lines)
 
 
@@ -287,6 +292,27 @@ class ExperimentDesign:
         self.tip_limit = problem.tip_limit or 0.1 * self.base.link.length
         self.evaluations = 0
         self.torque_limit = problem.torque_limit or self._default_torque_limit()
+        # a saturation limit at or above the torque budget is never reached by a command
+        # within it: that hypothesis predicts exactly the base's outputs (D = 0 whatever the
+        # command), so it is set aside, named, instead of flattening the soft minimum
+        self.untestable: dict[str, str] = {}
+        if not self.d_optimal:
+            kept = [hypotheses[0]]
+            for h in hypotheses[1:]:
+                sat = h.params.effects.get("torque_saturation")
+                if sat and "torque_saturation" not in self.base.effects and \
+                        float(sat["limit"]) >= self.torque_limit * (1 - SATURATION_MARGIN):
+                    self.untestable[h.name] = (
+                        f"saturation limit {float(sat['limit']):.4g} N m is within "
+                        f"{100 * SATURATION_MARGIN:g} % of the torque limit "
+                        f"{self.torque_limit:.4g} N m or above it: no command within the "
+                        "budget can show it")
+                    continue
+                kept.append(h)
+            if len(kept) < 2:
+                raise ExperimentError("nothing to tell apart within the limits: "
+                                      + "; ".join(f"{k}: {v}" for k, v in self.untestable.items()))
+            self.hyps = hypotheses = kept
         self.pairs = [(i, j) for i in range(len(hypotheses)) for j in range(i + 1, len(hypotheses))]
 
     def _default_torque_limit(self) -> float:
@@ -640,4 +666,5 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
                             design_time_s=time.perf_counter() - start,
                             extra={"prbs_amplitude_rad": a_prbs, "chirp_amplitude_rad": a_chirp,
                                    "start": best.name, "criterion_name": problem.criterion,
+                                   "untestable": dict(des.untestable),
                                    "parameters": list(problem.parameters)})

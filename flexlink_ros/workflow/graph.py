@@ -1,4 +1,4 @@
-"""The ROS 2 graph as the main job uses it: bring-up runs, a long-lived optimizer, its service.
+"""The ROS 2 graph as the main job uses it: bring-up runs, a long-lived optimizer, its services.
 
 Every process started here runs with ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST, the job's own
 ROS_DOMAIN_ID and a ROS_LOG_DIR inside the output folder; all are stopped and reaped on exit.
@@ -137,6 +137,24 @@ class Graph:
 
         Returns the result JSON the node wrote (the trajectory the player will play).
         """
+        return self._request("optimize", model, {
+            "model": model, "params_file": str(params_file), "target": float(target),
+            "tf": float(tf), "intervals": int(intervals), "result_file": str(result_file),
+            **(extra or {})}, result_file, timeout)
+
+    def design_experiment(self, *, params_file: Path, result_file: Path,
+                          settings: dict, timeout: float = 180.0) -> dict:
+        """Set the optimizer's experiment_* parameters (``settings``, by name), call
+        ~/design_experiment (std_srvs/Trigger); returns the design JSON the node wrote.
+        The experiment starts from 0 (each run's plant starts at rest there)."""
+        return self._request("design_experiment", "experiment", {
+            "params_file": str(params_file), "result_file": str(result_file),
+            "start_from": "parameter", "start": 0.0, **settings}, result_file, timeout)
+
+    def _request(self, service: str, what_model: str, values: dict, result_file: Path,
+                 timeout: float) -> dict:
+        """Set ``values`` atomically on the optimizer, call its Trigger ``service``, return the
+        result file it wrote (with the answer under "service_response")."""
         from rclpy.executors import SingleThreadedExecutor
         from rclpy.parameter import Parameter
         from rclpy.parameter_client import AsyncParameterClient
@@ -164,23 +182,19 @@ class Graph:
             params = AsyncParameterClient(node, "/flexlink/optimizer")
             spin_until(params.services_are_ready, "parameter services")
             result_file.unlink(missing_ok=True)
-            answer = result_of(params.set_parameters_atomically([
-                Parameter("model", value=model), Parameter("params_file", value=str(params_file)),
-                Parameter("target", value=float(target)), Parameter("tf", value=float(tf)),
-                Parameter("intervals", value=int(intervals)),
-                Parameter("result_file", value=str(result_file)),
-                *(Parameter(k, value=v) for k, v in (extra or {}).items())]), "set_parameters")
+            answer = result_of(params.set_parameters_atomically(
+                [Parameter(k, value=v) for k, v in values.items()]), "set_parameters")
             if not answer.result.successful:
                 raise GraphError(f"optimizer rejected the problem: {answer.result.reason}")
-            client = node.create_client(Trigger, "/flexlink/optimizer/optimize")
-            spin_until(client.service_is_ready, "the optimize service")
-            response = result_of(client.call_async(Trigger.Request()), "optimize")
+            client = node.create_client(Trigger, f"/flexlink/optimizer/{service}")
+            spin_until(client.service_is_ready, f"the {service} service")
+            response = result_of(client.call_async(Trigger.Request()), service)
             node.destroy_client(client)
         finally:
             executor.remove_node(node)
             executor.shutdown()
         if not response.success:
-            raise GraphError(f"optimizer ({model}) failed: {response.message}")
+            raise GraphError(f"optimizer ({what_model}) failed: {response.message}")
         if not result_file.is_file():
             raise GraphError(f"optimizer answered success but wrote no {result_file}")
         result = json.loads(result_file.read_text())

@@ -31,6 +31,9 @@ PAPER = {"wn": 4.147, "zeta": 0.145}
 # Written first into every output folder of the main job: a folder holding it is the job's own
 # output and a new run may replace it; any other non-empty folder is refused.
 OUTPUT_MARKER = ".flexlink-main-job"
+EXPERIMENT_MODES = ("auto", "always", "never")
+#: The experiment step's design settings (s, rate intervals, descent iterations): quick (CI) / full.
+EXPERIMENT_SETTINGS = {True: (4.0, 8, 2), False: (6.0, 12, 3)}
 
 
 @dataclass
@@ -50,6 +53,8 @@ class JobOptions:
     robust: bool = False           # also a robust design over the identification's uncertainty
     robust_frequency: float = 0.0  # with robust: at least this flexible-frequency range
     animation: bool = True         # the animated GIF of the two optimized slews
+    experiment: str = "auto"       # auto: design, record and re-diagnose when the diagnosis is
+    #                                ambiguous or a parameter is weakly identified | always | never
 
     def check(self) -> None:
         """Raise ParameterError naming the first bad option (before any work starts)."""
@@ -80,6 +85,8 @@ class JobOptions:
                 bad(option, value, "noise must be >= 0")
         if not (math.isfinite(self.robust_frequency) and 0.0 <= self.robust_frequency < 1.0):
             bad("--robust-frequency", self.robust_frequency, "must be >= 0 and < 1")
+        if self.experiment not in EXPERIMENT_MODES:
+            bad("--experiment", self.experiment, f"must be one of {', '.join(EXPERIMENT_MODES)}")
         if self.domain_id is not None and not 0 < self.domain_id <= 101:
             bad("--domain-id", self.domain_id, "must be in 1..101")
 
@@ -172,10 +179,12 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
     graph: Graph | None = None
     t_job = time.perf_counter()
 
+    planned = [6 + opts.robust + (opts.experiment == "always")]
+
     def begin(name: str) -> Step:
         step = Step(len(steps) + 1, name)
         steps.append(step)
-        log(f"[{step.number}/{7 if opts.robust else 6}] {name} ...")
+        log(f"[{step.number}/{planned[0]}] {name} ...")
         step.t0 = time.perf_counter()
         return step
 
@@ -184,18 +193,18 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
         step.ok = True
         log(f"      {line}  ({step.seconds:.1f} s)")
 
-    def record(name: str, **run) -> Recording:
+    def record(name: str, end_rad: float | None = None, **run) -> Recording:
         bag = graph.run(name, bag=out / "bags" / name, **run)
         summary["bags"].append(str(bag))
         rec = read_recording(bag)
         if run.get("trajectory_file") is not None:
             # the story is only true if the player played the whole design: check the bag
-            last = float(rec.theta_c[-1])
-            if abs(last - target) > 1e-6:
+            last, goal = float(rec.theta_c[-1]), target if end_rad is None else end_rad
+            if abs(last - goal) > 1e-6:
                 raise FlexlinkError(f"{bag}: the recorded command ends at "
                                     f"{math.degrees(last):.2f} deg, the design at "
-                                    f"{opts.target_deg:g} deg: the player did not play the "
-                                    "whole trajectory")
+                                    f"{math.degrees(goal):.2f} deg: the player did not play "
+                                    "the whole trajectory")
         return rec
 
     try:
@@ -316,6 +325,23 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
                                                       models, plant_file, target, opts, phi_L,
                                                       true_band, state)
 
+        # 5c (auto: only when the diagnosis or the identification leaves a question) -------------
+        plan = experiment_plan(opts.experiment, report.to_dict(), hf.as_dict(False))
+        if plan is None:
+            why = ("--experiment never" if opts.experiment == "never" else
+                   "the diagnosis names one effect set (no competing candidate) and every "
+                   "parameter is identified to 10 % or better")
+            summary["experiment"] = {"ran": False, "reason": why}
+            log(f"      no experiment design: {why}")
+        else:
+            if opts.experiment == "auto":
+                planned[0] += 1
+            summary["experiment"] = _experiment_step(
+                begin, end, record, graph, opts, plan, log=log, out=out, models=models,
+                plant_file=plant_file, nominal=nominal, improved=improved,
+                improved_file=diag_dir / "improved.yaml", hf=hf, hf_file=hf_file, free=free,
+                state=state, diagnose_kwargs=kwargs)
+
         # 6 -----------------------------------------------------------------------------------
         step = begin("write the report")
         paths = write_plots(out, summary, state, plant, animation=opts.animation)
@@ -369,6 +395,125 @@ def _robust_design(begin, end, record, graph, hf, hf_file, models, plant_file, t
               f"error {math.degrees(m['final_error_rad']):+.3f} deg, residual tip "
               f"{m['residual_tip_max_m'] * 1000:.2f} mm")
     return dict(step.figures)
+def _undecided(report: dict) -> list[dict]:
+    """Candidates of the last selection round the data lean to but that were not accepted:
+    applicable, not accepted, a negative screened or refitted delta BIC."""
+    rows = [r for r in report.get("candidates", []) if r.get("applicable")]
+    if not rows:
+        return []
+    last = max(int(r.get("round", 0)) for r in rows)
+
+    def leans(r):
+        return any(r.get(k) is not None and r[k] < 0 for k in ("screened_delta_bic", "delta_bic"))
+    return [{"effect": r["effect"], "screened_delta_bic": r.get("screened_delta_bic"),
+             "delta_bic": r.get("delta_bic")}
+            for r in rows if int(r.get("round", 0)) == last and not r.get("accepted") and leans(r)]
+
+
+def experiment_plan(mode: str, report: dict, identification: dict) -> tuple[str, str] | None:
+    """(criterion, why) of the experiment step, or None when it does not run.
+
+    auto: discrimination when the diagnosis is ambiguous (verdict unexplained, or undecided
+    candidates: :func:`_undecided`), else d-optimal when the grey-box fit leaves a parameter
+    weakly identified (not identifiable, or relative stderr above 10 %), else none. always:
+    the same choice, discrimination among the report's remaining candidates when nothing is
+    open. never: none.
+    """
+    from ..experiment import weak_parameters
+    if mode == "never":
+        return None
+    open_ = _undecided(report)
+    if report.get("verdict") == "unexplained" or open_:
+        what = ", ".join(r["effect"] for r in open_) or "none named"
+        return "discrimination", (f"the diagnosis is ambiguous (verdict {report.get('verdict')}; "
+                                  f"undecided candidates: {what})")
+    weak = weak_parameters(identification, "the grey-box fit")
+    if weak:
+        return "d-optimal", f"weakly identified: {', '.join(weak)}"
+    if mode == "always":
+        return "discrimination", ("requested (--experiment always): the report's remaining "
+                                  "candidates against the improved model")
+    return None
+
+
+def _diagnosis_state(report: dict) -> dict:
+    return {"verdict": report.get("verdict"),
+            "effects": [f["effect"] for f in report.get("findings", [])],
+            "undecided": _undecided(report),
+            "bags": [Path(str(r["bag"]).rstrip("/")).name for r in report.get("recordings", [])]}
+
+
+def _experiment_step(begin, end, record, graph, opts, plan, *, log, out, models, plant_file,
+                     nominal, improved, improved_file, hf, hf_file, free, state,
+                     diagnose_kwargs) -> dict:
+    """Design the experiment through ~/design_experiment, play and record it, diagnose every
+    bag again (and, d-optimal, refit the grey-box model); before and after in the summary."""
+    from ..diagnosis import diagnose
+    from ..identification import fit_grey_box
+    from ..jsonsafe import write_json as _write
+
+    criterion, why = plan
+    step = begin(f"experiment design ({criterion}) via the optimizer service, played and "
+                 "recorded, every bag diagnosed again")
+    log(f"      why: {why}")
+    duration, intervals, iterations = EXPERIMENT_SETTINGS[opts.quick]
+    diag_dir = out / "diagnosis"
+    before_report = state["diagnosis"].to_dict()
+    settings = {"experiment_criterion": criterion, "experiment_duration": duration,
+                "experiment_intervals": intervals, "experiment_max_iterations": iterations,
+                "experiment_hypotheses": "", "experiment_parameters": "",
+                "experiment_report": "", "experiment_identification": ""}
+    if criterion == "discrimination":
+        settings["experiment_report"] = str(diag_dir / "report.json")
+        model_file = improved_file
+    else:
+        fit_file = models / "high_fidelity_fit.json"
+        _write(fit_file, hf.as_dict(False))
+        settings["experiment_identification"] = str(fit_file)
+        model_file = hf_file
+    design_file = models / "design_experiment.json"
+    design = graph.design_experiment(params_file=model_file, result_file=design_file,
+                                     settings=settings, timeout=300.0)
+    name = f"{sum(1 for k in state if k.startswith('rec_')) + 1:02d}_experiment"
+    rec = record(name, end_rad=float(design["theta_c"][-1]), params_file=plant_file,
+                 trajectory_file=design_file, duration=duration + 1.0)
+    recs = [state[k] for k in ("rec_step", "rec_so", "rec_hf", "rec_robust") if k in state]
+    after_dir = out / "diagnosis_after_experiment"
+    after_dir.mkdir(exist_ok=True)
+    report = diagnose(nominal, [*recs, rec], output_params=str(after_dir / "improved.yaml"),
+                      progress=lambda msg: log(f"      {msg}"), **diagnose_kwargs)
+    report.write_json(after_dir / "report.json")
+    report.write_html(after_dir / "report.html")
+    after_report = report.to_dict()
+    info = design["service_response"]
+    result = {"ran": True, "criterion": criterion, "reason": why, "design_file": str(design_file),
+              "bag": str(out / "bags" / name), "duration_s": duration,
+              "hypotheses": [h["name"] for h in design.get("hypotheses", [])],
+              "parameters": design.get("parameters", []),
+              "design": design["criterion"],
+              "comparisons": {c["name"]: {"criterion": c["criterion"], "feasible": c["feasible"]}
+                              for c in design["comparisons"]},
+              "design_time_s": design["solve_time_s"], "start": design.get("start"),
+              "service_response": info,
+              "before": _diagnosis_state(before_report),
+              "after": _diagnosis_state(after_report),
+              "report_html": str(after_dir / "report.html")}
+    state.update(rec_experiment=rec, design_experiment=design, diagnosis_after=report)
+    if criterion == "d-optimal":
+        fit = fit_grey_box(improved, [state["rec_step"], state["rec_so"], rec], free=free)
+        result["relative_stderr"] = {
+            n: {"before": hf.relative_stderr.get(n), "after": fit.relative_stderr.get(n),
+                "predicted": (design["criterion"].get("predicted_relative_stderr") or {}).get(n)}
+            for n in design.get("parameters", [])}
+    step.figures = dict(result)
+    b, a = result["before"], result["after"]
+    end(step, f"{criterion}: criterion {design['criterion']['criterion']:.3f} (best comparison "
+              f"{info.get('best_comparison')} {info.get('best_comparison_criterion') or 0:.3f}); "
+              f"verdict {b['verdict']} -> {a['verdict']}, effects "
+              f"{', '.join(b['effects']) or '-'} -> {', '.join(a['effects']) or '-'}")
+    return result
+
+
 def _steps_table(steps: list[Step]) -> list[dict]:
     return [{"number": s.number, "name": s.name, "ok": s.ok, "seconds": round(s.seconds, 3),
              "error": s.error} for s in steps]

@@ -295,6 +295,87 @@ def plot_predicted(path: Path, rec, predicted) -> dict:
             "rms_residual_tip_mm": float(1000 * np.sqrt(np.mean(r_tip ** 2)))}
 
 
+def plot_experiment(path: Path, rec, design: dict) -> dict:
+    """The experiment step: the designed command as recorded, the hub angle and the tip."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(3, 1, figsize=(WIDTH_IN, 7.0), sharex=True)
+    t = _t(rec)
+    ax[0].plot(t, np.degrees(rec.theta_c), color="tab:orange", lw=1.4,
+               label="command theta_c (bag)")
+    ax[0].set_ylabel("command, deg")
+    ax[0].legend(loc="upper right")
+    ax[1].plot(t, np.degrees(rec.theta), **MEASURED)
+    ax[1].set_ylabel("hub angle, deg")
+    ax[1].legend(loc="upper right")
+    tip = rec.tip if rec.tip is not None else np.zeros_like(t)
+    ax[2].plot(t, tip * 1000, **MEASURED)
+    ax[2].set_ylabel("tip deflection, mm")
+    ax[2].set_xlabel("time, s")
+    for a in ax:
+        a.axhline(0.0, color="k", lw=0.4)
+        a.grid(alpha=0.3)
+    crit = design.get("criterion", {})
+    fig.suptitle(f"The designed experiment ({design.get('criterion_name', '')}, criterion "
+                 f"{crit.get('criterion', float('nan')):.3f}), played and recorded", fontsize=11)
+    fig.tight_layout()
+    _save(fig, path)
+    return {"peak_command_deg": float(np.degrees(np.max(np.abs(rec.theta_c)))),
+            "peak_torque_nm": float(np.max(np.abs(rec.tau))),
+            "peak_tip_mm": float(1000 * np.max(np.abs(tip)))}
+
+
+def experiment_html(summary: dict, paths: dict) -> str:
+    """The experiment step's section (empty when the step did not run: one line why)."""
+    ex = summary.get("experiment")
+    if not ex:
+        return ""
+    if not ex.get("ran"):
+        return (f"<h2>Experiment design: not run</h2><p>{html.escape(ex.get('reason', ''))}."
+                "</p>")
+    design = ex["design"]
+    comp = [_row("designed", f"{design['criterion']:.3f}", "yes" if design["feasible"] else "no")]
+    comp += [_row(n, f"{c['criterion']:.3f}", "yes" if c["feasible"] else "no (beyond a limit)")
+             for n, c in sorted(ex["comparisons"].items(), key=lambda kv: -kv[1]["criterion"])]
+    b, a = ex["before"], ex["after"]
+
+    def und(state):
+        return ", ".join(f"{u['effect']} ({u['screened_delta_bic']:.3g})"
+                         if u.get("screened_delta_bic") is not None else u["effect"]
+                         for u in state["undecided"]) or "none"
+    ba = [_row("verdict", b["verdict"], a["verdict"]),
+          _row("effects named", ", ".join(b["effects"]) or "none",
+               ", ".join(a["effects"]) or "none"),
+          _row("undecided candidates (screened delta BIC)", und(b), und(a)),
+          _row("bags", ", ".join(_short(x) for x in b["bags"]),
+               ", ".join(_short(x) for x in a["bags"]))]
+    def rel(x):
+        return "-" if x is None or not math.isfinite(x) else f"{100 * x:.3g} %"
+    for n, r in (ex.get("relative_stderr") or {}).items():
+        ba.append(_row(f"relative stderr of {n} (the design predicted {rel(r.get('predicted'))})",
+                       rel(r.get("before")), rel(r.get("after"))))
+    what = ("the command that best tells the diagnosis' remaining hypotheses apart (soft "
+            "minimum over hypothesis pairs of log D, D = twice the Kullback-Leibler distance of "
+            "their predicted outputs under the estimated sensor noise, after the nominal refit)"
+            if ex["criterion"] == "discrimination" else
+            "the command that best pins down the weakly identified parameters (log det of "
+            "their Fisher information under the sensor noise, the other free parameters "
+            "projected out)")
+    hyps = ", ".join(ex.get("hypotheses", [])) or "-"
+    return f"""<h2>Experiment design: {html.escape(ex['criterion'])}</h2>
+<p>Why: {html.escape(ex['reason'])}. The optimizer node's <code>~/design_experiment</code>
+service designed {html.escape(what)}, {ex['duration_s']:g} s, within the torque, tip and
+travel limits; hypotheses: {html.escape(hyps)}. The player played it, the recorder recorded
+it (<code>{html.escape(_short(ex['bag']))}</code>), and every bag was diagnosed again.</p>
+<h3>Criterion of the design and of the comparison commands (larger is better)</h3>
+{_table(("command", "criterion", "within the limits"), comp)}
+{_img(paths, "experiment_png", "the designed experiment, recorded")}
+<h3>Before and after the experiment</h3>
+{_table(("", "before", "after"), ba)}
+<p>Diagnosis with the experiment: <a href="diagnosis_after_experiment/report.html">
+diagnosis_after_experiment/report.html</a>.</p>
+"""
+
+
 def write_animation(path: Path, runs: list[tuple[str, object]], length: float, phi_L: float,
                     target: float) -> Path | None:
     """An animated GIF of the optimized slews: each link bending (top view) beside the hub angle.
@@ -518,6 +599,10 @@ def write_plots(out: Path, summary: dict, state: dict, plant: Params, *,
                              for k, c in curves.items()}
     figures["flexible_mode_hz"] = flexible_hz
     figures["clamped_link_hz"] = clamped_hz
+    if "rec_experiment" in state:
+        paths["experiment_png"] = out / "experiment.png"
+        figures["experiment"] = plot_experiment(paths["experiment_png"], state["rec_experiment"],
+                                                state["design_experiment"])
     if animation:
         gif = write_animation(out / "slews.gif", [("second_order", state["rec_so"]),
                                                   ("high_fidelity", state["rec_hf"])],
@@ -660,6 +745,7 @@ held-out test. RMS residual {ho.get('rms_residual_hub_deg', float('nan')):.3f} d
 {deg(plant.sensor.noise_theta):.3f} deg, {plant.sensor.noise_tip * 1000:.2f} mm).</p>
 {_img(paths, "predicted_png", "held-out prediction of the high-fidelity run")}
 
+{experiment_html(summary, paths)}
 <h2>The two designs compared</h2>
 <p>{html.escape(design_story(summary))}</p>
 <h3>Robustness to the link's frequency</h3>
