@@ -440,7 +440,8 @@ def _diagnosis_state(report: dict) -> dict:
     return {"verdict": report.get("verdict"),
             "effects": [f["effect"] for f in report.get("findings", [])],
             "undecided": _undecided(report),
-            "bags": [Path(str(r["bag"]).rstrip("/")).name for r in report.get("recordings", [])]}
+            "bags": [Path(str(r["bag"]).rstrip("/")).name
+                     for r in report.get("recordings", [])]}
 
 
 def _experiment_step(begin, end, record, graph, opts, plan, *, log, out, models, plant_file,
