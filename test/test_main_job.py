@@ -2,8 +2,8 @@
 
 Run twice into the same folder (the second run replaces the first, which is kept as
 <out>.previous; the first without the experiment step, which its clear diagnosis does not
-need, the second with it forced: --experiment always); the report is then loaded in a real headless browser (Debian's Chromium):
-every image must load and every table must have rows.
+need, the second with it forced: --experiment always); the report is then loaded in a real
+headless browser (Debian's Chromium): every image must load and every table must have rows.
 """
 from __future__ import annotations
 

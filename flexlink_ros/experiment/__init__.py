@@ -8,8 +8,8 @@ refit, within the torque, tip and travel limits, and scores the standard manoeuv
 and a chirp by the same criterion; or, with the d-optimal criterion, the command that best
 pins down weakly identified parameters (log det of their Fisher information).
 """
-from .design import (CRITERIA, DEFAULT_NOISE, NUISANCE, CommandScore, ExperimentDesign, ExperimentProblem,
-                     ExperimentResult, chirp, design_experiment, prbs, standard_commands)
+from .design import (CRITERIA, DEFAULT_NOISE, NUISANCE, CommandScore, ExperimentDesign,
+                     ExperimentProblem, ExperimentResult, chirp, design_experiment, prbs, standard_commands)
 from .hypotheses import (ExperimentError, Hypothesis, default_effect_values, default_hypotheses,
                          hypotheses_from_report)
 from .sources import load_hypotheses, load_slew, parse_effects, read_json, weak_parameters
@@ -17,5 +17,5 @@ from .sources import load_hypotheses, load_slew, parse_effects, read_json, weak_
 __all__ = ["CRITERIA", "CommandScore", "DEFAULT_NOISE", "ExperimentDesign", "ExperimentError",
            "ExperimentProblem", "ExperimentResult", "Hypothesis", "NUISANCE", "chirp",
            "default_effect_values", "default_hypotheses", "design_experiment",
-           "hypotheses_from_report", "load_hypotheses", "load_slew", "parse_effects", "prbs", "read_json",
-           "standard_commands", "weak_parameters"]
+           "hypotheses_from_report", "load_hypotheses", "load_slew", "parse_effects", "prbs",
+           "read_json", "standard_commands", "weak_parameters"]
