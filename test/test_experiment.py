@@ -117,3 +117,115 @@ def test_cli_bad_options_give_one_line_and_exit_2(tmp_path, capsys, argv, word):
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and word in err
     assert not (tmp_path / "d.json").exists()
+
+
+# -- the d-optimal criterion ----------------------------------------------------------------
+
+def test_d_optimal_information_is_the_noise_weighted_sensitivity_gram():
+    """One parameter, no nuisance: F = sum_k (d y_k / d log p)^2 / sigma^2, computed here with
+    the scalar simulator (not the batch the design uses); 2x the noise is 1/4 the information."""
+    P = testbed_params()
+    hyps = default_hypotheses(P, [])
+    noise = {"theta": 3e-4, "tip": 2e-4}
+    prob = ExperimentProblem(duration=2.0, nuisance=False, criterion="d-optimal",
+                             parameters=("actuator.viscous",))
+    cmd = chirp(0.4, 2.0, 50.0)
+    s = ExperimentDesign(hyps, noise, prob).score("chirp", cmd)
+    base = hyps[0].params
+    a = simulate(base, cmd, 2.0)
+    b = simulate(base.replace({"actuator.viscous": 1.01 * base.actuator.viscous}), cmd, 2.0)
+    F = (np.sum(((b.theta - a.theta) / 0.01 / noise["theta"]) ** 2)
+         + np.sum(((b.tip - a.tip) / 0.01 / noise["tip"]) ** 2))
+    assert s.criterion == pytest.approx(math.log(F), abs=1e-6)
+    assert s.stderr["actuator.viscous"] == pytest.approx(F ** -0.5, rel=1e-6)
+    loud = ExperimentDesign(hyps, {k: 2 * v for k, v in noise.items()}, prob).score("c", cmd)
+    assert loud.criterion == pytest.approx(s.criterion - math.log(4.0), abs=1e-9)
+
+
+def test_d_optimal_design_beats_the_comparisons_within_the_limits():
+    hyps = default_hypotheses(testbed_params(), [])
+    prob = ExperimentProblem(duration=3.0, intervals=6, max_iterations=2, criterion="d-optimal",
+                             parameters=("actuator.viscous", "link.structural_damping"))
+    r = design_experiment(hyps, problem=prob)
+    assert r.score.feasible and [h.name for h in r.hypotheses] == ["nominal"]
+    best = max(c.criterion for c in r.comparisons if c.feasible)
+    assert r.score.criterion >= best
+    assert set(r.score.stderr) == {"actuator.viscous", "link.structural_damping"}
+    assert r.as_dict()["criterion_name"] == "d-optimal"
+    for h in hyps:
+        run = simulate(h.params, r.theta_c, 3.0)
+        assert np.max(np.abs(run.tau)) <= r.torque_limit * (1 + 1e-9)
+        assert np.max(np.abs(run.tip)) <= r.tip_limit * (1 + 1e-9)
+    with pytest.raises(ExperimentError, match="no.such"):
+        ExperimentDesign(hyps, {}, ExperimentProblem(criterion="d-optimal",
+                                                     parameters=("no.such",)))
+
+
+def test_cli_d_optimal_from_an_identification_result(tmp_path, capsys):
+    ident = tmp_path / "fit.json"
+    ident.write_text(json.dumps({
+        "identifiable": {"actuator.inertia": True, "actuator.viscous": False},
+        "relative_stderr": {"actuator.inertia": 0.01, "link.structural_damping": 0.3}}))
+    out = tmp_path / "d.json"
+    rc = main(["experiment", "--criterion", "d-optimal", "--identification", str(ident),
+               "--duration", "2", "--intervals", "4", "--max-iterations", "1",
+               "--json", str(out)])
+    assert rc == 0
+    d = json.loads(out.read_text())
+    assert d["parameters"] == ["actuator.viscous", "link.structural_damping"]
+    assert set(d["criterion"]["predicted_relative_stderr"]) == set(d["parameters"])
+    assert "predicted relative stderr" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("argv, word", [
+    (["--parameters", "actuator.viscous"], "d-optimal"),
+    (["--criterion", "d-optimal"], "--parameters"),
+    (["--criterion", "d-optimal", "--identification", "missing.json"], "--identification"),
+])
+def test_cli_d_optimal_bad_options(tmp_path, capsys, argv, word):
+    rc = main(["experiment", *argv, "--json", str(tmp_path / "d.json")])
+    assert rc == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and word in err
+
+
+def test_a_saturation_the_torque_budget_cannot_reach_is_set_aside():
+    P = testbed_params()
+    hyps = default_hypotheses(P, ["gravity"])
+    from flexlink_ros.diagnosis.candidates import apply_values
+    from flexlink_ros.experiment import Hypothesis
+    sat = apply_values(hyps[0].params, {"effects.torque_saturation.limit": 5.0})
+    hyps.append(Hypothesis("torque_saturation", sat, "torque_saturation"))
+    des = ExperimentDesign(hyps, {}, ExperimentProblem(duration=2.0, torque_limit=1.0))
+    assert [h.name for h in des.hyps] == ["nominal", "gravity"]
+    assert "torque_saturation" in des.untestable
+    with pytest.raises(ExperimentError, match="nothing to tell apart"):
+        ExperimentDesign([hyps[0], hyps[2]], {}, ExperimentProblem(duration=2.0,
+                                                                    torque_limit=1.0))
+
+
+# -- when the main job designs an experiment --------------------------------------------------
+
+def _report(verdict="missing_physics", last=()):
+    rows = [{"effect": "coulomb_friction", "round": 1, "applicable": True, "accepted": True,
+             "screened_delta_bic": -500.0, "delta_bic": -900.0}]
+    rows += [{"effect": e, "round": 2, "applicable": True, "accepted": False,
+              "screened_delta_bic": b, "delta_bic": None} for e, b in last]
+    return {"verdict": verdict, "candidates": rows}
+
+
+def test_experiment_plan_of_the_main_job():
+    from flexlink_ros.workflow.main_job import experiment_plan
+    clear = {"identifiable": {"actuator.inertia": True}, "relative_stderr":
+             {"actuator.inertia": 1e-3}}
+    weak = {"identifiable": {"actuator.inertia": True, "link.tip_mass": False},
+            "relative_stderr": {"actuator.inertia": 1e-3}}
+    assert experiment_plan("auto", _report(last=[("stiction", 12.0)]), clear) is None
+    crit, why = experiment_plan("auto", _report(last=[("stiction", -4.0), ("gravity", 3.0)]),
+                                clear)
+    assert crit == "discrimination" and "stiction" in why and "gravity" not in why
+    assert experiment_plan("auto", _report("unexplained"), clear)[0] == "discrimination"
+    crit, why = experiment_plan("auto", _report(last=[("stiction", 12.0)]), weak)
+    assert crit == "d-optimal" and "link.tip_mass" in why
+    assert experiment_plan("always", _report(), clear)[0] == "discrimination"
+    assert experiment_plan("never", _report("unexplained"), weak) is None

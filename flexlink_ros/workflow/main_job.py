@@ -494,6 +494,7 @@ def _experiment_step(begin, end, record, graph, opts, plan, *, log, out, models,
               "design": design["criterion"],
               "comparisons": {c["name"]: {"criterion": c["criterion"], "feasible": c["feasible"]}
                               for c in design["comparisons"]},
+              "set_aside": dict(design.get("untestable") or {}),
               "design_time_s": design["solve_time_s"], "start": design.get("start"),
               "service_response": info,
               "before": _diagnosis_state(before_report),

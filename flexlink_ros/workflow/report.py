@@ -361,10 +361,12 @@ def experiment_html(summary: dict, paths: dict) -> str:
             "their Fisher information under the sensor noise, the other free parameters "
             "projected out)")
     hyps = ", ".join(ex.get("hypotheses", [])) or "-"
+    aside = "".join(f" Set aside: {name} ({why})." for name, why in
+                    (ex.get("set_aside") or {}).items())
     return f"""<h2>Experiment design: {html.escape(ex['criterion'])}</h2>
 <p>Why: {html.escape(ex['reason'])}. The optimizer node's <code>~/design_experiment</code>
 service designed {html.escape(what)}, {ex['duration_s']:g} s, within the torque, tip and
-travel limits; hypotheses: {html.escape(hyps)}. The player played it, the recorder recorded
+travel limits; hypotheses: {html.escape(hyps)}.{html.escape(aside)} The player played it, the recorder recorded
 it (<code>{html.escape(_short(ex['bag']))}</code>), and every bag was diagnosed again.</p>
 <h3>Criterion of the design and of the comparison commands (larger is better)</h3>
 {_table(("command", "criterion", "within the limits"), comp)}
