@@ -24,6 +24,8 @@ setup(
         (f'share/{PACKAGE}', ['package.xml']),
         (f'share/{PACKAGE}/config', sorted(glob('config/*.yaml'))),
         (f'share/{PACKAGE}/launch', sorted(glob('launch/*.py'))),
+        # the standard 2 s optimized slew the experiment design scores among its comparisons
+        (f'share/{PACKAGE}/designs', ['bags/designs/high_fidelity_90deg_2s.json']),
         # pip ignores setup.cfg's install_scripts, so console scripts land in
         # <prefix>/bin; these shims give `ros2 run` its lib/<package>/<exe>.
         (f'lib/{PACKAGE}', [f'scripts/ros2run/{node}' for node in NODES]),

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -18,9 +19,11 @@ from ..params import Params
 from .hypotheses import ExperimentError, Hypothesis, default_hypotheses, hypotheses_from_report
 
 #: The standard 2 s optimized slew, scored among the comparison commands; looked for in the
-#: working directory, then in the source tree.
+#: working directory, the source tree, then the installed share directory.
 STANDARD_SLEW = Path("bags") / "designs" / "high_fidelity_90deg_2s.json"
-STANDARD_SLEW_FILES = (STANDARD_SLEW, Path(__file__).resolve().parents[2] / STANDARD_SLEW)
+STANDARD_SLEW_FILES = (STANDARD_SLEW, Path(__file__).resolve().parents[2] / STANDARD_SLEW,
+                       Path(sys.prefix) / "share" / "flexlink_ros" / "designs"
+                       / STANDARD_SLEW.name)
 
 #: Relative standard error above which a fitted parameter counts as weakly identified.
 WEAK_RELATIVE_STDERR = 0.10
