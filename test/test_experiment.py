@@ -165,14 +165,15 @@ def test_cli_d_optimal_from_an_identification_result(tmp_path, capsys):
     ident = tmp_path / "fit.json"
     ident.write_text(json.dumps({
         "identifiable": {"actuator.inertia": True, "actuator.viscous": False},
-        "relative_stderr": {"actuator.inertia": 0.01, "link.structural_damping": 0.3}}))
+        "relative_stderr": {"actuator.inertia": 0.01, "link.structural_damping": 0.3,
+                            "link.tip_mass": None}}))
     out = tmp_path / "d.json"
     rc = main(["experiment", "--criterion", "d-optimal", "--identification", str(ident),
                "--duration", "2", "--intervals", "4", "--max-iterations", "1",
                "--json", str(out)])
     assert rc == 0
     d = json.loads(out.read_text())
-    assert d["parameters"] == ["actuator.viscous", "link.structural_damping"]
+    assert d["parameters"] == ["actuator.viscous", "link.structural_damping", "link.tip_mass"]
     assert set(d["criterion"]["predicted_relative_stderr"]) == set(d["parameters"])
     assert "predicted relative stderr" in capsys.readouterr().out
 

@@ -76,16 +76,18 @@ def load_hypotheses(params: Params, report: str | Path | None = None,
 def weak_parameters(identification: dict, what: str = "--identification") -> list[str]:
     """Dotted names a grey-box fit (`flexlink identify --json`, GreyBoxResult.to_dict) left
     weakly identified: marked not identifiable, or relative standard error above
-    :data:`WEAK_RELATIVE_STDERR`. Not identifiable ones first."""
+    :data:`WEAK_RELATIVE_STDERR` (or none: not finite). Not identifiable ones first."""
     ident = identification.get("identifiable")
     rel = identification.get("relative_stderr") or {}
     if not isinstance(ident, dict):
         raise ExperimentError(f"{what}: no 'identifiable' table (not a grey-box result)")
     out = [n for n, ok in ident.items() if ok is False]
     for n, r in rel.items():
-        if n in out or not isinstance(r, (int, float)):
+        if n in out or isinstance(r, bool):
             continue
-        if not math.isfinite(r) or r > WEAK_RELATIVE_STDERR:
+        # None: JSON's form of a non-finite standard error (plain() writes NaN and inf so)
+        if r is None or (isinstance(r, (int, float)) and (not math.isfinite(r)
+                                                          or r > WEAK_RELATIVE_STDERR)):
             out.append(n)
     return out
 

@@ -7,6 +7,9 @@
 4. the recordings diagnosed against the friction-free model -> the missing physics, named;
 5. high-fidelity grey-box identification, high-fidelity slew requested, played, recorded:
    final error inside the stiction band, small residual vibration;
+5c. when the diagnosis is ambiguous or a parameter is weakly identified (``experiment``
+   "auto"; "always", "never"): the experiment that settles it, designed through the
+   optimizer's ~/design_experiment, played, recorded, every bag diagnosed again;
 6. report.html with PNG plots and summary.json in the output folder.
 """
 from __future__ import annotations
