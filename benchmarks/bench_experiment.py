@@ -13,9 +13,14 @@ the candidate effects' code), with sensor noise in the loop. At equal total reco
 * ``prbs`` and ``chirp``: of the design's duration, amplitudes the largest within the same
   torque, tip and travel limits,
 * ``designed``: `flexlink_ros.experiment.design_experiment` from the nominal model alone (the
-  library's default hypotheses).
+  library's default hypotheses),
+* ``sequential``: the loop of the main job: the standard three diagnosed, the experiment
+  designed from that diagnosis' report (its improved model and undecided candidates, its
+  noise), recorded, and the four diagnosed (one design per case).
 
-Measure: `flexlink_ros.diagnosis.diagnose` names exactly the right effect set. Design time is
+Measure: `flexlink_ros.diagnosis.diagnose` names exactly the right effect set (for the
+breakaway cases `stribeck` as well as `stiction`: the hardware's breakaway is a Stribeck curve,
+the concealed hardware suite's equivalence). Design time is
 reported with a baseline measured in the same run (one 6 s simulation of the nominal model).
 
     PYTHONPATH=. python benchmarks/bench_experiment.py [--seeds 1,2,3] [--kinds ...] [--workers N]
@@ -38,14 +43,17 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from concealed_hardware_suite import CLEAN_HARDWARE, NOISE, manoeuvres  # noqa: E402
+from concealed_hardware_suite import (CLEAN_HARDWARE, EQUIVALENT, NOISE,  # noqa: E402
+                                      manoeuvres)
 
 from flexlink_ros.params import testbed_params  # noqa: E402
 
 DEG = math.pi / 180
 RATE = 50.0
 KINDS = ("stiction", "backlash", "input_delay", "gravity", "second_mode")
-ARMS = ("standard", "prbs", "chirp", "designed")
+ARMS = ("standard", "prbs", "chirp", "designed", "sequential")
+#: The arms of a plain run (sequential designs once per case: opt in with --arms)
+DEFAULT_ARMS = ("standard", "prbs", "chirp", "designed")
 TARGETS = {"designed_right_where_standard_weak_min": 0.80, "standard_weak_max": 0.20,
            "design_time_s_max": 30.0}
 
@@ -81,25 +89,54 @@ def run_case(case: dict) -> dict:
     std = manoeuvres(duration)
     extra = {"standard": min_jerk(math.pi / 2, 2.0, duration, RATE), **case["commands"]}
     out = {"label": case["label"], "kind": case["kind"], "arms": {}}
+
+    def seed_of(i):
+        return case["seed"] * 1000 + KINDS.index(case["kind"]) * 10 + i
     for arm in case["arms"]:
+        t0 = time.perf_counter()
+        if arm == "sequential":
+            extra[arm], info = _sequential_design(P, [
+                record(truth, cmd, duration, seed=seed_of(i), name=name)
+                for i, (name, cmd) in enumerate(std)], case)
+            out["sequential_design"] = info
         recs = []
         for i, (name, cmd) in enumerate(std + [(arm, np.asarray(extra[arm]))]):
-            seed = case["seed"] * 1000 + KINDS.index(case["kind"]) * 10 + i
-            recs.append(record(truth, cmd, duration, seed=seed, name=name))
-        t0 = time.perf_counter()
+            recs.append(record(truth, cmd, duration, seed=seed_of(i), name=name))
+        if arm != "sequential":
+            t0 = time.perf_counter()
         rep = diagnose(P, recs, n_null=case["n_null"])
         named = sorted(f["effect"] for f in rep.findings)
+        # the hardware's breakaway is a Stribeck curve: `stribeck` names it as well as
+        # `stiction` does (the concealed hardware suite's equivalence)
+        right = [[case["kind"]]] + [[e] for e in EQUIVALENT.get(case["kind"], ())]
         out["arms"][arm] = {"named": named, "verdict": rep.verdict,
-                            "right": rep.verdict == "missing_physics" and named == [case["kind"]],
+                            "right": rep.verdict == "missing_physics" and named in right,
                             "diagnose_s": time.perf_counter() - t0}
     return out
+
+
+def _sequential_design(P, recs, case):
+    """Diagnose the standard three, design the experiment from that report."""
+    from flexlink_ros.diagnosis import diagnose
+    from flexlink_ros.experiment import design_experiment, hypotheses_from_report
+    first = diagnose(P, recs, n_null=case["n_null"]).to_dict()
+    hyps = hypotheses_from_report(first, P)
+    noise = {k: v for k, v in (first.get("noise") or {}).items()
+             if isinstance(v, float) and v > 0}
+    d = design_experiment(hyps, noise, case["problem"], slew=case["slew"])
+    return d.theta_c, {"first_verdict": first["verdict"],
+                       "first_named": sorted(f["effect"] for f in first["findings"]),
+                       "hypotheses": [h.name for h in d.hypotheses],
+                       "criterion": d.score.criterion, "design_time_s": d.design_time_s,
+                       "set_aside": d.extra.get("untestable", {})}
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", default="1,2,3")
     ap.add_argument("--kinds", default=",".join(KINDS))
-    ap.add_argument("--arms", default=",".join(ARMS))
+    ap.add_argument("--arms", default=",".join(DEFAULT_ARMS),
+                    help=f"of {','.join(ARMS)} (default %(default)s)")
     ap.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     ap.add_argument("--n-null", type=int, default=None, help="null replicas of the diagnosis")
     ap.add_argument("--smoke", action="store_true",
@@ -145,8 +182,10 @@ def main(argv=None) -> int:
         for k in kinds:
             cases.append({"label": f"s{s} {k}", "seed": s, "kind": k, "duration": duration,
                           "hardware": hardware_effect(k, rng), "commands": commands,
-                          "arms": arms, "n_null": n_null if n_null is not None else 20})
+                          "arms": arms, "n_null": n_null if n_null is not None else 20,
+                          "problem": problem, "slew": slew})
     t1 = time.perf_counter()
+    load_start = os.getloadavg()
     workers = min(args.workers, len(cases))
     if workers == 1:
         rows = [run_case(c) for c in cases]
@@ -167,7 +206,12 @@ def main(argv=None) -> int:
                           "time_s": design.design_time_s, "baseline_simulation_s": baseline_s,
                           "time_in_baseline_simulations": design.design_time_s / baseline_s,
                           "simulations": design.evaluations, "start": design.extra["start"]},
-               "diagnose_wall_s": time.perf_counter() - t1}
+               "diagnose_wall_s": time.perf_counter() - t1,
+               "load_average_1_5_15_min": {"start": list(load_start),
+                                           "end": list(os.getloadavg())}}
+    if "sequential" in arms and weak_rows:
+        figures["sequential_right_where_standard_weak"] = float(
+            np.mean([r["arms"]["sequential"]["right"] for r in weak_rows]))
     met = {"designed_right_where_standard_weak": designed_weak is not None and
            designed_weak >= TARGETS["designed_right_where_standard_weak_min"],
            "designed_beats_prbs": "prbs" in frac and "designed" in frac and
