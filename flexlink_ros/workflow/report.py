@@ -351,7 +351,8 @@ def experiment_html(summary: dict, paths: dict) -> str:
     def rel(x):
         return "-" if x is None or not math.isfinite(x) else f"{100 * x:.3g} %"
     for n, r in (ex.get("relative_stderr") or {}).items():
-        ba.append(_row(f"relative stderr of {n} (the design predicted {rel(r.get('predicted'))})",
+        ba.append(_row(f"relative stderr of {n} (the experiment alone, predicted: "
+                       f"{rel(r.get('predicted'))})",
                        rel(r.get("before")), rel(r.get("after"))))
     what = ("the command that best tells the diagnosis' remaining hypotheses apart (soft "
             "minimum over hypothesis pairs of log D, D = twice the Kullback-Leibler distance of "
