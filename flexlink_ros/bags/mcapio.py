@@ -294,7 +294,7 @@ class _Scanner:
         return self.res
 
     def run(self) -> ScanResult:
-        data, buf, res = self.data, self.buf, self.res
+        data = self.data
         n = len(data)
         if n == 0:
             return self._fail("truncated", 0, "the file is empty (0 bytes)")

@@ -47,7 +47,6 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from ..errors import FlexlinkError, SimulationError
-from ..params import Params
 from ..simulation import from_rates, min_jerk, step
 from ..simulation.batch import simulate_batch
 from .hypotheses import ExperimentError, Hypothesis

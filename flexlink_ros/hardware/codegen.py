@@ -119,7 +119,6 @@ def generate(k: dict) -> tuple[str, dict]:
     L.append("    hh = 0.5 * h")
     P0 = [f"{n}_0" for n in P]
     V0 = [f"{n}_0" for n in V]
-    stages = [(P0, V0, "t1")]
     L += inline(P0 + V0 + ["t1"], "_1")
     A1 = [f"{o}_1" for o in outputs]
     V2 = [f"({vv} + hh * {a})" for vv, a in zip(V0, A1)]

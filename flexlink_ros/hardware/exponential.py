@@ -50,7 +50,7 @@ class LawsonStepper:
         command, mesh preload -k c b, Coulomb level -d Fc); it is integrated exactly through
         phi_1(A s) (a Lawson step alone is inaccurate for a large constant forcing).
         """
-        p, n, m = self.p, self.p.n, self.m
+        p, m = self.p, self.m
         M0 = np.zeros((m, m))
         K0 = np.zeros((m, m))
         C0 = np.zeros((m, m))

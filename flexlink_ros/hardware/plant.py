@@ -40,7 +40,7 @@ from .codegen import generate
 from .exponential import LawsonStepper
 from .friction import StribeckFriction
 from .gear import GearMesh
-from .modes import MAX_MODES, ModalBeam, modal_beam
+from .modes import MAX_MODES, modal_beam
 
 STUCK = 0
 FREE = 2          # no dry friction at all: never sticks
