@@ -173,12 +173,22 @@ EFFECT_SCHEMA: dict[str, dict[str, Spec]] = {
                                doc="total dead band between motor and hub"),
                  "motor_fraction": Spec("float", 0.5, check="positive", unit="1",
                                         doc="share of actuator.inertia on the motor side of the "
-                                        "gap, 0 < f < 1")},
+                                        "gap, 0 < f < 1"),
+                 "mesh_frequency": Spec("float", 0.0, check="nonneg", unit="rad/s",
+                                        doc="locked-mesh frequency sqrt(k / (motor_fraction Jm)) "
+                                        "of a compliant mesh (motor ringing, hub held); 0 = rigid"),
+                 "mesh_damping": Spec("float", 0.1, check="nonneg", unit="1",
+                                      doc="damping ratio of the locked mesh, "
+                                      "c = 2 zeta sqrt(k motor_fraction Jm)")},
     "second_mode": {"frequency": Spec("float", check="positive", unit="rad/s",
                                       doc="clamped frequency of the extra mode"),
                     "damping": Spec("float", 0.01, check="nonneg", unit="1"),
                     "coupling": Spec("float", check="nonneg", unit="1",
-                                     doc="its share of the first mode's hub coupling")},
+                                     doc="its share of the first mode's hub coupling"),
+                    "tip_gain": Spec("float", 1.0, unit="1",
+                                     doc="its tip deflection per unit q2 over phi(L) (either "
+                                     "sign: a higher mode's tip can move against its hub "
+                                     "coupling)")},
 }
 
 OPTIONAL_SECTIONS = ("second_order", "sensor", "effects", "meta", "model")

@@ -10,12 +10,14 @@ coulomb_friction            actuator.coulomb when the nominal has 0         cd, 
 stiction                    effects.stiction: breakaway above sliding       breakaway, N m
 stribeck                    effects.stribeck: friction falling from a       static, N m;
                             static level to cd with speed                   velocity, rad/s
-backlash                    effects.backlash: dead band motor/hub           width, rad
+backlash                    effects.backlash: dead band motor/hub, rigid    width, rad;
+                            or in a compliant mesh                          mesh frequency,
+                                                                            damping
 torque_saturation           effects.torque_saturation                       limit, N m
 input_delay                 effects.input_delay                             delay, s
 flexible_mode               model.type: flexible (nominal second-order)     link/actuator refit
 second_mode                 effects.second_mode                             frequency, coupling,
-                                                                            damping
+                                                                            damping, tip gain
 centrifugal_stiffening      model.centrifugal_stiffening: true              (none)
 encoder_quantization        sensor.encoder_counts (measurement effect)      counts/rev
 differenced_velocity        sensor.velocity: difference (measurement)       (none)
@@ -55,6 +57,9 @@ class Context:
     cogging_orders: list[tuple[int, float, float]] = field(default_factory=list)
     # (cycles_per_rev, amplitude N m, phase rad) from the regressor screening, best first
     rate_is_difference: bool = False  # every rate reading is the angle's backward difference
+    mode_resonances: list[tuple[float, float, float]] = field(default_factory=list)
+    # (frequency rad/s, tip response coefficient c g, damping ratio) of the resonator
+    # screening of the tip residual (localisation.mode_resonances), best first
 
 
 @dataclass
@@ -186,17 +191,62 @@ def _stribeck() -> Candidate:
                      magnitude="effects.stribeck.excess")
 
 
+#: Compliant-mesh backlash: where the start of the locked-mesh frequency comes from when the
+#: recording cannot resolve it, and the motor side's share of Jm (not fitted: see _backlash).
+MESH_FREQUENCY_START = 2 * math.pi * 60.0   # rad/s, a small spur stage on a lab DC servo
+MESH_MOTOR_FRACTION = 0.8                   # rotor and pinion carry most of Jm
+MESH_DAMPING_START = 0.1                    # a lubricated metal mesh
+
+
+def _mesh_start(ctx: Context) -> float:
+    """Starting locked-mesh frequency, rad/s: the strongest residual peak above 2 pi 30 Hz when
+    the recording resolves one (below its Nyquist rate), else MESH_FREQUENCY_START."""
+    peaks = [w for w in ctx.residual_peaks if w > 2 * math.pi * 30.0]
+    return peaks[0] if peaks else MESH_FREQUENCY_START
+
+
 def _backlash() -> Candidate:
+    """effects.backlash in two forms, chosen by the screening: a rigid dead band (an inelastic
+    impact closes the gap) and a dead band inside a compliant mesh (Kelvin-Voigt contact with
+    locked-mesh frequency and damping ratio; the contact bounces with restitution
+    exp(-pi zeta / sqrt(1 - zeta^2)), 0.73 at zeta = 0.1, which a rigid dead band can only
+    imitate with a wrong width). Rigid: width free. Compliant: width, mesh frequency and mesh
+    damping free, motor_fraction fixed at MESH_MOTOR_FRACTION (one more slow column, and at a
+    50 Hz recording it trades off against the mesh frequency).
+    """
+    def compliant(p):
+        bl = p.effects.get("backlash")
+        return bl is None or bl.get("mesh_frequency", 0.0) > 0.0
+
     def free(p, ctx):
-        return [FreeParam("effects.backlash.width", 0.3 * DEG, 0.0, 5.0 * DEG)]
+        out = [FreeParam("effects.backlash.width", 0.3 * DEG, 0.0, 5.0 * DEG)]
+        if compliant(p):
+            w0 = _mesh_start(ctx)
+            out += [FreeParam("effects.backlash.mesh_frequency", w0, 0.25 * w0, 4.0 * w0),
+                    FreeParam("effects.backlash.mesh_damping", MESH_DAMPING_START, 0.01, 1.5)]
+        return out
 
     def probes(p, ctx):
-        return [{"effects.backlash.width": a * DEG} for a in (0.02, 0.1, 0.5)]
+        rigid = [{"effects.backlash.width": a * DEG} for a in (0.02, 0.1, 0.5)]
+        w0 = _mesh_start(ctx)
+        mesh = [{"effects.backlash.width": a * DEG, "effects.backlash.mesh_frequency": w0,
+                 "effects.backlash.mesh_damping": MESH_DAMPING_START,
+                 "effects.backlash.motor_fraction": MESH_MOTOR_FRACTION} for a in (0.03, 0.1)]
+        return rigid + mesh
 
-    return Candidate("backlash", "a dead band between motor and hub", "dynamics",
+    def report(p):
+        bl = p.effects["backlash"]
+        out = {"effects.backlash.width": bl["width"]}
+        if bl.get("mesh_frequency", 0.0) > 0.0:
+            out.update({"effects.backlash.mesh_frequency": bl["mesh_frequency"],
+                        "effects.backlash.mesh_damping": bl["mesh_damping"],
+                        "effects.backlash.motor_fraction": bl["motor_fraction"]})
+        return out
+
+    return Candidate("backlash", "a dead band between motor and hub (rigid, or inside a "
+                     "compliant gear mesh)", "dynamics",
                      _absent_all("backlash", "stribeck"),
-                     lambda p, c: {"effects.backlash.width": 0.0}, free,
-                     probes, lambda p: {"effects.backlash.width": p.effects["backlash"]["width"]},
+                     lambda p, c: {"effects.backlash.width": 0.0}, free, probes, report,
                      "at torque reversals and when the hub should hold still",
                      magnitude="effects.backlash.width")
 
@@ -287,6 +337,15 @@ def _cogging() -> Candidate:
 
 
 def _second_mode() -> Candidate:
+    """effects.second_mode: frequency, coupling, damping and tip gain free.
+
+    Starts from the resonator screening of the tip residual (ctx.mode_resonances): its
+    frequency (a hub-free frequency, taken as the clamped one: with a small coupling they
+    differ by well under 1 %), its damping and the sign and size of its tip response c g.
+    The tip gain is the screening's magnitude (the tip is linear in it, so the screening's
+    rescaling is exact for the tip), with either sign. The frequency reaches 0.95 of the
+    recording's Nyquist rate and beyond (40 x the first mode), the damping down to 0.
+    """
     def cmax(p):
         m = FlexibleLinkModel.from_params(p)
         room = (p.actuator.inertia * 0.5 + m.J - p.actuator.inertia) * m.Mqq / m.Mtq ** 2 - 1.0
@@ -295,28 +354,38 @@ def _second_mode() -> Candidate:
     def fixed(p, ctx):
         f = ctx.first_mode or 10.0
         return {"effects.second_mode.frequency": 6.0 * f, "effects.second_mode.coupling": 0.0,
-                "effects.second_mode.damping": 0.02}
+                "effects.second_mode.damping": 0.02, "effects.second_mode.tip_gain": 1.0}
 
     def free(p, ctx):
         f = ctx.first_mode or 10.0
-        return [FreeParam("effects.second_mode.frequency", 6.0 * f, 1.3 * f, 40.0 * f),
+        w0 = ctx.mode_resonances[0][0] if ctx.mode_resonances else 6.0 * f
+        return [FreeParam("effects.second_mode.frequency", 0.02 * w0, 1.3 * f,
+                          max(40.0 * f, 2.0 * w0)),
                 FreeParam("effects.second_mode.coupling", 0.2, 0.0, cmax(p)),
-                FreeParam("effects.second_mode.damping", 0.02, 0.0, 0.5)]
+                FreeParam("effects.second_mode.damping", 0.005, 0.0, 0.5),
+                FreeParam("effects.second_mode.tip_gain", 0.5, -5.0, 5.0)]
 
     def probes(p, ctx):
         f = ctx.first_mode or 10.0
+        c0 = min(0.2, cmax(p))
+        res = [(w, cg, z) for w, cg, z in ctx.mode_resonances if w > 1.3 * f][:2]
+        if res:
+            return [{"effects.second_mode.frequency": w, "effects.second_mode.coupling": c0,
+                     "effects.second_mode.damping": z,
+                     "effects.second_mode.tip_gain": max(-5.0, min(5.0, cg / c0))}
+                    for w, cg, z in res]
         freqs = [w for w in ctx.residual_peaks if w > 1.3 * f][:2] or [3.5 * f, 6.0 * f]
-        # the coupling is rescaled by the screening: one trial per frequency
-        return [{"effects.second_mode.frequency": w,
-                 "effects.second_mode.coupling": min(0.2, cmax(p)),
-                 "effects.second_mode.damping": 0.02} for w in freqs]
+        return [{"effects.second_mode.frequency": w, "effects.second_mode.coupling": c0,
+                 "effects.second_mode.damping": 0.02, "effects.second_mode.tip_gain": 1.0}
+                for w in freqs]
 
     return Candidate("second_mode", "a second flexible mode of the link", "dynamics",
                      _absent_all("second_mode", "stribeck"), fixed, free, probes,
                      lambda p: {f"effects.second_mode.{k}": float(v)
                                 for k, v in p.effects["second_mode"].items()},
-                     "a fast oscillation after each change of torque",
-                     magnitude="effects.second_mode.coupling")
+                     "a fast oscillation after each change of torque (the tip residual's "
+                     "spectrum)",
+                     magnitude="effects.second_mode.tip_gain", signed=True)
 
 
 def _centrifugal() -> Candidate:

@@ -38,7 +38,7 @@ from . import candidates as C
 from .data import (DiagnosisError, check_inputs, encoder_lattice, fold_masks, noise_levels,
                    rate_is_difference, signals_of)
 from .fitting import Budget, FitResult, FreeParam, Problem, fit_quality, jacobian_columns
-from .localisation import (Window, cogging_orders, locate, mode_frequencies,
+from .localisation import (Window, cogging_orders, locate, mode_resonances,
                            regressor_correlations, shared_regime, spectral_peaks, whiteness)
 from .null import (N_NULL, ALPHA, ProbeEffect, loop_noise, replicate, screening_null,
                    structure_test)
@@ -131,14 +131,15 @@ def _context(problem: Problem, stage: Stage, lattice, light: bool = False) -> C.
     if p.model.type == "flexible":
         first = FlexibleLinkModel.from_params(p).clamped_frequency
     res = stage.fit.residuals
-    peaks, orders = [], []
+    peaks, orders, resonances = [], [], []
     if light:
         return C.Context(peak_tau=max(peak_tau, 1e-6), kp=p.servo.kp, theta_span=span,
                          first_mode=first, residual_peaks=peaks, lattice=lattice)
     if p.model.type == "flexible" and "second_mode" not in p.effects:
         m = FlexibleLinkModel.from_params(p)
-        peaks = mode_frequencies(recs, stage.fit.outputs, res, problem.train, problem.sigma,
-                                 problem.signals, m, lo=1.3 * first)
+        resonances = mode_resonances(recs, stage.fit.outputs, res, problem.train,
+                                     problem.sigma, problem.signals, m, lo=1.3 * first)
+        peaks = [w for w, _, _ in resonances]
     if not peaks:
         for s in problem.signals:
             peaks += spectral_peaks([res[i][s][problem.train[i]] for i in range(len(recs))],
@@ -149,7 +150,7 @@ def _context(problem: Problem, stage: Stage, lattice, light: bool = False) -> C.
                                 p.servo.kp, p.servo.kd, p.actuator.viscous, top=8)
     return C.Context(peak_tau=max(peak_tau, 1e-6), kp=p.servo.kp, theta_span=span,
                      first_mode=first, residual_peaks=peaks, lattice=lattice,
-                     cogging_orders=orders)
+                     cogging_orders=orders, mode_resonances=resonances)
 
 
 # -- screening ---------------------------------------------------------------------------

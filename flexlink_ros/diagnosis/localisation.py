@@ -403,13 +403,36 @@ def mode_frequencies(recordings: Sequence[Recording], outputs: Sequence[dict],
                      residuals: Sequence[dict], masks: Sequence[np.ndarray], sigma: dict,
                      signals: Sequence[str], model, lo: float, damping: float = 0.02,
                      top: int = 2) -> list[float]:
+    """Frequencies (rad/s) of :func:`mode_resonances`, best first."""
+    return [w for w, _, _ in mode_resonances(recordings, outputs, residuals, masks, sigma,
+                                             signals, model, lo, top=top)]
+
+
+#: damping ratios the resonator screening tries (a light mode's basin in frequency is narrow)
+RESONATOR_DAMPING = (0.002, 0.005, 0.01, 0.02, 0.05)
+
+
+def _resonator(w: float, zeta: float, rate: float):
+    """ZOH discretisation (b, a) of gain / (s^2 + 2 zeta w s + w^2) for a unit gain."""
+    b, a, _ = sps.cont2discrete(([1.0], [1.0, 2 * zeta * w, w * w]), 1.0 / rate, method="zoh")
+    return np.ravel(b), np.ravel(a)
+
+
+def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
+                    residuals: Sequence[dict], masks: Sequence[np.ndarray], sigma: dict,
+                    signals: Sequence[str], model, lo: float,
+                    top: int = 2) -> list[tuple[float, float, float]]:
     """Screen a second flexible mode: at which frequency does a resonator explain the tip residual?
 
     A mode q2 excited by the hub obeys q2'' + 2 zeta w q2' + w^2 q2 = -(c Mtq / Mqq) theta''
-    to first order in its coupling c, and adds phi(L) q2 to the tip. For a grid of w the hub
-    acceleration (to first order tau / J, piecewise constant) is passed through that resonator
-    and the tip residual regressed on the response. Returns the best frequencies (rad/s) whose fit is significant (F-test at
-    99.9 %, Bonferroni over the grid), best first; [] without a tip signal.
+    to first order in its coupling c, and adds g phi(L) q2 to the tip (g: its tip gain, of
+    either sign). The hub acceleration (to first order tau / J, piecewise constant, so the ZOH
+    resonator is exact for it) is passed through that resonator and the tip residual regressed
+    on the response: first on a coarse grid of w (48 points from lo to 0.95 Nyquist) for every
+    damping of RESONATOR_DAMPING, then on a fine grid (0.2 % steps) around the best
+    frequencies. Returns (w rad/s, regression coefficient c g, damping ratio) of the
+    significant ones (F-test at 99.9 %, Bonferroni over the coarse grid and the dampings),
+    best first, at least 5 % apart; [] without a tip signal.
     """
     if "tip" not in signals:
         return []
@@ -417,30 +440,41 @@ def mode_frequencies(recordings: Sequence[Recording], outputs: Sequence[dict],
     hi = 0.95 * math.pi * rate
     if not lo > 0 or lo >= hi:
         return []
-    grid = lo * (hi / lo) ** np.linspace(0.0, 1.0, 48)
     r_all = np.concatenate([res["tip"][m] for res, m in zip(residuals, masks)]) / sigma["tip"]
     n_tot = r_all.size
     if n_tot < 50:
         return []
     rss0 = float(r_all @ r_all)
-    # the hub acceleration that excites the mode, to first order the motor torque over the
-    # rotor inertia: held over each servo period, so the ZOH resonator below is exact for it
     acc = [np.asarray(rec.tau, float) / model.J for rec in recordings]
     gain = model.integrals.phi_L * model.Mtq / model.Mqq
-    scored = []
-    for w in grid:
-        b, a, _ = sps.cont2discrete(([-gain], [1.0, 2 * damping * w, w * w]), 1.0 / rate,
-                                    method="zoh")
-        b, a = np.ravel(b), np.ravel(a)
-        x = np.concatenate([sps.lfilter(b, a, th_dd)[m] for th_dd, m in zip(acc, masks)])
+
+    def score(w, zeta):
+        b, a = _resonator(w, zeta, rate)
+        x = np.concatenate([sps.lfilter(-gain * b, a, th_dd)[m] for th_dd, m in zip(acc, masks)])
         x = x / sigma["tip"]
         xx = float(x @ x)
         if not xx > 0:
-            continue
+            return None
         c = float(x @ r_all) / xx
         rss = rss0 - c * c * xx
         F = (rss0 - rss) / max(rss / (n_tot - 1), 1e-300)
-        scored.append((float(stats.f.sf(F, 1, n_tot - 1)), float(w), c))
-    scored.sort()
-    alpha = 1e-3 / max(len(scored), 1)
-    return [w for p, w, c in scored[:top] if p < alpha and c > 0]
+        return float(stats.f.sf(F, 1, n_tot - 1)), float(w), c, zeta, rss
+
+    coarse = [s for w in lo * (hi / lo) ** np.linspace(0.0, 1.0, 48) for z in RESONATOR_DAMPING
+              if (s := score(float(w), z)) is not None]
+    if not coarse:
+        return []
+    alpha = 1e-3 / len(coarse)
+    coarse.sort(key=lambda s: s[4])
+    picked: list[tuple] = []
+    for s in coarse:
+        if s[0] >= alpha or len(picked) >= top:
+            break
+        if any(abs(math.log(s[1] / p[1])) < 0.05 for p in picked):
+            continue
+        # refine around this frequency (0.2 % steps over +-5 %) at every damping
+        fine = [f for w in s[1] * np.exp(np.linspace(-0.05, 0.05, 51)) for z in RESONATOR_DAMPING
+                if (f := score(float(w), z)) is not None and f[0] < alpha]
+        best = min(fine, key=lambda f: f[4]) if fine else s
+        picked.append(best)
+    return [(w, c, z) for _, w, c, z, _ in picked]

@@ -273,7 +273,8 @@ class PlantCore:
         if math.isfinite(th):
             self._finite_theta = th
         # q2, q2_dot: the second_mode effect (zero without it); the tip sees both modes
-        tip, tip_rate = self.phi_L * (q + p.q2), self.phi_L * (v + p.q2_dot)
+        g2 = getattr(p, "tip_gain2", 1.0)  # effects.second_mode.tip_gain
+        tip, tip_rate = self.phi_L * (q + g2 * p.q2), self.phi_L * (v + g2 * p.q2_dot)
         if self._measure is not None:
             tm, wm, tipm, tip_rate_m = self._measure(th, w, tip, tip_rate)
         else:

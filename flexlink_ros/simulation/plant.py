@@ -86,6 +86,8 @@ class Plant:
         self.reversals = 0
         # second mode and backlash states (stay 0 / equal to the hub without those effects)
         self.q2 = self.q2_dot = 0.0
+        sm = eff.get("second_mode")
+        self.tip_gain2 = float(sm.get("tip_gain", 1.0)) if sm is not None else 1.0
         self.theta_motor, self.theta_motor_dot = self.theta, self.theta_dot
         self.contact = 0
         self.contact_events = 0
@@ -96,8 +98,8 @@ class Plant:
     def state(self) -> PlantState:
         phi_L = self.model.integrals.phi_L
         return PlantState(self.t, self.theta, self.q, self.theta_dot, self.q_dot,
-                          self.mode == STUCK, phi_L * (self.q + self.q2),
-                          phi_L * (self.q_dot + self.q2_dot), self.tau_applied)
+                          self.mode == STUCK, phi_L * (self.q + self.tip_gain2 * self.q2),
+                          phi_L * (self.q_dot + self.tip_gain2 * self.q2_dot), self.tau_applied)
 
     @property
     def events(self) -> int:
@@ -223,14 +225,14 @@ class Plant:
 
     def _state_dict(self) -> dict:
         return {"theta": self.theta, "q": self.q, "theta_dot": self.theta_dot, "q_dot": self.q_dot,
-                "tip": self.model.integrals.phi_L * (self.q + self.q2)}
+                "tip": self.model.integrals.phi_L * (self.q + self.tip_gain2 * self.q2)}
 
     def _check_valid(self) -> None:
         isf = math.isfinite
         if not (isf(self.theta) and isf(self.q) and isf(self.theta_dot) and isf(self.q_dot)):
             raise SimulationError("state is not finite (diverged)", time=self.t,
                                   state=self._state_dict())
-        tip = self.model.integrals.phi_L * (self.q + self.q2)
+        tip = self.model.integrals.phi_L * (self.q + self.tip_gain2 * self.q2)
         if abs(tip) > self.tip_limit:
             raise SimulationError(
                 f"tip deflection {tip * 1000:.1f} mm exceeds the one-mode model's validity bound "
@@ -401,9 +403,12 @@ def make_dynamics(c: Coefficients, sin, cos):
 #
 # second_mode: a second modal coordinate q2 (same units as q) with modal mass Mqq, stiffness
 #   Mqq w2^2 (w2 = effects.second_mode.frequency, the clamped frequency), damping ratio
-#   effects.second_mode.damping, hub coupling Mtq2 = coupling * Mtq and the same tip gain phi(L):
+#   effects.second_mode.damping, hub coupling Mtq2 = coupling * Mtq and tip gain
+#   tip_gain * phi(L) (a higher mode's tip gain and hub coupling are independent: for the
+#   clamped-free second mode of this link, normalised to modal mass Mqq, coupling 0.16 and tip
+#   gain -0.40):
 #       theta: (J - Kc q^2) theta'' + Mtq q'' + Mtq2 q2'' - 2 Kc q q' theta' = tau - ...
-#       q2:    Mtq2 theta'' + Mqq q2'' + c2 q2' + K2 q2 = 0,     tip = phi(L) (q + q2)
+#       q2:    Mtq2 theta'' + Mqq q2'' + c2 q2' + K2 q2 = 0,  tip = phi(L) (q + tip_gain q2)
 #   It is linear (no centrifugal or gravity terms: its amplitude is small).
 # backlash: a dead band of total width w between the motor and the hub. The actuator inertia Jm
 #   is split: Jr = motor_fraction Jm turns with the motor, the rest stays with the hub and link.
@@ -414,7 +419,14 @@ def make_dynamics(c: Coefficients, sin, cos):
 #   with an inelastic impact that conserves angular momentum (the link coordinates take no
 #   impulse). The motor starts in the middle of the gap.
 
-_LOCKED = 2  # contact mode without backlash: motor and hub are one body
+_LOCKED = 2  # contact mode without backlash: motor and hub are one body (or a gapless mesh)
+
+
+def _largest_eigenvalue(M, k_diag) -> float:
+    """Largest w^2 of the pencil K - w^2 M (M symmetric positive definite, K diagonal), 1/s^2."""
+    import numpy as np  # only when a second mode is in the model
+    w2 = np.linalg.eigvals(np.linalg.solve(np.asarray(M, float), np.diag(k_diag))).real
+    return float(max(np.max(w2), 1e-12))
 
 
 class _ExtendedPlant:
@@ -468,6 +480,13 @@ class _ExtendedPlant:
                 value=sm["coupling"] if sm is not None else Jm)
         self.backlash = self.gap > 0.0
         self.contact = 0 if self.backlash else _LOCKED
+        # compliant mesh (module comment): k from the locked-mesh frequency of the motor side
+        wm_lock = float(bl.get("mesh_frequency", 0.0)) if bl is not None else 0.0
+        self.compliant = wm_lock > 0.0
+        self.k_mesh = self.Jr * wm_lock ** 2
+        self.c_mesh = (2.0 * float(bl.get("mesh_damping", 0.1)) * math.sqrt(self.k_mesh * self.Jr)
+                       if self.compliant else 0.0)
+        self.h_max = min(plant.h_max, self._step_bound())
         self._rk4_one_body, self._acc_one = self._make_one_body()
         self._rk4_gap = self._make_one_body(gap=True)[0]
         self.mode = plant.mode
@@ -476,6 +495,24 @@ class _ExtendedPlant:
         if self.backlash and plant.theta_dot != 0.0:  # a moving start: the motor pushes
             self.contact = 1 if plant.theta_dot > 0 else -1
             self.x = self.x[:6] + (self.contact * self.gap, plant.theta_dot)
+
+    def _step_bound(self) -> float:
+        """Largest RK4 step that keeps the fast oscillators accurate, s.
+
+        RK4 on an undamped oscillator loses (h w)^6 / 144 of its amplitude per step (an
+        artificial damping ratio (h w)^5 / 144) and shifts its frequency by (h w)^4 / 120: at
+        h w = 0.3 that is 2e-5 of damping, negligible against a 0.1 % mode; the mesh (damping
+        ratio ~0.1) is held to h w = 0.6. w is each oscillator's highest frequency: the second
+        mode's with the hub free, the mesh's with motor and hub both free.
+        """
+        bound = math.inf
+        if self.Mtq2 != 0.0:
+            M = ((self.Jh, self.Mtq, self.Mtq2), (self.Mtq, self.Mqq, 0.0), (self.Mtq2, 0.0, self.M2))
+            bound = 0.3 / math.sqrt(_largest_eigenvalue(M, (0.0, self.Kqq, self.K2)))
+        if self.compliant:
+            w_mesh = math.sqrt(self.k_mesh * (1.0 / self.Jr + 1.0 / self.Je))
+            bound = min(bound, 0.6 / w_mesh)
+        return bound
 
     # -- forces ---------------------------------------------------------------------------
     def _external(self, th, q, dl):
@@ -495,8 +532,35 @@ class _ExtendedPlant:
             m11 - self.Mtq ** 2 / self.Mqq - self.Mtq2 ** 2 / self.M2)
         return a, (r2 - self.Mtq * a) / self.Mqq, (r3 - self.Mtq2 * a) / self.M2
 
+    def mesh_torque(self, x, c):
+        """Torque of a compliant mesh on the hub (N m): k (delta - c b) + c_m delta' in
+        contact, 0 in the gap (Kelvin-Voigt)."""
+        if c == 0:
+            return 0.0
+        b = 0.0 if c == _LOCKED else c * self.gap
+        return self.k_mesh * (x[6] - b) + self.c_mesh * (x[7] - x[2])
+
+    def deriv_compliant(self, x, tau, c, d):
+        """dx/dt with a compliant mesh: motor and hub are always two bodies (d: the motor's
+        friction mode; the hub has no friction)."""
+        th, q, w, v, q2, v2, dl, wm = x
+        gh, cg, gq = self._external(th, q, dl)
+        tm = self.mesh_torque(x, c)
+        r1 = tm - gh
+        m11 = self.Jh
+        if self.lag:
+            m11 -= self.Kc * q * q
+            r1 += 2.0 * self.Kc * q * v * w
+        r2 = -(self.cq * v + self.Kqq * q) - gq - self.Kc * w * w * q
+        r3 = -(self.c2 * v2 + self.K2 * q2)
+        a, b, b2 = self._solve(m11, r1, r2, r3)
+        am = 0.0 if d == STUCK else (tau - self.bv * wm - self.cd * d - cg - tm) / self.Jr
+        return (w, v, a, b, v2, b2, wm - w, am)
+
     def deriv(self, x, tau, c, d):
         """dx/dt in contact mode c and friction mode d."""
+        if self.compliant:
+            return self.deriv_compliant(x, tau, c, d)
         th, q, w, v, q2, v2, dl, wm = x
         gh, cg, gq = self._external(th, q, dl)
         r2 = -(self.cq * v + self.Kqq * q) - gq
@@ -519,10 +583,15 @@ class _ExtendedPlant:
         return (w, v, a, b, v2, b2, wm - w, am)
 
     def rk4(self, x, tau, c, d, h):
+        if self.compliant:
+            return self._rk4_generic(x, tau, c, d, h)
         if c != 0 and d != STUCK:
             return self._rk4_one_body(x, tau, d, h)
         if c == 0:
             return self._rk4_gap(x, tau, d, h)
+        return self._rk4_generic(x, tau, c, d, h)
+
+    def _rk4_generic(self, x, tau, c, d, h):
         f = self.deriv
         k1 = f(x, tau, c, d)
         k2 = f(tuple(xi + 0.5 * h * ki for xi, ki in zip(x, k1)), tau, c, d)
@@ -620,6 +689,9 @@ class _ExtendedPlant:
         """(friction torque that holds the stuck body, contact torque on the hub, N m)."""
         th, q, w, v, q2, v2, dl, wm = x
         gh, cg, gq = self._external(th, q, dl)
+        if self.compliant:  # the stuck body is the motor alone
+            tm = self.mesh_torque(x, c)
+            return tau - cg - tm, tm
         if c == 0:
             return tau - cg, 0.0
         link = (self.Mtq * (-(self.cq * v + self.Kqq * q) - gq) / self.Mqq
@@ -638,6 +710,16 @@ class _ExtendedPlant:
     def guards(self, x, tau, c, d):
         """[(value, event)]: each value stays > 0 until its event happens."""
         out = []
+        if self.compliant:
+            if d == STUCK:
+                out.append((self.brk - abs(self.holding(x, tau, c)[0]), "breakaway"))
+            else:
+                out.append((d * x[7], "stop"))
+            if c == 0:
+                out.append((self.gap - abs(x[6]), "close"))
+            elif c != _LOCKED:
+                out.append((c * x[6] - self.gap, "leave"))
+            return out
         if d == STUCK:
             out.append((self.brk - abs(self.holding(x, tau, c)[0]), "breakaway"))
         else:
@@ -651,7 +733,7 @@ class _ExtendedPlant:
     # -- integration ----------------------------------------------------------------------
     def integrate(self, tau: float, T: float) -> None:
         p = self.plant
-        n = max(1, math.ceil(T / p.h_max - 1e-9))
+        n = max(1, math.ceil(T / self.h_max - 1e-9))
         h = T / n
         for _ in range(n):
             self._step(tau, h)
@@ -659,7 +741,7 @@ class _ExtendedPlant:
         p.theta, p.q, p.theta_dot, p.q_dot, p.q2, p.q2_dot = th, q, w, v, q2, v2
         p.theta_motor, p.theta_motor_dot = th + dl, wm
         p.contact = self.contact
-        if self.contact != 0:
+        if self.contact != 0 or self.compliant:  # the friction mode of the motor (or rotor)
             p.mode = self.mode
         else:
             p.mode = STUCK if w == 0.0 else (1 if w > 0 else -1)
@@ -723,6 +805,26 @@ class _ExtendedPlant:
                 return False  # (a located breakaway sits on the band's edge: it goes)
             self.mode = 1 if f > 0 else -1
             p.slip_events += 1
+            return True
+        if ev == "stop" and self.compliant:
+            self.x = (th, q, w, v, q2, v2, dl, 0.0)
+            f = self.holding(self.x, tau, c)[0]
+            if abs(f) <= self.brk:
+                self.mode = STUCK
+                p.stick_events += 1
+            else:
+                self.mode = 1 if f > 0 else -1
+                p.reversals += 1
+            return True
+        if ev == "close" and self.compliant:  # contact begins; the mesh takes it up
+            self.contact = 1 if dl > 0 else -1
+            self.x = (th, q, w, v, q2, v2, self.contact * self.gap, wm)
+            p.contact_events += 1
+            return True
+        if ev == "leave":  # a compliant mesh relaxes into the gap
+            self.contact = 0
+            self.x = (th, q, w, v, q2, v2, c * self.gap, wm)
+            p.contact_events += 1
             return True
         if ev == "stop":
             if c != 0:
