@@ -36,6 +36,8 @@ import math
 from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
+import numpy as np
+
 from ..model.flexible import FlexibleLinkModel
 from ..params import Params
 from .data import Lattice
@@ -340,8 +342,8 @@ def _second_mode() -> Candidate:
     """effects.second_mode: frequency, coupling, damping and tip gain free.
 
     Starts from the resonator screening of the tip residual (ctx.mode_resonances): its
-    frequency (a hub-free frequency, taken as the clamped one: with a small coupling they
-    differ by well under 1 %), its damping and the sign and size of its tip response c g.
+    frequency (the hub-free one the servo leaves ringing, converted to the clamped frequency
+    the schema takes), its damping and the sign and size of its tip response c g.
     The tip gain is the screening's magnitude (the tip is linear in it, so the screening's
     rescaling is exact for the tip), with either sign. The frequency reaches 0.95 of the
     recording's Nyquist rate and beyond (40 x the first mode), the damping down to 0.
@@ -350,6 +352,23 @@ def _second_mode() -> Candidate:
         m = FlexibleLinkModel.from_params(p)
         room = (p.actuator.inertia * 0.5 + m.J - p.actuator.inertia) * m.Mqq / m.Mtq ** 2 - 1.0
         return max(0.05, min(1.5, 0.9 * math.sqrt(max(room, 0.0))))
+
+    def clamped_for(p, w_obs, c):
+        """The clamped frequency whose hub-free second-mode frequency (the one a 50 Hz servo's
+        hub leaves free to ring) is w_obs at coupling c: at 0.1 % damping a 0.5 % frequency
+        error decoheres the ringing within the record."""
+        m = FlexibleLinkModel.from_params(p)
+        w = w_obs
+        for _ in range(6):
+            c2 = c * m.Mtq
+            M = np.array([[m.J, m.Mtq, c2], [m.Mtq, m.Mqq, 0.0], [c2, 0.0, m.Mqq]])
+            K = np.diag([0.0, m.Kqq, m.Mqq * w * w])
+            ev = np.sqrt(np.abs(np.linalg.eigvals(np.linalg.solve(M, K)).real))
+            w_hf = float(ev[np.argmin(np.abs(ev - w_obs))])
+            if not w_hf > 0:
+                break
+            w *= w_obs / w_hf
+        return float(w)
 
     def fixed(p, ctx):
         f = ctx.first_mode or 10.0
@@ -370,7 +389,8 @@ def _second_mode() -> Candidate:
         c0 = min(0.2, cmax(p))
         res = [(w, cg, z) for w, cg, z in ctx.mode_resonances if w > 1.3 * f][:2]
         if res:
-            return [{"effects.second_mode.frequency": w, "effects.second_mode.coupling": c0,
+            return [{"effects.second_mode.frequency": clamped_for(p, w, c0),
+                     "effects.second_mode.coupling": c0,
                      "effects.second_mode.damping": z,
                      "effects.second_mode.tip_gain": max(-5.0, min(5.0, cg / c0))}
                     for w, cg, z in res]

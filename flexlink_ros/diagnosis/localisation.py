@@ -413,9 +413,20 @@ RESONATOR_DAMPING = (0.002, 0.005, 0.01, 0.02, 0.05)
 
 
 def _resonator(w: float, zeta: float, rate: float):
-    """ZOH discretisation (b, a) of gain / (s^2 + 2 zeta w s + w^2) for a unit gain."""
-    b, a, _ = sps.cont2discrete(([1.0], [1.0, 2 * zeta * w, w * w]), 1.0 / rate, method="zoh")
-    return np.ravel(b), np.ravel(a)
+    """ZOH discretisation (b, a) of 1 / (s^2 + 2 zeta w s + w^2), 0 <= zeta < 1.
+
+    Closed form of (1 - 1/z) Z{G(s) / s} (what scipy.signal.cont2discrete(method="zoh")
+    gives, 100x faster): with e = exp(-zeta w T), wd = w sqrt(1 - zeta^2), C = cos wd T,
+    S = sin wd T: a = [1, -2 e C, e^2], b = [0, 1 - e (C + zeta w S / wd),
+    e^2 - e (C - zeta w S / wd)] / w^2.
+    """
+    T = 1.0 / rate
+    wd = w * math.sqrt(1.0 - zeta * zeta)
+    e = math.exp(-zeta * w * T)
+    C, S = math.cos(wd * T), math.sin(wd * T)
+    k = zeta * w / wd * S
+    return (np.array([0.0, 1.0 - e * (C + k), e * e - e * (C - k)]) / (w * w),
+            np.array([1.0, -2.0 * e * C, e * e]))
 
 
 def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
@@ -428,16 +439,18 @@ def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
     to first order in its coupling c, and adds g phi(L) q2 to the tip (g: its tip gain, of
     either sign). The hub acceleration (to first order tau / J, piecewise constant, so the ZOH
     resonator is exact for it) is passed through that resonator and the tip residual regressed
-    on the response: first on a coarse grid of w (48 points from lo to 0.95 Nyquist) for every
-    damping of RESONATOR_DAMPING, then on a fine grid (0.2 % steps) around the best
-    frequencies. Returns (w rad/s, regression coefficient c g, damping ratio) of the
-    significant ones (F-test at 99.9 %, Bonferroni over the coarse grid and the dampings),
-    best first, at least 5 % apart; [] without a tip signal.
+    on the response: first on a coarse grid of w (96 points from lo to 0.95 Nyquist) for every
+    damping of RESONATOR_DAMPING, then on fine grids (0.5 %, then 0.1 % steps, up to the
+    Nyquist rate) around the best few coarse points. Returns (w rad/s, regression coefficient
+    c g, damping ratio) of the significant ones (F-test at 99.9 %, Bonferroni over the coarse
+    grid, the dampings and the refinement), best first, at least 5 % apart; [] without a tip
+    signal.
     """
     if "tip" not in signals:
         return []
     rate = recordings[0].rate
     hi = 0.95 * math.pi * rate
+    top_w = 0.995 * math.pi * rate   # the fine grid may go up to the Nyquist rate
     if not lo > 0 or lo >= hi:
         return []
     r_all = np.concatenate([res["tip"][m] for res, m in zip(residuals, masks)]) / sigma["tip"]
@@ -460,21 +473,30 @@ def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
         F = (rss0 - rss) / max(rss / (n_tot - 1), 1e-300)
         return float(stats.f.sf(F, 1, n_tot - 1)), float(w), c, zeta, rss
 
-    coarse = [s for w in lo * (hi / lo) ** np.linspace(0.0, 1.0, 48) for z in RESONATOR_DAMPING
+    coarse = [s for w in lo * (hi / lo) ** np.linspace(0.0, 1.0, 96) for z in RESONATOR_DAMPING
               if (s := score(float(w), z)) is not None]
     if not coarse:
         return []
-    alpha = 1e-3 / len(coarse)
+    # a light mode's resonator matches only near its frequency: refine the best few coarse
+    # points (at least 5 % apart), then test; the Bonferroni count covers the refinement
+    alpha = 1e-3 / (10 * len(coarse))
     coarse.sort(key=lambda s: s[4])
-    picked: list[tuple] = []
+    seeds: list[tuple] = []
     for s in coarse:
-        if s[0] >= alpha or len(picked) >= top:
+        if len(seeds) >= top + 2:
             break
-        if any(abs(math.log(s[1] / p[1])) < 0.05 for p in picked):
-            continue
-        # refine around this frequency (0.2 % steps over +-5 %) at every damping
-        fine = [f for w in s[1] * np.exp(np.linspace(-0.05, 0.05, 51)) for z in RESONATOR_DAMPING
-                if (f := score(float(w), z)) is not None and f[0] < alpha]
-        best = min(fine, key=lambda f: f[4]) if fine else s
-        picked.append(best)
+        if all(abs(math.log(s[1] / p[1])) >= 0.05 for p in seeds):
+            seeds.append(s)
+    picked: list[tuple] = []
+    for best in seeds:
+        # 0.5 % steps over +-5 %, then 0.1 % steps over +-0.5 %, up to the Nyquist rate
+        for span, n in ((0.05, 21), (0.005, 11)):
+            fine = [f for w in best[1] * np.exp(np.linspace(-span, span, n))
+                    for z in RESONATOR_DAMPING
+                    if w < top_w and (f := score(float(w), z)) is not None]
+            best = min(fine + [best], key=lambda f: f[4])
+        if best[0] < alpha and all(abs(math.log(best[1] / p[1])) >= 0.05 for p in picked):
+            picked.append(best)
+    picked.sort(key=lambda f: f[4])
+    picked = picked[:top]
     return [(w, c, z) for _, w, c, z, _ in picked]
