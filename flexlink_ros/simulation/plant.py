@@ -487,6 +487,8 @@ class _ExtendedPlant:
         self.c_mesh = (2.0 * float(bl.get("mesh_damping", 0.1)) * math.sqrt(self.k_mesh * self.Jr)
                        if self.compliant else 0.0)
         self.h_max = min(plant.h_max, self._step_bound())
+        if self.compliant:
+            self._rk4_compliant = self._make_compliant()
         self._rk4_one_body, self._acc_one = self._make_one_body()
         self._rk4_gap = self._make_one_body(gap=True)[0]
         self.mode = plant.mode
@@ -557,6 +559,60 @@ class _ExtendedPlant:
         am = 0.0 if d == STUCK else (tau - self.bv * wm - self.cd * d - cg - tm) / self.Jr
         return (w, v, a, b, v2, b2, wm - w, am)
 
+    def _make_compliant(self):
+        """RK4 of deriv_compliant on plain floats (the hot path of a compliant mesh)."""
+        Jh, Jr, Mtq, Mqq, Kqq, Kc, cq = self.Jh, self.Jr, self.Mtq, self.Mqq, self.Kqq, self.Kc, self.cq
+        Mtq2, M2, K2, c2, bv, cd = self.Mtq2, self.M2, self.K2, self.c2, self.bv, self.cd
+        k, cm, gap = self.k_mesh, self.c_mesh, self.gap
+        a2, a3 = Mtq / Mqq, Mtq2 / M2
+        schur = Mtq * a2 + Mtq2 * a3
+        lag = self.lag
+        ext = self.gp != 0.0 or self.cog_a != 0.0
+        external = self._external
+
+        def rk4(x, tau, c, d, h):
+            b = 0.0 if c == _LOCKED else c * gap
+            contact = c != 0
+            free = d != STUCK
+
+            def acc(th, q, w, v, q2, v2, dl, wm):
+                tm = k * (dl - b) + cm * (wm - w) if contact else 0.0
+                r1 = tm
+                r2 = -(cq * v + (Kqq + Kc * w * w) * q)
+                cg = 0.0
+                if ext:
+                    gh, cg, gq = external(th, q, dl)
+                    r1 -= gh
+                    r2 -= gq
+                r3 = -(c2 * v2 + K2 * q2)
+                m11 = Jh
+                if lag:
+                    m11 -= Kc * q * q
+                    r1 += 2.0 * Kc * q * v * w
+                a = (r1 - a2 * r2 - a3 * r3) / (m11 - schur)
+                am = (tau - bv * wm - cd * d - cg - tm) / Jr if free else 0.0
+                return a, (r2 - Mtq * a) / Mqq, (r3 - Mtq2 * a) / M2, am
+
+            th, q, w, v, q2, v2, dl, wm = x
+            hh = 0.5 * h
+            A1, B1, C1, D1 = acc(th, q, w, v, q2, v2, dl, wm)
+            w2, v_2, u2, m2 = w + hh * A1, v + hh * B1, v2 + hh * C1, wm + hh * D1
+            A2, B2, C2, D2 = acc(th + hh * w, q + hh * v, w2, v_2, q2 + hh * v2, u2,
+                                 dl + hh * (wm - w), m2)
+            w3, v3, u3, m3 = w + hh * A2, v + hh * B2, v2 + hh * C2, wm + hh * D2
+            A3, B3, C3, D3 = acc(th + hh * w2, q + hh * v_2, w3, v3, q2 + hh * u2, u3,
+                                 dl + hh * (m2 - w2), m3)
+            w4, v4, u4, m4 = w + h * A3, v + h * B3, v2 + h * C3, wm + h * D3
+            A4, B4, C4, D4 = acc(th + h * w3, q + h * v3, w4, v4, q2 + h * u3, u4,
+                                 dl + h * (m3 - w3), m4)
+            h6 = h / 6.0
+            return (th + h6 * (w + 2.0 * (w2 + w3) + w4), q + h6 * (v + 2.0 * (v_2 + v3) + v4),
+                    w + h6 * (A1 + 2.0 * (A2 + A3) + A4), v + h6 * (B1 + 2.0 * (B2 + B3) + B4),
+                    q2 + h6 * (v2 + 2.0 * (u2 + u3) + u4), v2 + h6 * (C1 + 2.0 * (C2 + C3) + C4),
+                    dl + h6 * ((wm - w) + 2.0 * ((m2 - w2) + (m3 - w3)) + (m4 - w4)),
+                    wm + h6 * (D1 + 2.0 * (D2 + D3) + D4))
+        return rk4
+
     def deriv(self, x, tau, c, d):
         """dx/dt in contact mode c and friction mode d."""
         if self.compliant:
@@ -584,7 +640,7 @@ class _ExtendedPlant:
 
     def rk4(self, x, tau, c, d, h):
         if self.compliant:
-            return self._rk4_generic(x, tau, c, d, h)
+            return self._rk4_compliant(x, tau, c, d, h)
         if c != 0 and d != STUCK:
             return self._rk4_one_body(x, tau, d, h)
         if c == 0:
