@@ -35,8 +35,8 @@ def _energy(plant: Plant) -> float:
     kin = (0.5 * ext.Jr * plant.theta_motor_dot ** 2 + 0.5 * (ext.Jh - m.Kc * plant.q ** 2) * w * w
            + m.Mtq * w * v + 0.5 * m.Mqq * v * v)
     k = ext.Jr * plant.params.effects["backlash"]["mesh_frequency"] ** 2
-    pen = max(abs(plant.theta_motor - plant.theta) - 0.5 * plant.params.effects["backlash"]["width"],
-              0.0)
+    half = 0.5 * plant.params.effects["backlash"]["width"]
+    pen = max(abs(plant.theta_motor - plant.theta) - half, 0.0)
     return kin + 0.5 * m.Kqq * plant.q ** 2 + 0.5 * k * pen ** 2
 
 

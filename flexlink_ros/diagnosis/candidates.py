@@ -338,6 +338,12 @@ def _cogging() -> Candidate:
                      magnitude="effects.cogging.amplitude", quadrature="effects.cogging.phase")
 
 
+#: A second mode is searched above this multiple of the first mode's clamped frequency: a
+#: uniform cantilever's second mode is at >= 6.27 x its first (more with a tip mass), and the
+#: first mode's own misfit (its shape, its large-deflection terms) fills the band just above it.
+SECOND_MODE_MIN_RATIO = 2.5
+
+
 def _second_mode() -> Candidate:
     """effects.second_mode: frequency, coupling, damping and tip gain free.
 
@@ -378,7 +384,7 @@ def _second_mode() -> Candidate:
     def free(p, ctx):
         f = ctx.first_mode or 10.0
         w0 = ctx.mode_resonances[0][0] if ctx.mode_resonances else 6.0 * f
-        return [FreeParam("effects.second_mode.frequency", 0.02 * w0, 1.3 * f,
+        return [FreeParam("effects.second_mode.frequency", 0.02 * w0, 2.0 * f,
                           max(40.0 * f, 2.0 * w0)),
                 FreeParam("effects.second_mode.coupling", 0.2, 0.0, cmax(p)),
                 FreeParam("effects.second_mode.damping", 0.005, 0.0, 0.5),
@@ -387,14 +393,16 @@ def _second_mode() -> Candidate:
     def probes(p, ctx):
         f = ctx.first_mode or 10.0
         c0 = min(0.2, cmax(p))
-        res = [(w, cg, z) for w, cg, z in ctx.mode_resonances if w > 1.3 * f][:2]
+        res = [(w, cg, z) for w, cg, z in ctx.mode_resonances
+               if w > SECOND_MODE_MIN_RATIO * f][:2]
         if res:
             return [{"effects.second_mode.frequency": clamped_for(p, w, c0),
                      "effects.second_mode.coupling": c0,
                      "effects.second_mode.damping": z,
                      "effects.second_mode.tip_gain": max(-5.0, min(5.0, cg / c0))}
                     for w, cg, z in res]
-        freqs = [w for w in ctx.residual_peaks if w > 1.3 * f][:2] or [3.5 * f, 6.0 * f]
+        freqs = [w for w in ctx.residual_peaks if w > SECOND_MODE_MIN_RATIO * f][:2] or [
+            3.5 * f, 6.0 * f]
         return [{"effects.second_mode.frequency": w, "effects.second_mode.coupling": c0,
                  "effects.second_mode.damping": 0.02, "effects.second_mode.tip_gain": 1.0}
                 for w in freqs]

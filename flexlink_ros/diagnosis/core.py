@@ -138,7 +138,8 @@ def _context(problem: Problem, stage: Stage, lattice, light: bool = False) -> C.
     if p.model.type == "flexible" and "second_mode" not in p.effects:
         m = FlexibleLinkModel.from_params(p)
         resonances = mode_resonances(recs, stage.fit.outputs, res, problem.train,
-                                     problem.sigma, problem.signals, m, lo=1.3 * first)
+                                     problem.sigma, problem.signals, m,
+                                     lo=C.SECOND_MODE_MIN_RATIO * first)
         peaks = [w for w, _, _ in resonances]
     if not peaks:
         for s in problem.signals:

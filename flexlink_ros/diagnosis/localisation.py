@@ -431,8 +431,8 @@ def _resonator(w: float, zeta: float, rate: float):
 
 def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
                     residuals: Sequence[dict], masks: Sequence[np.ndarray], sigma: dict,
-                    signals: Sequence[str], model, lo: float,
-                    top: int = 2) -> list[tuple[float, float, float]]:
+                    signals: Sequence[str], model, lo: float, top: int = 2,
+                    family_alpha: float = 1e-3) -> list[tuple[float, float, float]]:
     """Screen a second flexible mode: at which frequency does a resonator explain the tip residual?
 
     A mode q2 excited by the hub obeys q2'' + 2 zeta w q2' + w^2 q2 = -(c Mtq / Mqq) theta''
@@ -443,7 +443,7 @@ def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
     damping of RESONATOR_DAMPING, then on fine grids (0.5 %, then 0.1 % steps, up to the
     Nyquist rate) around the best few coarse points. Returns (w rad/s, regression coefficient
     c g, damping ratio) of the significant ones (F-test at 99.9 %, Bonferroni over the coarse
-    grid, the dampings and the refinement), best first, at least 5 % apart; [] without a tip
+    grid and the dampings), best first, at least 5 % apart; [] without a tip
     signal.
     """
     if "tip" not in signals:
@@ -453,25 +453,38 @@ def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
     top_w = 0.995 * math.pi * rate   # the fine grid may go up to the Nyquist rate
     if not lo > 0 or lo >= hi:
         return []
-    r_all = np.concatenate([res["tip"][m] for res, m in zip(residuals, masks)]) / sigma["tip"]
+    # residual and regressors go through the same zero-phase high-pass (4th order Butterworth
+    # at 0.6 lo): the first mode's own misfit (its shape, large deflections), which is far
+    # stronger than a second mode and sits at low frequency, would otherwise decide the fit;
+    # in the pass band white noise stays white, and the F test counts the pass band's share
+    # of the samples as its degrees of freedom
+    w_cut = 0.6 * lo
+    sos = sps.butter(4, w_cut / (math.pi * rate), btype="highpass", output="sos")
+
+    def hp(x):
+        x = np.asarray(x, float)
+        return sps.sosfiltfilt(sos, x) if x.size > 30 else x - x.mean()
+    r_all = np.concatenate([hp(res["tip"])[m] for res, m in zip(residuals, masks)]) / sigma["tip"]
     n_tot = r_all.size
     if n_tot < 50:
         return []
+    dof = max(int(n_tot * (1.0 - w_cut / (math.pi * rate))) - 1, 10)
     rss0 = float(r_all @ r_all)
     acc = [np.asarray(rec.tau, float) / model.J for rec in recordings]
     gain = model.integrals.phi_L * model.Mtq / model.Mqq
 
     def score(w, zeta):
         b, a = _resonator(w, zeta, rate)
-        x = np.concatenate([sps.lfilter(-gain * b, a, th_dd)[m] for th_dd, m in zip(acc, masks)])
+        x = np.concatenate([hp(sps.lfilter(-gain * b, a, th_dd))[m]
+                            for th_dd, m in zip(acc, masks)])
         x = x / sigma["tip"]
         xx = float(x @ x)
         if not xx > 0:
             return None
         c = float(x @ r_all) / xx
         rss = rss0 - c * c * xx
-        F = (rss0 - rss) / max(rss / (n_tot - 1), 1e-300)
-        return float(stats.f.sf(F, 1, n_tot - 1)), float(w), c, zeta, rss
+        F = (rss0 - rss) / max(rss / dof, 1e-300)
+        return float(stats.f.sf(F, 1, dof)), float(w), c, zeta, rss
 
     coarse = [s for w in lo * (hi / lo) ** np.linspace(0.0, 1.0, 96) for z in RESONATOR_DAMPING
               if (s := score(float(w), z)) is not None]
@@ -479,7 +492,7 @@ def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
         return []
     # a light mode's resonator matches only near its frequency: refine the best few coarse
     # points (at least 5 % apart), then test; the Bonferroni count covers the refinement
-    alpha = 1e-3 / (10 * len(coarse))
+    alpha = family_alpha / len(coarse)
     coarse.sort(key=lambda s: s[4])
     seeds: list[tuple] = []
     for s in coarse:

@@ -192,7 +192,8 @@ def simulate_reference(params: Params, theta_c, duration: float | None = None, *
     measure = sensor.measure if (sensor.active or sensor.resolution) else None
     for k in range(n + 1):
         th, q, w, v = plant.theta, plant.q, plant.theta_dot, plant.q_dot
-        tip, tip_rate = phi_L * (q + g2 * plant.q2), phi_L * (v + g2 * plant.q2_dot)  # q2: second_mode
+        # q2: second_mode
+        tip, tip_rate = phi_L * (q + g2 * plant.q2), phi_L * (v + g2 * plant.q2_dot)
         tm, wm, tipm = measure(th, w, tip, tip_rate)[:3] if measure else (th, w, tip)
         tau = kp * (cmd[k] - tm) - kd * wm  # pd_torque, inlined: this loop is the hot path
         tau = max(-limit, min(limit, tau))

@@ -509,7 +509,8 @@ class _ExtendedPlant:
         """
         bound = math.inf
         if self.Mtq2 != 0.0:
-            M = ((self.Jh, self.Mtq, self.Mtq2), (self.Mtq, self.Mqq, 0.0), (self.Mtq2, 0.0, self.M2))
+            M = ((self.Jh, self.Mtq, self.Mtq2), (self.Mtq, self.Mqq, 0.0),
+                 (self.Mtq2, 0.0, self.M2))
             bound = 0.3 / math.sqrt(_largest_eigenvalue(M, (0.0, self.Kqq, self.K2)))
         if self.compliant:
             w_mesh = math.sqrt(self.k_mesh * (1.0 / self.Jr + 1.0 / self.Je))
@@ -561,7 +562,8 @@ class _ExtendedPlant:
 
     def _make_compliant(self):
         """RK4 of deriv_compliant on plain floats (the hot path of a compliant mesh)."""
-        Jh, Jr, Mtq, Mqq, Kqq, Kc, cq = self.Jh, self.Jr, self.Mtq, self.Mqq, self.Kqq, self.Kc, self.cq
+        Jh, Jr, Mtq, Mqq = self.Jh, self.Jr, self.Mtq, self.Mqq
+        Kqq, Kc, cq = self.Kqq, self.Kc, self.cq
         Mtq2, M2, K2, c2, bv, cd = self.Mtq2, self.M2, self.K2, self.c2, self.bv, self.cd
         k, cm, gap = self.k_mesh, self.c_mesh, self.gap
         a2, a3 = Mtq / Mqq, Mtq2 / M2
