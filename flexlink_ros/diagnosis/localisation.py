@@ -403,44 +403,113 @@ def mode_frequencies(recordings: Sequence[Recording], outputs: Sequence[dict],
                      residuals: Sequence[dict], masks: Sequence[np.ndarray], sigma: dict,
                      signals: Sequence[str], model, lo: float, damping: float = 0.02,
                      top: int = 2) -> list[float]:
+    """Frequencies (rad/s) of :func:`mode_resonances`, best first."""
+    return [w for w, _, _ in mode_resonances(recordings, outputs, residuals, masks, sigma,
+                                             signals, model, lo, top=top)]
+
+
+#: damping ratios the resonator screening tries (a light mode's basin in frequency is narrow)
+RESONATOR_DAMPING = (0.002, 0.005, 0.01, 0.02, 0.05)
+
+
+def _resonator(w: float, zeta: float, rate: float):
+    """ZOH discretisation (b, a) of 1 / (s^2 + 2 zeta w s + w^2), 0 <= zeta < 1.
+
+    Closed form of (1 - 1/z) Z{G(s) / s} (what scipy.signal.cont2discrete(method="zoh")
+    gives, 100x faster): with e = exp(-zeta w T), wd = w sqrt(1 - zeta^2), C = cos wd T,
+    S = sin wd T: a = [1, -2 e C, e^2], b = [0, 1 - e (C + zeta w S / wd),
+    e^2 - e (C - zeta w S / wd)] / w^2.
+    """
+    T = 1.0 / rate
+    wd = w * math.sqrt(1.0 - zeta * zeta)
+    e = math.exp(-zeta * w * T)
+    C, S = math.cos(wd * T), math.sin(wd * T)
+    k = zeta * w / wd * S
+    return (np.array([0.0, 1.0 - e * (C + k), e * e - e * (C - k)]) / (w * w),
+            np.array([1.0, -2.0 * e * C, e * e]))
+
+
+def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
+                    residuals: Sequence[dict], masks: Sequence[np.ndarray], sigma: dict,
+                    signals: Sequence[str], model, lo: float, top: int = 2,
+                    family_alpha: float = 1e-3) -> list[tuple[float, float, float]]:
     """Screen a second flexible mode: at which frequency does a resonator explain the tip residual?
 
     A mode q2 excited by the hub obeys q2'' + 2 zeta w q2' + w^2 q2 = -(c Mtq / Mqq) theta''
-    to first order in its coupling c, and adds phi(L) q2 to the tip. For a grid of w the hub
-    acceleration (to first order tau / J, piecewise constant) is passed through that resonator
-    and the tip residual regressed on the response. Returns the best frequencies (rad/s) whose fit is significant (F-test at
-    99.9 %, Bonferroni over the grid), best first; [] without a tip signal.
+    to first order in its coupling c, and adds g phi(L) q2 to the tip (g: its tip gain, of
+    either sign). The hub acceleration (to first order tau / J, piecewise constant, so the ZOH
+    resonator is exact for it) is passed through that resonator and the tip residual regressed
+    on the response: first on a coarse grid of w (96 points from lo to 0.95 Nyquist) for every
+    damping of RESONATOR_DAMPING, then on fine grids (0.5 %, then 0.1 % steps, up to the
+    Nyquist rate) around the best few coarse points. Returns (w rad/s, regression coefficient
+    c g, damping ratio) of the significant ones (F-test at 99.9 %, Bonferroni over the coarse
+    grid and the dampings), best first, at least 5 % apart; [] without a tip
+    signal.
     """
     if "tip" not in signals:
         return []
     rate = recordings[0].rate
     hi = 0.95 * math.pi * rate
+    top_w = 0.995 * math.pi * rate   # the fine grid may go up to the Nyquist rate
     if not lo > 0 or lo >= hi:
         return []
-    grid = lo * (hi / lo) ** np.linspace(0.0, 1.0, 48)
-    r_all = np.concatenate([res["tip"][m] for res, m in zip(residuals, masks)]) / sigma["tip"]
+    # residual and regressors go through the same zero-phase high-pass (4th order Butterworth
+    # at 0.6 lo): the first mode's own misfit (its shape, large deflections), which is far
+    # stronger than a second mode and sits at low frequency, would otherwise decide the fit;
+    # in the pass band white noise stays white, and the F test counts the pass band's share
+    # of the samples as its degrees of freedom
+    w_cut = 0.6 * lo
+    sos = sps.butter(4, w_cut / (math.pi * rate), btype="highpass", output="sos")
+
+    def hp(x):
+        x = np.asarray(x, float)
+        return sps.sosfiltfilt(sos, x) if x.size > 30 else x - x.mean()
+    r_all = np.concatenate([hp(res["tip"])[m] for res, m in zip(residuals, masks)]) / sigma["tip"]
     n_tot = r_all.size
     if n_tot < 50:
         return []
+    dof = max(int(n_tot * (1.0 - w_cut / (math.pi * rate))) - 1, 10)
     rss0 = float(r_all @ r_all)
-    # the hub acceleration that excites the mode, to first order the motor torque over the
-    # rotor inertia: held over each servo period, so the ZOH resonator below is exact for it
     acc = [np.asarray(rec.tau, float) / model.J for rec in recordings]
     gain = model.integrals.phi_L * model.Mtq / model.Mqq
-    scored = []
-    for w in grid:
-        b, a, _ = sps.cont2discrete(([-gain], [1.0, 2 * damping * w, w * w]), 1.0 / rate,
-                                    method="zoh")
-        b, a = np.ravel(b), np.ravel(a)
-        x = np.concatenate([sps.lfilter(b, a, th_dd)[m] for th_dd, m in zip(acc, masks)])
+
+    def score(w, zeta):
+        b, a = _resonator(w, zeta, rate)
+        x = np.concatenate([hp(sps.lfilter(-gain * b, a, th_dd))[m]
+                            for th_dd, m in zip(acc, masks)])
         x = x / sigma["tip"]
         xx = float(x @ x)
         if not xx > 0:
-            continue
+            return None
         c = float(x @ r_all) / xx
         rss = rss0 - c * c * xx
-        F = (rss0 - rss) / max(rss / (n_tot - 1), 1e-300)
-        scored.append((float(stats.f.sf(F, 1, n_tot - 1)), float(w), c))
-    scored.sort()
-    alpha = 1e-3 / max(len(scored), 1)
-    return [w for p, w, c in scored[:top] if p < alpha and c > 0]
+        F = (rss0 - rss) / max(rss / dof, 1e-300)
+        return float(stats.f.sf(F, 1, dof)), float(w), c, zeta, rss
+
+    coarse = [s for w in lo * (hi / lo) ** np.linspace(0.0, 1.0, 96) for z in RESONATOR_DAMPING
+              if (s := score(float(w), z)) is not None]
+    if not coarse:
+        return []
+    # a light mode's resonator matches only near its frequency: refine the best few coarse
+    # points (at least 5 % apart), then test; the Bonferroni count covers the refinement
+    alpha = family_alpha / len(coarse)
+    coarse.sort(key=lambda s: s[4])
+    seeds: list[tuple] = []
+    for s in coarse:
+        if len(seeds) >= top + 2:
+            break
+        if all(abs(math.log(s[1] / p[1])) >= 0.05 for p in seeds):
+            seeds.append(s)
+    picked: list[tuple] = []
+    for best in seeds:
+        # 0.5 % steps over +-5 %, then 0.1 % steps over +-0.5 %, up to the Nyquist rate
+        for span, n in ((0.05, 21), (0.005, 11)):
+            fine = [f for w in best[1] * np.exp(np.linspace(-span, span, n))
+                    for z in RESONATOR_DAMPING
+                    if w < top_w and (f := score(float(w), z)) is not None]
+            best = min(fine + [best], key=lambda f: f[4])
+        if best[0] < alpha and all(abs(math.log(best[1] / p[1])) >= 0.05 for p in picked):
+            picked.append(best)
+    picked.sort(key=lambda f: f[4])
+    picked = picked[:top]
+    return [(w, c, z) for _, w, c, z, _ in picked]
