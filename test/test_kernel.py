@@ -98,6 +98,9 @@ CASES = {
         {"effects.second_mode": {"frequency": 80.0, "coupling": 0.15},
          "effects.torque_saturation": {"limit": 0.3}, "sensor.velocity": "difference"},
         STEP, {"theta0": 0.1}),
+    "second_mode 150 rad/s, 0.1 %, tip gain -0.6": (
+        {"effects.second_mode": {"frequency": 150.0, "damping": 0.001, "coupling": 0.1,
+                                 "tip_gain": -0.6}}, SLEW, {}),
 }
 
 
@@ -242,3 +245,13 @@ def test_batch_in_pairs_is_bitwise_the_member_loop(members):
     for a, b in zip(paired, single):
         assert np.array_equal(a, b)
     assert paired[1].min() > 0  # stick-slip events happened
+
+
+def test_a_compliant_mesh_takes_the_reference():
+    """Backlash inside a compliant mesh (effects.backlash.mesh_frequency > 0) is the reference
+    plant's two-body contact, which the kernel does not have: simulate() sends it there."""
+    p = P.replace({"effects.backlash": {"width": 0.002, "mesh_frequency": 400.0}})
+    assert not kernel.covers(p)
+    assert kernel.covers(P.replace(BACKLASH))
+    a, b = simulate(p, STEP), simulate_reference(p, STEP)
+    assert np.array_equal(a.theta, b.theta)

@@ -13,7 +13,7 @@ from numba import njit
 from .kernel import (A2, A3, BAD_TORQUE, BRK, BV, C2, CD, CHATTER, COG_A, COG_N, COG_PH, CQ,
                      DELAY, DIFF, EXT, GAP, GP, H_MAX, INVALID, J, JE, JH, JR, K2, KC, KD, KP, KQQ,
                      LAG, LIMIT, M2, MQQ, MTQ, MTQ2, N_STATE, OK, PHI_L, RES, S0, SCHUR, SPHI,
-                     ST_EX, ST_V, TIP_LIMIT, XT)
+                     ST_EX, ST_V, TIP2, TIP_LIMIT, XT)
 
 jit = njit(cache=True, nogil=True, error_model="numpy")
 # inlined by numba itself: LLVM leaves some calls in place, and a call passes the coefficient
@@ -280,7 +280,7 @@ def advance(C, S, Q, tau, dt):
     if not (math.isfinite(S[0]) and math.isfinite(S[1]) and math.isfinite(S[2])
             and math.isfinite(S[3])):
         return INVALID
-    if abs(C[PHI_L] * (S[1] + S[9])) > C[TIP_LIMIT]:
+    if abs(C[PHI_L] * (S[1] + C[TIP2] * S[9])) > C[TIP_LIMIT]:
         return INVALID
     return OK
 
@@ -687,7 +687,7 @@ def loop(C_array, cmd, noise, dist, theta0, dt, rows, counts, fail):
     status = OK
     for k in range(n + 1):
         th, q, w, v = S[0], S[1], S[2], S[3]
-        tip, tip_rate = phi_L * (q + S[9]), phi_L * (v + S[10])
+        tip, tip_rate = phi_L * (q + C[TIP2] * S[9]), phi_L * (v + C[TIP2] * S[10])
         tm, wm, tipm = th, w, tip
         if noisy:
             tm = th + noise[k, 0]
@@ -810,7 +810,7 @@ def _check(C, S, tau):
     if not (math.isfinite(S[0]) and math.isfinite(S[1]) and math.isfinite(S[2])
             and math.isfinite(S[3])):
         return INVALID
-    if abs(C[PHI_L] * (S[1] + S[9])) > C[TIP_LIMIT]:
+    if abs(C[PHI_L] * (S[1] + C[TIP2] * S[9])) > C[TIP_LIMIT]:
         return INVALID
     return OK
 

@@ -287,6 +287,7 @@ def _kernel_batch(params: Params, cmd, n, values, B) -> BatchResult:
     Cb[:, K.KP] = _value(params, values, "servo.kp", B)
     Cb[:, K.KD] = _value(params, values, "servo.kd", B)
     Cb[:, K.RES] = 2.0 * math.pi / counts if counts > 0 else 0.0
+    Cb[:, K.TIP2] = 1.0  # no second mode in the batch (BATCH_EFFECTS)
     out, events, status, _ = _kernel.run_batch(Cb, np.ascontiguousarray(cmd), dt)
     if status.any():  # the reference raises its own error (member, time, tip)
         return _flexible_batch(params, cmd, n, values, B)

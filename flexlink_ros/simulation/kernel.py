@@ -30,10 +30,11 @@ KERNEL_EFFECTS = frozenset({"stiction", "torque_saturation", "gravity", "cogging
 # fs - cd and velocity; DIFF: rate by backward difference of the measured angle; XT: the
 # extended plant (backlash and/or second mode) with its inertias Jh (hub + link), Jr (motor
 # side), Je (seen by impacts), second mode M2, K2, c2, Mtq2, half gap, and a2 = Mtq/Mqq,
-# a3 = Mtq2/M2, schur = Mtq a2 + Mtq2 a3 (plant._ExtendedPlant).
+# a3 = Mtq2/M2, schur = Mtq a2 + Mtq2 a3 (plant._ExtendedPlant); TIP2: the second mode's tip
+# gain (effects.second_mode.tip_gain; 1 without it).
 (J, MTQ, MQQ, KQQ, KC, CQ, BV, CD, S0, SPHI, GP, COG_A, COG_N, COG_PH, LAG, EXT, BRK, LIMIT,
  DELAY, H_MAX, TIP_LIMIT, PHI_L, KP, KD, RES, ST_EX, ST_V, DIFF, XT, JH, JR, JE, M2, K2, C2,
- MTQ2, GAP, A2, A3, SCHUR, N_COEF) = range(41)
+ MTQ2, GAP, A2, A3, SCHUR, TIP2, N_COEF) = range(42)
 
 # Slots of the state vector S: hub angle, link mode, their rates, the hub's friction mode (0
 # stuck, +-1 sliding), stick / slip / reversal counts, time, then (extended plant only) second
@@ -55,6 +56,9 @@ def covers(params, torque_disturbance=None) -> bool:
         return False
     if not set(params.effects) <= KERNEL_EFFECTS:
         return False
+    backlash = params.effects.get("backlash") or {}
+    if float(backlash.get("mesh_frequency", 0.0) or 0.0) > 0.0:
+        return False  # a compliant mesh: the reference's two-body contact, not in the kernel
     return available()
 
 
@@ -81,14 +85,17 @@ def pack_coefficients(plant, kp: float, kd: float, resolution: float,
     c = plant.coefficients
     ext = [0.0] * (N_COEF - XT)
     x = plant._ext
+    h_max = plant.h_max
     if x is not None:  # the extended plant's own numbers (the same floats it computes with)
         a2, a3 = x.Mtq / x.Mqq, x.Mtq2 / x.M2
         ext = [1.0, x.Jh, x.Jr, x.Je, x.M2, x.K2, x.c2, x.Mtq2, x.gap, a2, a3,
-               x.Mtq * a2 + x.Mtq2 * a3]
+               x.Mtq * a2 + x.Mtq2 * a3, 1.0]
+        h_max = x.h_max  # bounded by its fast oscillators
+    ext[TIP2 - XT] = float(getattr(plant, "tip_gain2", 1.0))
     C = np.array([c.J, c.Mtq, c.Mqq, c.Kqq, c.Kc, c.cq, c.bv, c.cd, c.S0, c.Sphi, c.gp, c.cog_a,
                   c.cog_n, c.cog_ph, 1.0 if c.lagrangian else 0.0,
                   1.0 if (c.gp != 0.0 or c.cog_a != 0.0) else 0.0, plant.breakaway,
-                  plant.torque_limit, plant.delay, plant.h_max, plant.tip_limit,
+                  plant.torque_limit, plant.delay, h_max, plant.tip_limit,
                   plant.model.integrals.phi_L, kp, kd, resolution, c.st_excess, c.st_velocity,
                   1.0 if difference else 0.0] + ext, dtype=float)
     assert C.size == N_COEF
