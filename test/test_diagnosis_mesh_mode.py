@@ -76,3 +76,20 @@ def test_second_mode_candidate_recovers_frequency_and_damping(mode_case):
     assert got["effects.second_mode.frequency"] == pytest.approx(MODE["frequency"], rel=0.01)
     assert got["effects.second_mode.damping"] == pytest.approx(0.001, abs=0.001)
     assert rep.verdict == "missing_physics", rep.summary()
+
+
+def test_zero_phase_filter_is_bitwise_sosfiltfilt():
+    """The second-mode screening's cached zero-phase filter gives exactly scipy's sosfiltfilt."""
+    import numpy as np
+    import scipy.signal as sps
+
+    from flexlink_ros.diagnosis.localisation import zero_phase_filter
+    rng = np.random.default_rng(1)
+    for n in (31, 301, 1500):
+        for cut in (0.05, 0.3):
+            sos = sps.butter(4, cut, btype="highpass", output="sos")
+            x = rng.standard_normal(n).cumsum()
+            assert np.array_equal(zero_phase_filter(sos)(x), sps.sosfiltfilt(sos, x))
+            X = rng.standard_normal((4, n)).cumsum(axis=1)
+            rows = zero_phase_filter(sos)(X)
+            assert all(np.array_equal(rows[i], sps.sosfiltfilt(sos, X[i])) for i in range(4))

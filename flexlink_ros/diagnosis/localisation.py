@@ -429,6 +429,34 @@ def _resonator(w: float, zeta: float, rate: float):
             np.array([1.0, -2.0 * e * C, e * e]))
 
 
+def zero_phase_filter(sos: np.ndarray):
+    """``x -> scipy.signal.sosfiltfilt(sos, x, axis=-1)`` for 1-D x (or each row of a 2-D x),
+    bitwise the same, with the filter's
+    steady-state initial conditions (``sosfilt_zi``) computed once instead of at every call (the
+    second-mode screening filters thousands of regressors with one filter).
+
+    The same steps as sosfiltfilt's default: odd extension by 3 x (number of taps) samples at each
+    end, forward pass from the steady state of the first sample, backward pass from that of the
+    last output, extension cut off.
+    """
+    sos = np.asarray(sos, float)
+    zi = sps.sosfilt_zi(sos)
+    ntaps = 2 * sos.shape[0] + 1 - min(int((sos[:, 2] == 0).sum()), int((sos[:, 5] == 0).sum()))
+    edge = 3 * ntaps
+
+    def run(x: np.ndarray) -> np.ndarray:
+        if x.ndim not in (1, 2) or x.shape[-1] <= edge:
+            raise ValueError(f"zero_phase_filter: expected series longer than {edge} "
+                             f"samples, got shape {x.shape}")
+        ext = np.concatenate((2 * x[..., :1] - x[..., edge:0:-1], x,
+                              2 * x[..., -1:] - x[..., -2:-(edge + 2):-1]), axis=-1)
+        z = zi if x.ndim == 1 else zi[:, None, :]
+        y, _ = sps.sosfilt(sos, ext, zi=z * ext[..., :1], axis=-1)
+        y, _ = sps.sosfilt(sos, y[..., ::-1], zi=z * y[..., -1:], axis=-1)
+        return y[..., ::-1][..., edge:-edge]
+    return run
+
+
 def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
                     residuals: Sequence[dict], masks: Sequence[np.ndarray], sigma: dict,
                     signals: Sequence[str], model, lo: float, top: int = 2,
@@ -461,9 +489,11 @@ def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
     w_cut = 0.6 * lo
     sos = sps.butter(4, w_cut / (math.pi * rate), btype="highpass", output="sos")
 
+    zero_phase = zero_phase_filter(sos)
+
     def hp(x):
         x = np.asarray(x, float)
-        return sps.sosfiltfilt(sos, x) if x.size > 30 else x - x.mean()
+        return zero_phase(x) if x.size > 30 else x - x.mean()
     r_all = np.concatenate([hp(res["tip"])[m] for res, m in zip(residuals, masks)]) / sigma["tip"]
     n_tot = r_all.size
     if n_tot < 50:
@@ -473,21 +503,31 @@ def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
     acc = [np.asarray(rec.tau, float) / model.J for rec in recordings]
     gain = model.integrals.phi_L * model.Mtq / model.Mqq
 
-    def score(w, zeta):
-        b, a = _resonator(w, zeta, rate)
-        x = np.concatenate([hp(sps.lfilter(-gain * b, a, th_dd))[m]
-                            for th_dd, m in zip(acc, masks)])
-        x = x / sigma["tip"]
-        xx = float(x @ x)
-        if not xx > 0:
-            return None
-        c = float(x @ r_all) / xx
-        rss = rss0 - c * c * xx
-        F = (rss0 - rss) / max(rss / dof, 1e-300)
-        return float(stats.f.sf(F, 1, dof)), float(w), c, zeta, rss
+    def scores(points):
+        # every (w, zeta) of the grid at once: one high-pass call per recording for all of
+        # them (the same arithmetic per row as one call per point)
+        if not points:
+            return []
+        coef = [_resonator(w, zeta, rate) for w, zeta in points]
+        parts = []
+        for th_dd, m in zip(acc, masks):
+            X = np.array([sps.lfilter(-gain * b, a, th_dd) for b, a in coef])
+            parts.append((zero_phase(X) if X.shape[1] > 30
+                          else X - X.mean(axis=1, keepdims=True))[:, m])
+        out = []
+        for i, (w, zeta) in enumerate(points):
+            x = np.concatenate([part[i] for part in parts]) / sigma["tip"]
+            xx = float(x @ x)
+            if not xx > 0:
+                continue
+            c = float(x @ r_all) / xx
+            rss = rss0 - c * c * xx
+            F = (rss0 - rss) / max(rss / dof, 1e-300)
+            out.append((float(stats.f.sf(F, 1, dof)), float(w), c, zeta, rss))
+        return out
 
-    coarse = [s for w in lo * (hi / lo) ** np.linspace(0.0, 1.0, 96) for z in RESONATOR_DAMPING
-              if (s := score(float(w), z)) is not None]
+    coarse = scores([(float(w), z) for w in lo * (hi / lo) ** np.linspace(0.0, 1.0, 96)
+                     for z in RESONATOR_DAMPING])
     if not coarse:
         return []
     # a light mode's resonator matches only near its frequency: refine the best few coarse
@@ -504,9 +544,8 @@ def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
     for best in seeds:
         # 0.5 % steps over +-5 %, then 0.1 % steps over +-0.5 %, up to the Nyquist rate
         for span, n in ((0.05, 21), (0.005, 11)):
-            fine = [f for w in best[1] * np.exp(np.linspace(-span, span, n))
-                    for z in RESONATOR_DAMPING
-                    if w < top_w and (f := score(float(w), z)) is not None]
+            fine = scores([(float(w), z) for w in best[1] * np.exp(np.linspace(-span, span, n))
+                           for z in RESONATOR_DAMPING if w < top_w])
             best = min(fine + [best], key=lambda f: f[4])
         if best[0] < alpha and all(abs(math.log(best[1] / p[1])) >= 0.05 for p in picked):
             picked.append(best)
