@@ -368,21 +368,14 @@ class OptimizerNode(FlexlinkNode):
 
     # -- service --------------------------------------------------------------------------
     def _on_optimize(self, request, response):
-        if not self._busy.acquire(blocking=False):
-            response.success = False
-            response.message = (f"busy: a solve has been running for "
-                                f"{time.monotonic() - self._busy_since:.2f} s")
-            return response
-        try:
-            self._busy_since = time.monotonic()
-            with self._values_lock:
-                values = dict(self._values)
-            self._solve(values, response)
-        finally:
-            self._busy.release()
-        return response
+        return self._one_at_a_time(self._solve, response)
 
     def _on_design_experiment(self, request, response):
+        return self._one_at_a_time(self._design_experiment, response)
+
+    def _one_at_a_time(self, work, response):
+        """Run ``work(values, response)`` on a snapshot of the parameters, unless a solve is
+        already running (then answer busy at once: both services share one solver)."""
         if not self._busy.acquire(blocking=False):
             response.success = False
             response.message = (f"busy: a solve has been running for "
@@ -392,7 +385,7 @@ class OptimizerNode(FlexlinkNode):
             self._busy_since = time.monotonic()
             with self._values_lock:
                 values = dict(self._values)
-            self._design_experiment(values, response)
+            work(values, response)
         finally:
             self._busy.release()
         return response
