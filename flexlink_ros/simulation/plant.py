@@ -864,16 +864,6 @@ class _ExtendedPlant:
             self.mode = 1 if f > 0 else -1
             p.slip_events += 1
             return True
-        if ev == "stop" and self.compliant:
-            self.x = (th, q, w, v, q2, v2, dl, 0.0)
-            f = self.holding(self.x, tau, c)[0]
-            if abs(f) <= self.brk:
-                self.mode = STUCK
-                p.stick_events += 1
-            else:
-                self.mode = 1 if f > 0 else -1
-                p.reversals += 1
-            return True
         if ev == "close" and self.compliant:  # contact begins; the mesh takes it up
             self.contact = 1 if dl > 0 else -1
             self.x = (th, q, w, v, q2, v2, self.contact * self.gap, wm)
@@ -885,10 +875,9 @@ class _ExtendedPlant:
             p.contact_events += 1
             return True
         if ev == "stop":
-            if c != 0:
-                self.x = (th, q, 0.0, v, q2, v2, dl, 0.0)
-            else:
-                self.x = (th, q, w, v, q2, v2, dl, 0.0)
+            # the motor stops; a rigid mesh in contact stops the hub with it
+            w_hub = 0.0 if (c != 0 and not self.compliant) else w
+            self.x = (th, q, w_hub, v, q2, v2, dl, 0.0)
             f = self.holding(self.x, tau, c)[0]
             if abs(f) <= self.brk:
                 self.mode = STUCK
