@@ -399,15 +399,6 @@ def cogging_orders(recordings: Sequence[Recording], residuals: Sequence[dict],
     return [(n, A, ph) for p, n, A, ph in scored[:top] if p < alpha]
 
 
-def mode_frequencies(recordings: Sequence[Recording], outputs: Sequence[dict],
-                     residuals: Sequence[dict], masks: Sequence[np.ndarray], sigma: dict,
-                     signals: Sequence[str], model, lo: float, damping: float = 0.02,
-                     top: int = 2) -> list[float]:
-    """Frequencies (rad/s) of :func:`mode_resonances`, best first."""
-    return [w for w, _, _ in mode_resonances(recordings, outputs, residuals, masks, sigma,
-                                             signals, model, lo, top=top)]
-
-
 #: damping ratios the resonator screening tries (a light mode's basin in frequency is narrow)
 RESONATOR_DAMPING = (0.002, 0.005, 0.01, 0.02, 0.05)
 

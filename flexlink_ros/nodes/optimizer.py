@@ -390,6 +390,17 @@ class OptimizerNode(FlexlinkNode):
             self._busy.release()
         return response
 
+    def _check_start_still_holds(self, values: dict, start: float, source: str, traj) -> None:
+        """Raise when the servo's setpoint moved away from ``start`` during the solve: the
+        player would refuse a trajectory that starts where the command no longer is."""
+        if values["start_from"] == "servo" and source.startswith("the servo"):
+            now, _ = self.servo_setpoint()
+            if now is not None and abs(now - start) > max(traj.max_step, 1e-9):
+                raise FlexlinkError(
+                    f"the command moved from {start:.6g} to {now:.6g} rad during the solve "
+                    "(a trajectory is playing?): the player would refuse a design from "
+                    f"{start:.6g} rad; not published")
+
     def _design_experiment(self, values: dict, response) -> None:
         """Design the experiment (flexlink_ros.experiment) from the servo's last setpoint,
         publish it as ~/optimize publishes a slew, write result_file, answer compact JSON."""
@@ -413,6 +424,7 @@ class OptimizerNode(FlexlinkNode):
             if not result.score.feasible:
                 raise FlexlinkError("the experiment does not meet its torque, tip and travel "
                                     "limits on every hypothesis; not published")
+            self._check_start_still_holds(values, start, source, traj)
         except FlexlinkError as exc:
             response.success = False
             response.message = str(exc)
@@ -490,13 +502,7 @@ class OptimizerNode(FlexlinkNode):
             refused = check_trajectory(traj)
             if refused:
                 raise FlexlinkError(f"the player would refuse the design: {refused}")
-            if values["start_from"] == "servo" and source.startswith("the servo"):
-                now, _ = self.servo_setpoint()
-                if now is not None and abs(now - start) > max(traj.max_step, 1e-9):
-                    raise FlexlinkError(
-                        f"the command moved from {start:.6g} to {now:.6g} rad during the solve "
-                        "(a trajectory is playing?): the player would refuse a design from "
-                        f"{start:.6g} rad; not published")
+            self._check_start_still_holds(values, start, source, traj)
         except FlexlinkError as exc:
             response.success = False
             response.message = str(exc)

@@ -187,7 +187,8 @@ class PlantNode(FlexlinkNode):
         if self.publish_state:
             self.state_pub.publish(joint_state(ns, ["hub", "mode_1"], [s.true_theta, s.true_q],
                                                [s.true_theta_dot, s.true_q_dot], []))
-        self._publish_shape(ns, s.true_q + self.core.plant.q2)
+        self._publish_shape(ns, s.true_q + getattr(self.core.plant, "tip_gain2", 1.0)
+                            * self.core.plant.q2)  # effects.second_mode.tip_gain
         if self.lockstep and self.wait_for_observers and not self.local \
                 and self.protocol.ack_due():
             self._await_observers()
