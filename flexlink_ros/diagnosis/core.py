@@ -783,14 +783,15 @@ def _build_report(nominal, recordings, signals, sigma, lattice, problem, full, a
         # calibrated: a series is structured when it is beyond the null of the selected model;
         # what the fixed tests flag inside the null is a note, not a verdict
         flagged = {(r["bag"], r["signal"]) for r in structure.material_series()}
-        notes += _immaterial_notes(structure)
+        immaterial = {(r["bag"], r["signal"]) for r in structure.immaterial_series()}
+        notes += _immaterial_notes(structure)  # beyond the null, immaterial: its own note
         for w in after_windows:
-            if (w.bag, w.signal) not in flagged:
+            if (w.bag, w.signal) not in flagged | immaterial:
                 notes.append(f"{w.bag} {w.signal} {w.t_start:.2f}-{w.t_end:.2f} s: residual "
                              f"{w.rms_z:.1f} x noise RMS (peak {w.peak_z:.1f}), within what the "
                              "fitted model with noise in the loop leaves")
         for row in white_after:
-            if row["structured"] and (row["bag"], row["signal"]) not in flagged:
+            if row["structured"] and (row["bag"], row["signal"]) not in flagged | immaterial:
                 notes.append(f"{row['bag']} {row['signal']}: not white (Ljung-Box p = "
                              f"{row['ljung_box_p']:.1e}), within the null of the fitted model")
         after_windows = [w for w in locate(recordings, final_fit.residuals, sigma, signals,
