@@ -390,6 +390,20 @@ class OptimizerNode(FlexlinkNode):
             self._busy.release()
         return response
 
+    def _answer_failure(self, values: dict, response, exc: Exception, service: str,
+                        model: str) -> None:
+        """success=False with a one-line reason: a FlexlinkError is the request's fault (warned,
+        written to result_file), anything else an internal error (logged as one)."""
+        response.success = False
+        if isinstance(exc, FlexlinkError):
+            response.message = str(exc)
+            self.get_logger().warning(f"{service} failed: {exc}")
+            self._write_result(values, {"model": model, "success": False,
+                                        "message": str(exc)})
+        else:
+            response.message = f"internal error: {type(exc).__name__}: {exc}"
+            self.get_logger().error(response.message)
+
     def _check_start_still_holds(self, values: dict, start: float, source: str, traj) -> None:
         """Raise when the servo's setpoint moved away from ``start`` during the solve: the
         player would refuse a trajectory that starts where the command no longer is."""
@@ -425,17 +439,8 @@ class OptimizerNode(FlexlinkNode):
                 raise FlexlinkError("the experiment does not meet its torque, tip and travel "
                                     "limits on every hypothesis; not published")
             self._check_start_still_holds(values, start, source, traj)
-        except FlexlinkError as exc:
-            response.success = False
-            response.message = str(exc)
-            log.warning(f"design_experiment failed: {exc}")
-            self._write_result(values, {"model": "experiment", "success": False,
-                                        "message": str(exc)})
-            return
         except Exception as exc:  # noqa: BLE001 - a node keeps serving whatever happened
-            response.success = False
-            response.message = f"internal error: {type(exc).__name__}: {exc}"
-            log.error(response.message)
+            self._answer_failure(values, response, exc, "design_experiment", "experiment")
             return
         self.last_experiment = result
         topic = None
@@ -503,17 +508,8 @@ class OptimizerNode(FlexlinkNode):
             if refused:
                 raise FlexlinkError(f"the player would refuse the design: {refused}")
             self._check_start_still_holds(values, start, source, traj)
-        except FlexlinkError as exc:
-            response.success = False
-            response.message = str(exc)
-            log.warning(f"optimize failed: {exc}")
-            self._write_result(values, {"model": values["model"], "success": False,
-                                        "message": str(exc)})
-            return
         except Exception as exc:  # noqa: BLE001 - a node keeps serving whatever happened
-            response.success = False
-            response.message = f"internal error: {type(exc).__name__}: {exc}"
-            log.error(response.message)
+            self._answer_failure(values, response, exc, "optimize", values["model"])
             return
         self.last_result = result
         topic = None
