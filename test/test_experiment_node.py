@@ -3,21 +3,14 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 
 import pytest
 
 pytest.importorskip("rclpy", reason="the ROS wheels are not installed")
 
-import rclpy  # noqa: E402
-from rcl_interfaces.srv import SetParameters  # noqa: E402
-from rclpy.node import Node  # noqa: E402
-from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
-from std_srvs.srv import Trigger  # noqa: E402
-from trajectory_msgs.msg import JointTrajectory  # noqa: E402
-
 from flexlink_ros.contract import DESIGN_EXPERIMENT, NAMESPACE, TRAJECTORY  # noqa: E402
+
+from ros_service_client import ServiceClient  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -28,47 +21,12 @@ SMALL = ("experiment_duration:=2.0", "experiment_intervals:=4", "experiment_max_
          "experiment_hypotheses:=stiction", "start_from:=parameter", "start:=0.25")
 
 
-class Client:
-    def __init__(self):
-        self.node = Node("experiment_test_client")
-        self.trigger = self.node.create_client(Trigger, SERVICE)
-        self.set_params = self.node.create_client(SetParameters, f"{NODE}/set_parameters")
-        self.trajectories: list[JointTrajectory] = []
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(JointTrajectory, TRAJECTORY.full_name(),
-                                      self.trajectories.append, qos)
-
-    def wait(self, timeout=30.0):
-        for c in (self.trigger, self.set_params):
-            assert c.wait_for_service(timeout_sec=timeout), f"{c.srv_name} did not appear"
-
-    def call(self, client, request, timeout=120.0):
-        future = client.call_async(request)
-        rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout)
-        assert future.done(), f"{client.srv_name}: no answer in {timeout} s"
-        return future.result()
-
-    def design(self):
-        return self.call(self.trigger, Trigger.Request())
-
-    def set(self, **values):
-        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
-                                                for k, v in values.items()])
-        return self.call(self.set_params, req, 10.0).results
-
-    def spin_until(self, predicate, timeout=10.0):
-        end = time.monotonic() + timeout
-        while not predicate() and time.monotonic() < end:
-            rclpy.spin_once(self.node, timeout_sec=0.05)
-        return predicate()
-
-
 @pytest.fixture
 def client(ros_context):
-    c = Client()
+    c = ServiceClient("experiment_test_client", SERVICE, NODE, TRAJECTORY.full_name())
+    c.subscribe()
     yield c
-    c.node.destroy_node()
+    c.destroy()
 
 
 def test_design_experiment_service(spawn, client, tmp_path):
@@ -89,7 +47,7 @@ def test_design_experiment_service(spawn, client, tmp_path):
     assert not r.successful
 
     # the design: published on the trajectory topic, written, answered
-    resp = client.design()
+    resp = client.call_trigger()
     assert resp.success, resp.message + spawn.output(proc)
     info = json.loads(resp.message)
     assert info["criterion_name"] == "discrimination"
@@ -110,18 +68,18 @@ def test_design_experiment_service(spawn, client, tmp_path):
     n_before = len(client.trajectories)
     (r,) = client.set(experiment_parameters="actuator.viscous")   # one at a time: accepted
     assert r.successful
-    resp = client.design()
+    resp = client.call_trigger()
     assert not resp.success and "only with experiment_criterion d-optimal" in resp.message
     assert all(r.successful for r in client.set(experiment_criterion="d-optimal",
                                                 experiment_parameters="no.such_field"))
-    resp = client.design()
+    resp = client.call_trigger()
     assert not resp.success and "no.such_field" in resp.message and "\n" not in resp.message
     bad_report = tmp_path / "report.json"
     bad_report.write_text("{not json")
     assert all(r.successful for r in client.set(
         experiment_criterion="discrimination", experiment_parameters="",
         experiment_hypotheses="", experiment_report=str(bad_report)))
-    resp = client.design()
+    resp = client.call_trigger()
     assert not resp.success and "report.json" in resp.message and "JSON" in resp.message
     assert not client.spin_until(lambda: len(client.trajectories) > n_before, timeout=0.5)
 
@@ -129,7 +87,7 @@ def test_design_experiment_service(spawn, client, tmp_path):
     assert all(r.successful for r in client.set(
         experiment_report="", experiment_criterion="d-optimal",
         experiment_parameters="actuator.viscous,link.structural_damping"))
-    resp = client.design()
+    resp = client.call_trigger()
     assert resp.success, resp.message
     info = json.loads(resp.message)
     assert set(info["predicted_relative_stderr"]) == {"actuator.viscous",

@@ -12,12 +12,12 @@ import pytest
 pytest.importorskip("rclpy", reason="the ROS wheels are not installed")
 
 import rclpy  # noqa: E402
-from rcl_interfaces.srv import GetParameters, SetParameters  # noqa: E402
+from rcl_interfaces.srv import GetParameters  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
-from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
-from trajectory_msgs.msg import JointTrajectory  # noqa: E402
+
+from ros_service_client import ServiceClient  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -33,58 +33,18 @@ def node_argv(*params: str) -> list[str]:
     return argv
 
 
-class Client:
-    """In-process test client: Trigger, parameter services and a late-joining subscriber."""
-
-    def __init__(self):
-        self.node = Node("optimizer_test_client")
-        self.trigger = self.node.create_client(Trigger, SERVICE)
-        self.set_params = self.node.create_client(SetParameters, f"{NODE}/set_parameters")
-        self.get_params = self.node.create_client(GetParameters, f"{NODE}/get_parameters")
-        self.trajectories: list[JointTrajectory] = []
-
-    def wait(self, timeout=30.0):
-        for c in (self.trigger, self.set_params, self.get_params):
-            assert c.wait_for_service(timeout_sec=timeout), f"{c.srv_name} did not appear"
-
-    def call(self, client, request, timeout=60.0):
-        future = client.call_async(request)
-        rclpy.spin_until_future_complete(self.node, future, timeout_sec=timeout)
-        assert future.done(), f"{client.srv_name}: no answer in {timeout} s"
-        return future.result()
-
-    def optimize(self, timeout=60.0):
-        return self.call(self.trigger, Trigger.Request(), timeout)
-
-    def set(self, **values):
-        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg()
-                                                for k, v in values.items()])
-        return self.call(self.set_params, req).results
-
-    def subscribe(self):
-        qos = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        self.node.create_subscription(JointTrajectory, TOPIC, self.trajectories.append, qos)
-
-    def spin_until(self, predicate, timeout=10.0):
-        end = time.monotonic() + timeout
-        while not predicate() and time.monotonic() < end:
-            rclpy.spin_once(self.node, timeout_sec=0.05)
-        return predicate()
-
-
 @pytest.fixture
 def client(ros_context):
-    c = Client()
+    c = ServiceClient("optimizer_test_client", SERVICE, NODE, TOPIC)
     yield c
-    c.node.destroy_node()
+    c.destroy()
 
 
 def test_trigger_designs_publishes_and_writes_the_result(spawn, client, tmp_path):
     result_file = tmp_path / "result.json"
     proc = spawn(node_argv(f"result_file:={result_file}", "model:=high_fidelity"))
     client.wait()
-    resp = client.optimize()
+    resp = client.call_trigger()
     assert resp.success, resp.message
     info = json.loads(resp.message)
     assert info["model"] == "high_fidelity" and info["published"] == TOPIC
@@ -122,12 +82,12 @@ def test_bad_parameters_are_rejected_and_infeasible_problems_answer_the_reason(s
     client.subscribe()
     results = client.set(tf=0.5, torque_limit=0.3)
     assert all(r.successful for r in results)
-    resp = client.optimize()
+    resp = client.call_trigger()
     assert not resp.success and "torque" in resp.message and "too fast" in resp.message
     assert not client.spin_until(lambda: client.trajectories, timeout=0.5)
     # the node keeps serving: back to a feasible problem
     assert all(r.successful for r in client.set(tf=2.0, torque_limit=0.0, model="second_order"))
-    resp = client.optimize()
+    resp = client.call_trigger()
     assert resp.success, resp.message
     assert json.loads(resp.message)["model"] == "second_order"
     assert proc.poll() is None
