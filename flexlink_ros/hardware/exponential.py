@@ -21,7 +21,6 @@ the plain RK4 (f exact, A only a splitting), so both integrators converge to the
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm
 
 from .codegen import compile_lawson
 
@@ -140,6 +139,7 @@ class LawsonStepper:
                 P1 = (V @ (ph1[:, None] * ViG)).real
                 P2 = (V @ (ph2[:, None] * ViG)).real
             else:  # defective A (no viscous friction): the block-matrix exponential
+                from scipy.linalg import expm   # here: the default plant never needs scipy
                 s = A.shape[0]
                 B = np.zeros((s + 3, s + 3))
                 B[:s, :s] = A

@@ -30,7 +30,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.optimize import brentq
 
 from ..errors import ParameterError
 from ..params import LinkParams
@@ -50,6 +49,9 @@ def clamped_free_roots(mu: float, n: int) -> np.ndarray:
 
     Brackets by a scan in steps of 0.01 (the roots are spaced by about pi), refined by Brent.
     """
+    # imported here: every node imports this package, and scipy.optimize costs about 1 s of
+    # start-up per process; only a hardware-grade plant needs it
+    from scipy.optimize import brentq
     roots = []
     z, f = 1e-6, frequency_function(1e-6, mu)
     while len(roots) < n:
