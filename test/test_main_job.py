@@ -2,8 +2,11 @@
 
 Run twice into the same folder (the second run replaces the first, which is kept as
 <out>.previous; the first without the experiment step, which its clear diagnosis does not
-need, the second with it forced: --experiment always); the report is then loaded in a real
-headless browser (Debian's Chromium): every image must load and every table must have rows.
+need, and without the animation, which only the second run's report is checked for; the
+second with the experiment step forced: --experiment always); the report is then loaded in a
+real headless browser (Debian's Chromium): every image must load and every table must have
+rows. A folder that is not the job's own output is refused:
+test_cli_inputs.py::test_demo_refuses_a_folder_that_is_not_its_own.
 """
 from __future__ import annotations
 
@@ -36,7 +39,7 @@ def _demo(spawn, out: Path, domain: int, *extra: str):
 def test_main_job_runs_twice_every_step_and_reports_it(tmp_path, spawn, ros_env,
                                                        ros_domain_id):
     out = tmp_path / "demo"
-    _demo(spawn, out, ros_domain_id)
+    _demo(spawn, out, ros_domain_id, "--no-animation")
     (out / "report.html").rename(out / "report_run1.html")  # to tell the runs apart below
     # the second run with the experiment step forced (auto: the quick diagnosis is clear)
     second = _demo(spawn, out, ros_domain_id, "--experiment", "always")
@@ -46,7 +49,11 @@ def test_main_job_runs_twice_every_step_and_reports_it(tmp_path, spawn, ros_env,
     first = json.loads((previous / "summary.json").read_text())
     assert first["experiment"]["ran"] is False and "identified" in first["experiment"]["reason"]
     assert [s["ok"] for s in first["steps"]] == [True] * 6 and len(first["bags"]) == 3
-    assert "<h2>Experiment design: not run</h2>" in (previous / "report_run1.html").read_text()
+    run1_html = (previous / "report_run1.html").read_text()
+    assert "<h2>Experiment design: not run</h2>" in run1_html
+    # --no-animation: no GIF written or shown, every other figure still there
+    assert not (previous / "slews.gif").exists() and "slews.gif" not in run1_html
+    assert 'src="design_high_fidelity.png"' in run1_html
     stdout = second.stdout_path.read_text()
     assert f"previous run moved to {previous}" in stdout
     assert re.search(r"open it: xdg-open \S+report\.html", stdout.splitlines()[-1])
@@ -110,16 +117,6 @@ def test_main_job_runs_twice_every_step_and_reports_it(tmp_path, spawn, ros_env,
     assert "02_second_order_design" in diag and "[rad]" not in diag and "[m]" not in diag
     assert (out / "diagnosis" / "report.json").is_file()
     assert math.isfinite(summary["wall_time_s"])
-
-
-def test_main_job_refuses_a_folder_that_is_not_its_output(tmp_path, spawn, ros_domain_id):
-    out = tmp_path / "demo"
-    (out / "bags" / "old_bag").mkdir(parents=True)
-    proc = spawn([sys.executable, "-m", "flexlink_ros.cli.main", "demo", "--out", str(out),
-                  "--domain-id", str(ros_domain_id)])
-    assert proc.wait(timeout=60) == 2
-    assert "not the output of an earlier main job" in spawn.output(proc)
-    assert (out / "bags" / "old_bag").is_dir()
 
 
 # ------------------------------------------------------------------------------------------
