@@ -258,6 +258,11 @@ def _cpu_ticks(pid: int) -> int:
     return int(fields[11]) + int(fields[12])   # utime + stime
 
 
+#: wall seconds the idle CPU is measured over (500 ticks of a 100 Hz process clock: the 2 %
+#: bound is 10 of them)
+IDLE_WINDOW_S = 5.0
+
+
 def test_idle_optimizer_uses_almost_no_cpu(spawn, ros_context):
     # with use_sim_time:=true in a running lockstep graph (a /clock at 1 kHz here)
     opt = spawn(node_cmd("optimizer", "-p", "use_sim_time:=true"))
@@ -271,7 +276,7 @@ def test_idle_optimizer_uses_almost_no_cpu(spawn, ros_context):
     hz = os.sysconf("SC_CLK_TCK")
     before, t0 = _cpu_ticks(opt.pid), time.monotonic()
     k = 0
-    while time.monotonic() - t0 < 10.0:
+    while time.monotonic() - t0 < IDLE_WINDOW_S:
         c = Clock()
         c.clock.sec, c.clock.nanosec = k // 1000, (k % 1000) * 1_000_000
         clock.publish(c)
