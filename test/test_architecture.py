@@ -92,3 +92,22 @@ def test_a_loop_node_counts_as_its_owner():
     from flexlink_ros.contract import owner_node
     assert owner_node("servo" + "_loop") == "servo"
     assert owner_node("recorder") == "recorder"
+
+
+def test_the_loop_nodes_start_without_scipy():
+    """plant, servo, player and recorder import no scipy (about half of a node's start-up CPU,
+    and every test graph starts dozens of nodes): scipy stays inside the functions of the
+    hardware-grade plant that need it."""
+    import subprocess
+    import sys
+
+    import pytest
+    pytest.importorskip("rclpy")
+    code = ("import sys\n"
+            "import flexlink_ros.nodes.plant, flexlink_ros.nodes.servo\n"
+            "import flexlink_ros.nodes.player, flexlink_ros.nodes.recorder\n"
+            "print(sorted(m for m in sys.modules if m.split('.')[0] == 'scipy')[:5])\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=120, stdin=subprocess.DEVNULL)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]", done.stdout
