@@ -169,13 +169,17 @@ def test_servo_restarted_rejoins_and_the_lockstep_resumes(spawn, ros_context, tm
                                            "-p", "lockstep_timeout:=0.3")
     kill(servo)
     col.spin(1.0)
-    n_efforts = len(col.raw["effort_command"])
     servo2 = spawn(node_cmd("servo"))
-    assert col.spin_until(lambda: len(col.raw["effort_command"]) > n_efforts + 300, 60), \
+    plant_log = Path(plant.stderr_path)
+    assert col.spin_until(lambda: "lockstep resumed" in plant_log.read_text(), 60), \
+        spawn.output(plant)
+    # and it goes on: 100 more ticks answered in lockstep after the resumption
+    n_efforts = len(col.raw["effort_command"])
+    assert col.spin_until(lambda: len(col.raw["effort_command"]) > n_efforts + 100, 60), \
         spawn.output(plant)
     col.close()
     spawn.clean_shared_memory()
-    log = Path(plant.stderr_path).read_text()
+    log = plant_log.read_text()
     assert "running on in real time" in log and "lockstep resumed" in log, log
     assert plant.poll() is None and player.poll() is None and servo2.poll() is None
     FAULTS_SURVIVED.append("servo SIGKILLed and restarted: lockstep resumed")
