@@ -71,6 +71,7 @@ STAMP_TOLERANCE_NS = NS_PER_S
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # an endpoint discovered before its node's name
 OBSERVER_PATIENCE_S = 3.0  # an observer that records only some loop topics is not waited for
 STARTUP_GRACE_S = 0.1    # wall time between "graph complete" and t = 0
+MATCH_PATIENCE_S = 10.0  # a subscription the graph lists but a writer never matches: not waited for
 FIRST_ANSWER_WARN_S = 5.0  # no answer to t = 0 for this long: say what may be wrong
 ACK_EVERY = WRITER_DEPTH // 4  # lockstep samples between waits for observers
 
@@ -115,6 +116,7 @@ class PlantNode(FlexlinkNode):
         self.started = False
         self._ready_since: float | None = None
         self._observer_seen: dict = {}
+        self._unmatched_since: dict[str, float] = {}
         self._started_at = time.monotonic()
         if not local:
             self._supervisor = self.create_timer(self.params.servo.period, self._supervise,
@@ -294,6 +296,32 @@ class PlantNode(FlexlinkNode):
                            (t != CLOCK or self.lockstep)]
                 if missing and now - first < OBSERVER_PATIENCE_S:
                     return f"waiting for {node[0].rstrip('/')}/{node[1]} to subscribe {missing}"
+        return self._unmatched(infos)
+
+    def _unmatched(self, infos: dict) -> str:
+        """Why the DDS endpoints are not matched yet ('' when they are).
+
+        The graph lists an endpoint once discovery announces it, but this node's writer (or
+        reader) may match it later; a sample published before that is lost to a volatile
+        reader (the servo's and the player's inputs), so t = 0 would never be answered and
+        the lockstep would wait for ever. An endpoint the graph lists but that never
+        matches (an incompatible QoS) is not waited for beyond MATCH_PATIENCE_S.
+        """
+        pairs = [(self.js_pub.topic_name, self.js_pub.get_subscription_count(),
+                  len(infos[self.js_pub.topic_name]))]
+        if self.clock_pub is not None:
+            pairs.append((CLOCK, self.clock_pub.get_subscription_count(), len(infos[CLOCK])))
+        if self.lockstep and not self.local and self.effort_sub is not None:
+            pairs.append((self.effort_sub.topic_name, self.effort_sub.get_publisher_count(),
+                          len(infos["effort publishers"])))
+        now = time.monotonic()
+        for topic, matched, listed in pairs:
+            if matched >= listed:
+                self._unmatched_since.pop(topic, None)
+                continue
+            since = self._unmatched_since.setdefault(topic, now)
+            if now - since < MATCH_PATIENCE_S:
+                return f"waiting for {topic}: {matched} of {listed} endpoint(s) matched"
         return ""
 
     def start_lockstep(self) -> Sample:
