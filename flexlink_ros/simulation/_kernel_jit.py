@@ -60,8 +60,8 @@ def acc_slide(C, th, q, w, v, tau, d):
         r1 = r1 - f1
         r2 = r2 - f2
     Mqq, Mtq = C[MQQ], C[MTQ]
-    det = m11 * Mqq - Mtq * Mtq
-    return (Mqq * r1 - Mtq * r2) / det, (m11 * r2 - Mtq * r1) / det
+    inv_det = 1.0 / (m11 * Mqq - Mtq * Mtq)
+    return (Mqq * r1 - Mtq * r2) * inv_det, (m11 * r2 - Mtq * r1) * inv_det
 
 
 @jit
@@ -72,7 +72,7 @@ def acc_stuck(C, th, q, v, tau):
         f1, f2 = _forces(C, th, q)
         r1 = r1 - f1
         r2 = r2 - f2
-    qdd = r2 / C[MQQ]
+    qdd = r2 * (1.0 / C[MQQ])  # loop-invariant: off the dependency chain
     return qdd, r1 - C[MTQ] * qdd
 
 
@@ -748,11 +748,13 @@ def batch(Cb, cmd, dt, out, events, status, fail_tick):
 
 # -- the batch in pairs: two members advance side by side ------------------------------------
 #
-# One member's RK4 step is a chain of dependent divisions the processor waits on. Stepping two
-# members together, stage by stage, gives it independent work to overlap. Each member's
-# arithmetic is the scalar kernel's, operation for operation, so the results are identical to
-# :func:`batch`; a member whose step has an event (or that is stuck) takes the scalar
-# :func:`hybrid_step` for that step, as :func:`integrate` does.
+# One member's RK4 step is a chain of dependent operations (each stage waits for the previous
+# one's reciprocal of the mass matrix determinant) the processor waits on. Stepping two members
+# together, stage by stage, gives it independent work to overlap. Each member's arithmetic is
+# the scalar kernel's, operation for operation, so the results are identical to :func:`batch`;
+# a stuck member steps alone (the stuck hub's RK4 without event, or hybrid_step), and a member
+# whose step has an event takes the scalar :func:`hybrid_step` for that step, as
+# :func:`integrate` does.
 
 
 @jit_inline
@@ -778,46 +780,63 @@ def rk4_slide2(C0, C1, th0, q0, w0, v0, tau0, d0, th1, q1, w1, v1, tau1, d1, h):
              w1 + h6 * (e1 + 2.0 * (e2 + e3) + e4), v1 + h6 * (f1 + 2.0 * (f2 + f3) + f4)))
 
 
-@jit
-def _tau(C, S, cmd_k):
+@jit_inline
+def _tau(C, th, w, cmd_k):
     """The servo's torque (quantised angle, exact rate) and the amplifier clamp."""
     res = C[RES]
-    th_m = math.floor(S[0] / res + 0.5) * res if res != 0.0 else S[0]
-    tau = C[KP] * (cmd_k - th_m) - C[KD] * S[2]
+    th_m = math.floor(th / res + 0.5) * res if res != 0.0 else th
+    tau = C[KP] * (cmd_k - th_m) - C[KD] * w
     limit = C[LIMIT]
     return min(max(tau, -limit), limit)
 
 
-@jit
-def _record(out, i, k, C, S, tau):
-    out[0, i, k], out[1, i, k], out[2, i, k] = S[0], S[2], S[1]
-    out[3, i, k], out[4, i, k], out[5, i, k] = S[3], C[PHI_L] * S[1], tau
+@jit_inline
+def _record(out, i, k, C, th, q, w, v, tau):
+    out[0, i, k], out[1, i, k], out[2, i, k] = th, w, q
+    out[3, i, k], out[4, i, k], out[5, i, k] = v, C[PHI_L] * q, tau
 
 
 @jit
-def _finish_step(C, S, x, tau, h):
-    """integrate()'s step for one member given its fast-path trial x; False on chattering."""
-    d = S[4]
-    if d != 0.0 and x[2] * d > 0.0:
-        S[0], S[1], S[2], S[3] = x
+def _event_step(C, S, th, q, w, v, d, tau, h):
+    """hybrid_step from a member's state in locals (its counts stay in S): (ok, th, q, w, v, d)."""
+    S[0], S[1], S[2], S[3], S[4] = th, q, w, v, d
+    ok = hybrid_step(C, S, tau, h)
+    return ok, S[0], S[1], S[2], S[3], S[4]
+
+
+@jit_inline
+def _step(C, S, th, q, w, v, d, tau, h):
+    """One step of integrate() for one member: the sliding fast path, hybrid_step's first
+    test for a stuck hub (holds through the step), else hybrid_step. (ok, th, q, w, v, d)."""
+    if d != 0.0:
+        x = rk4_slide(C, th, q, w, v, tau, d, h)
+        if x[2] * d > 0.0:
+            return True, x[0], x[1], x[2], x[3], d
+    else:
+        brk = C[BRK]
+        if abs(acc_stuck(C, th, q, v, tau)[1]) <= brk:
+            q1, v1 = rk4_stuck(C, th, q, v, tau, h)
+            if abs(acc_stuck(C, th, q1, v1, tau)[1]) <= brk:
+                return True, th, q1, w, v1, d
+    return _event_step(C, S, th, q, w, v, d, tau, h)
+
+
+@jit_inline
+def _invalid(C, th, q, w, v):
+    """advance()'s check of the state after a servo period (no second mode in the batch)."""
+    if not (math.isfinite(th) and math.isfinite(q) and math.isfinite(w) and math.isfinite(v)):
         return True
-    return hybrid_step(C, S, tau, h)
-
-
-@jit
-def _check(C, S, tau):
-    """advance()'s checks (torque before the step, state after): a status code."""
-    if not (math.isfinite(S[0]) and math.isfinite(S[1]) and math.isfinite(S[2])
-            and math.isfinite(S[3])):
-        return INVALID
-    if abs(C[PHI_L] * (S[1] + C[TIP2] * S[9])) > C[TIP_LIMIT]:
-        return INVALID
-    return OK
+    return abs(C[PHI_L] * q) > C[TIP_LIMIT]
 
 
 @jit
 def batch_pairs(Cb, cmd, dt, out, events, status, fail_tick):
-    """:func:`batch` two members at a time (no input delay: the batch never has one)."""
+    """:func:`batch` two members at a time (no input delay: the batch never has one).
+
+    The state lives in locals; S0, S1 hold the event counts and serve hybrid_step. When both
+    members slide they take rk4_slide2 together; otherwise (one of them stuck) each takes its
+    own :func:`_step`.
+    """
     B, n1 = cmd.shape
     n = n1 - 1
     nsub = max(1, math.ceil(dt / Cb[0, H_MAX] - 1e-9))
@@ -829,14 +848,16 @@ def batch_pairs(Cb, cmd, dt, out, events, status, fail_tick):
         C0, C1 = as_tuple(Cb[i0]), as_tuple(Cb[i1])
         S0[:] = 0.0
         S1[:] = 0.0
+        th0 = q0 = w0 = v0 = d0 = 0.0
+        th1 = q1 = w1 = v1 = d1 = 0.0
         live0 = live1 = True
         for k in range(n + 1):
-            tau0 = _tau(C0, S0, cmd[i0, k])
-            tau1 = _tau(C1, S1, cmd[i1, k])
+            tau0 = _tau(C0, th0, w0, cmd[i0, k])
+            tau1 = _tau(C1, th1, w1, cmd[i1, k])
             if live0:
-                _record(out, i0, k, C0, S0, tau0)
+                _record(out, i0, k, C0, th0, q0, w0, v0, tau0)
             if live1:
-                _record(out, i1, k, C1, S1, tau1)
+                _record(out, i1, k, C1, th1, q1, w1, v1, tau1)
             if k == n:
                 break
             if live0 and not math.isfinite(tau0):
@@ -846,15 +867,30 @@ def batch_pairs(Cb, cmd, dt, out, events, status, fail_tick):
             if not (live0 or live1):
                 break
             for _ in range(nsub):
-                x0, x1 = rk4_slide2(C0, C1, S0[0], S0[1], S0[2], S0[3], tau0, S0[4],
-                                    S1[0], S1[1], S1[2], S1[3], tau1, S1[4], h)
-                if live0 and not _finish_step(C0, S0, x0, tau0, h):
+                if d0 != 0.0 and d1 != 0.0:
+                    x0, x1 = rk4_slide2(C0, C1, th0, q0, w0, v0, tau0, d0,
+                                        th1, q1, w1, v1, tau1, d1, h)
+                    ok0 = ok1 = True
+                    if x0[2] * d0 > 0.0:
+                        th0, q0, w0, v0 = x0
+                    else:
+                        ok0, th0, q0, w0, v0, d0 = _event_step(C0, S0, th0, q0, w0, v0, d0,
+                                                               tau0, h)
+                    if x1[2] * d1 > 0.0:
+                        th1, q1, w1, v1 = x1
+                    else:
+                        ok1, th1, q1, w1, v1, d1 = _event_step(C1, S1, th1, q1, w1, v1, d1,
+                                                               tau1, h)
+                else:
+                    ok0, th0, q0, w0, v0, d0 = _step(C0, S0, th0, q0, w0, v0, d0, tau0, h)
+                    ok1, th1, q1, w1, v1, d1 = _step(C1, S1, th1, q1, w1, v1, d1, tau1, h)
+                if live0 and not ok0:
                     status[i0], fail_tick[i0], live0 = CHATTER, k + 1, False
-                if live1 and not _finish_step(C1, S1, x1, tau1, h):
+                if live1 and not ok1:
                     status[i1], fail_tick[i1], live1 = CHATTER, k + 1, False
-            if live0 and _check(C0, S0, tau0) != OK:
+            if live0 and _invalid(C0, th0, q0, w0, v0):
                 status[i0], fail_tick[i0], live0 = INVALID, k + 1, False
-            if live1 and _check(C1, S1, tau1) != OK:
+            if live1 and _invalid(C1, th1, q1, w1, v1):
                 status[i1], fail_tick[i1], live1 = INVALID, k + 1, False
             if not (live0 or live1):
                 break

@@ -339,6 +339,9 @@ def make_dynamics(c: Coefficients, sin, cos):
     exp = math.exp
     ext = bool((gp != 0.0).any() or (cog_a != 0.0).any()) if hasattr(gp, "any") else (
         gp != 0.0 or cog_a != 0.0)
+    # reciprocals multiply: a division on every stage's dependency chain is what the compiled
+    # kernel (which repeats these expressions) waits on
+    Mtq_sq, inv_Mqq = Mtq * Mtq, 1.0 / Mqq
 
     def acc_slide(th, q, w, v, tau, d):
         if stribeck:  # d (cd + (fs - cd) exp(-(w/vs)^2)); d = sign(w) while sliding
@@ -357,8 +360,8 @@ def make_dynamics(c: Coefficients, sin, cos):
             # no augmented assignment: with arrays it would write into the caller's tau
             r1 = r1 - (gp * (S0 * s + Sphi * q * cos(th)) + cog_a * sin(cog_n * th + cog_ph))
             r2 = r2 - gp * Sphi * s
-        det = m11 * Mqq - Mtq * Mtq
-        return (Mqq * r1 - Mtq * r2) / det, (m11 * r2 - Mtq * r1) / det
+        inv_det = 1.0 / (m11 * Mqq - Mtq_sq)
+        return (Mqq * r1 - Mtq * r2) * inv_det, (m11 * r2 - Mtq * r1) * inv_det
 
     def acc_stuck(th, q, v, tau):
         """(q'', f_req) with the hub clamped: f_req is what friction must supply."""
@@ -369,7 +372,7 @@ def make_dynamics(c: Coefficients, sin, cos):
             # no augmented assignment: with arrays it would write into the caller's tau
             r1 = r1 - (gp * (S0 * s + Sphi * q * cos(th)) + cog_a * sin(cog_n * th + cog_ph))
             r2 = r2 - gp * Sphi * s
-        qdd = r2 / Mqq
+        qdd = r2 * inv_Mqq
         return qdd, r1 - Mtq * qdd
 
     def rk4_slide(th, q, w, v, tau, d, h):
