@@ -44,17 +44,18 @@ def _forces(C, th, q):
 
 @jit
 def acc_slide(C, th, q, w, v, tau, d):
+    kq = C[KC] * q
     if C[ST_EX] != 0.0:  # Stribeck: d (cd + (fs - cd) exp(-(w/vs)^2)), d = sign(w) sliding
         x = w / C[ST_V]
-        r1 = tau - C[BV] * w - (C[CD] + C[ST_EX] * math.exp(-x * x)) * d
+        r1 = tau - (C[CD] + C[ST_EX] * math.exp(-x * x)) * d - C[BV] * w
     else:
-        r1 = tau - C[BV] * w - C[CD] * d
+        r1 = tau - C[CD] * d - C[BV] * w  # tau - cd d: the same in every stage of a step
     if C[LAG] != 0.0:
-        m11 = C[J] - C[KC] * q * q
-        r1 = r1 + 2.0 * C[KC] * q * v * w
+        m11 = C[J] - kq * q
+        r1 = r1 + 2.0 * kq * v * w
     else:
         m11 = C[J]
-    r2 = -(C[CQ] * v + (C[KQQ] + C[KC] * w * w) * q)
+    r2 = -(C[CQ] * v + C[KQQ] * q + kq * w * w)  # q is ready before w, v: w last
     if C[EXT] != 0.0:
         f1, f2 = _forces(C, th, q)
         r1 = r1 - f1
