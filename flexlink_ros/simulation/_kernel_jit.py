@@ -42,10 +42,12 @@ def _forces(C, th, q):
         C[COG_N] * th + C[COG_PH])
     return f1, C[GP] * C[SPHI] * s
 
-@jit
-def acc_slide(C, th, q, w, v, tau, d):
+@jit_inline
+def acc_slide_g(C, th, q, w, v, tau, d, general):
+    """acc_slide; ``general`` False (a constant the compiler folds) leaves out Stribeck
+    friction and the external torques, for a caller whose coefficients have neither."""
     kq = C[KC] * q
-    if C[ST_EX] != 0.0:  # Stribeck: d (cd + (fs - cd) exp(-(w/vs)^2)), d = sign(w) sliding
+    if general and C[ST_EX] != 0.0:  # Stribeck: d (cd + (fs - cd) exp(-(w/vs)^2))
         x = w / C[ST_V]
         r1 = tau - (C[CD] + C[ST_EX] * math.exp(-x * x)) * d - C[BV] * w
     else:
@@ -56,13 +58,18 @@ def acc_slide(C, th, q, w, v, tau, d):
     else:
         m11 = C[J]
     r2 = -(C[CQ] * v + C[KQQ] * q + kq * w * w)  # q is ready before w, v: w last
-    if C[EXT] != 0.0:
+    if general and C[EXT] != 0.0:
         f1, f2 = _forces(C, th, q)
         r1 = r1 - f1
         r2 = r2 - f2
     Mqq, Mtq = C[MQQ], C[MTQ]
     inv_det = 1.0 / (m11 * Mqq - Mtq * Mtq)
     return (Mqq * r1 - Mtq * r2) * inv_det, (m11 * r2 - Mtq * r1) * inv_det
+
+
+@jit
+def acc_slide(C, th, q, w, v, tau, d):
+    return acc_slide_g(C, th, q, w, v, tau, d, True)
 
 
 @jit
@@ -78,17 +85,22 @@ def acc_stuck(C, th, q, v, tau):
 
 
 @jit_inline
-def rk4_slide(C, th, q, w, v, tau, d, h):
-    a1, b1 = acc_slide(C, th, q, w, v, tau, d)
+def rk4_slide_g(C, th, q, w, v, tau, d, h, general):
+    a1, b1 = acc_slide_g(C, th, q, w, v, tau, d, general)
     hh = 0.5 * h
-    a2, b2 = acc_slide(C, th + hh * w, q + hh * v, w + hh * a1, v + hh * b1, tau, d)
-    a3, b3 = acc_slide(C, th + hh * (w + hh * a1), q + hh * (v + hh * b1), w + hh * a2,
-                       v + hh * b2, tau, d)
-    a4, b4 = acc_slide(C, th + h * (w + hh * a2), q + h * (v + hh * b2), w + h * a3,
-                       v + h * b3, tau, d)
+    a2, b2 = acc_slide_g(C, th + hh * w, q + hh * v, w + hh * a1, v + hh * b1, tau, d, general)
+    a3, b3 = acc_slide_g(C, th + hh * (w + hh * a1), q + hh * (v + hh * b1), w + hh * a2,
+                       v + hh * b2, tau, d, general)
+    a4, b4 = acc_slide_g(C, th + h * (w + hh * a2), q + h * (v + hh * b2), w + h * a3,
+                       v + h * b3, tau, d, general)
     h6 = h / 6.0
     return (th + h * (w + h6 * (a1 + a2 + a3)), q + h * (v + h6 * (b1 + b2 + b3)),
             w + h6 * (a1 + 2.0 * (a2 + a3) + a4), v + h6 * (b1 + 2.0 * (b2 + b3) + b4))
+
+
+@jit_inline
+def rk4_slide(C, th, q, w, v, tau, d, h):
+    return rk4_slide_g(C, th, q, w, v, tau, d, h, True)
 
 
 @jit
@@ -759,21 +771,22 @@ def batch(Cb, cmd, dt, out, events, status, fail_tick):
 
 
 @jit_inline
-def rk4_slide2(C0, C1, th0, q0, w0, v0, tau0, d0, th1, q1, w1, v1, tau1, d1, h):
-    """rk4_slide of two members, their stages interleaved."""
+def rk4_slide2(C0, C1, th0, q0, w0, v0, tau0, d0, th1, q1, w1, v1, tau1, d1, h, general):
+    """rk4_slide_g of two members, their stages interleaved."""
     hh = 0.5 * h
-    a1, b1 = acc_slide(C0, th0, q0, w0, v0, tau0, d0)
-    e1, f1 = acc_slide(C1, th1, q1, w1, v1, tau1, d1)
-    a2, b2 = acc_slide(C0, th0 + hh * w0, q0 + hh * v0, w0 + hh * a1, v0 + hh * b1, tau0, d0)
-    e2, f2 = acc_slide(C1, th1 + hh * w1, q1 + hh * v1, w1 + hh * e1, v1 + hh * f1, tau1, d1)
-    a3, b3 = acc_slide(C0, th0 + hh * (w0 + hh * a1), q0 + hh * (v0 + hh * b1), w0 + hh * a2,
-                       v0 + hh * b2, tau0, d0)
-    e3, f3 = acc_slide(C1, th1 + hh * (w1 + hh * e1), q1 + hh * (v1 + hh * f1), w1 + hh * e2,
-                       v1 + hh * f2, tau1, d1)
-    a4, b4 = acc_slide(C0, th0 + h * (w0 + hh * a2), q0 + h * (v0 + hh * b2), w0 + h * a3,
-                       v0 + h * b3, tau0, d0)
-    e4, f4 = acc_slide(C1, th1 + h * (w1 + hh * e2), q1 + h * (v1 + hh * f2), w1 + h * e3,
-                       v1 + h * f3, tau1, d1)
+    g = general
+    a1, b1 = acc_slide_g(C0, th0, q0, w0, v0, tau0, d0, g)
+    e1, f1 = acc_slide_g(C1, th1, q1, w1, v1, tau1, d1, g)
+    a2, b2 = acc_slide_g(C0, th0 + hh * w0, q0 + hh * v0, w0 + hh * a1, v0 + hh * b1, tau0, d0, g)
+    e2, f2 = acc_slide_g(C1, th1 + hh * w1, q1 + hh * v1, w1 + hh * e1, v1 + hh * f1, tau1, d1, g)
+    a3, b3 = acc_slide_g(C0, th0 + hh * (w0 + hh * a1), q0 + hh * (v0 + hh * b1), w0 + hh * a2,
+                         v0 + hh * b2, tau0, d0, g)
+    e3, f3 = acc_slide_g(C1, th1 + hh * (w1 + hh * e1), q1 + hh * (v1 + hh * f1), w1 + hh * e2,
+                         v1 + hh * f2, tau1, d1, g)
+    a4, b4 = acc_slide_g(C0, th0 + h * (w0 + hh * a2), q0 + h * (v0 + hh * b2), w0 + h * a3,
+                         v0 + h * b3, tau0, d0, g)
+    e4, f4 = acc_slide_g(C1, th1 + h * (w1 + hh * e2), q1 + h * (v1 + hh * f2), w1 + h * e3,
+                         v1 + h * f3, tau1, d1, g)
     h6 = h / 6.0
     return ((th0 + h * (w0 + h6 * (a1 + a2 + a3)), q0 + h * (v0 + h6 * (b1 + b2 + b3)),
              w0 + h6 * (a1 + 2.0 * (a2 + a3) + a4), v0 + h6 * (b1 + 2.0 * (b2 + b3) + b4)),
@@ -806,11 +819,11 @@ def _event_step(C, S, th, q, w, v, d, tau, h):
 
 
 @jit_inline
-def _step(C, S, th, q, w, v, d, tau, h):
+def _step(C, S, th, q, w, v, d, tau, h, general):
     """One step of integrate() for one member: the sliding fast path, hybrid_step's first
     test for a stuck hub (holds through the step), else hybrid_step. (ok, th, q, w, v, d)."""
     if d != 0.0:
-        x = rk4_slide(C, th, q, w, v, tau, d, h)
+        x = rk4_slide_g(C, th, q, w, v, tau, d, h, general)
         if x[2] * d > 0.0:
             return True, x[0], x[1], x[2], x[3], d
     else:
@@ -836,64 +849,73 @@ def batch_pairs(Cb, cmd, dt, out, events, status, fail_tick):
 
     The state lives in locals; S0, S1 hold the event counts and serve hybrid_step. When both
     members slide they take rk4_slide2 together; otherwise (one of them stuck) each takes its
-    own :func:`_step`.
+    own :func:`_step`. A pair with neither gravity nor cogging (nor Stribeck friction, which
+    the batch never has) runs a copy of the loop compiled without them.
     """
-    B, n1 = cmd.shape
-    n = n1 - 1
-    nsub = max(1, math.ceil(dt / Cb[0, H_MAX] - 1e-9))
-    h = dt / nsub
+    B = cmd.shape[0]
     S0 = np.zeros(N_STATE)
     S1 = np.zeros(N_STATE)
     for i0 in range(0, B, 2):
         i1 = i0 + 1 if i0 + 1 < B else i0  # an odd last member runs twice, written once
-        C0, C1 = as_tuple(Cb[i0]), as_tuple(Cb[i1])
-        S0[:] = 0.0
-        S1[:] = 0.0
-        th0 = q0 = w0 = v0 = d0 = 0.0
-        th1 = q1 = w1 = v1 = d1 = 0.0
-        live0 = live1 = True
-        for k in range(n + 1):
-            tau0 = _tau(C0, th0, w0, cmd[i0, k])
-            tau1 = _tau(C1, th1, w1, cmd[i1, k])
-            if live0:
-                _record(out, i0, k, C0, th0, q0, w0, v0, tau0)
-            if live1:
-                _record(out, i1, k, C1, th1, q1, w1, v1, tau1)
-            if k == n:
-                break
-            if live0 and not math.isfinite(tau0):
-                status[i0], fail_tick[i0], live0 = BAD_TORQUE, k + 1, False
-            if live1 and not math.isfinite(tau1):
-                status[i1], fail_tick[i1], live1 = BAD_TORQUE, k + 1, False
-            if not (live0 or live1):
-                break
-            for _ in range(nsub):
-                if d0 != 0.0 and d1 != 0.0:
-                    x0, x1 = rk4_slide2(C0, C1, th0, q0, w0, v0, tau0, d0,
-                                        th1, q1, w1, v1, tau1, d1, h)
-                    ok0 = ok1 = True
-                    if x0[2] * d0 > 0.0:
-                        th0, q0, w0, v0 = x0
-                    else:
-                        ok0, th0, q0, w0, v0, d0 = _event_step(C0, S0, th0, q0, w0, v0, d0,
-                                                               tau0, h)
-                    if x1[2] * d1 > 0.0:
-                        th1, q1, w1, v1 = x1
-                    else:
-                        ok1, th1, q1, w1, v1, d1 = _event_step(C1, S1, th1, q1, w1, v1, d1,
-                                                               tau1, h)
+        if (Cb[i0, EXT] == 0.0 and Cb[i1, EXT] == 0.0 and Cb[i0, ST_EX] == 0.0
+                and Cb[i1, ST_EX] == 0.0):
+            _pair(Cb, cmd, dt, out, events, status, fail_tick, i0, i1, S0, S1, False)
+        else:
+            _pair(Cb, cmd, dt, out, events, status, fail_tick, i0, i1, S0, S1, True)
+
+
+@jit_inline
+def _pair(Cb, cmd, dt, out, events, status, fail_tick, i0, i1, S0, S1, general):
+    """Members i0 and i1 of :func:`batch_pairs` through the whole command."""
+    n = cmd.shape[1] - 1
+    nsub = max(1, math.ceil(dt / Cb[i0, H_MAX] - 1e-9))
+    h = dt / nsub
+    C0, C1 = as_tuple(Cb[i0]), as_tuple(Cb[i1])
+    S0[:] = 0.0
+    S1[:] = 0.0
+    th0 = q0 = w0 = v0 = d0 = 0.0
+    th1 = q1 = w1 = v1 = d1 = 0.0
+    live0 = live1 = True
+    for k in range(n + 1):
+        tau0 = _tau(C0, th0, w0, cmd[i0, k])
+        tau1 = _tau(C1, th1, w1, cmd[i1, k])
+        if live0:
+            _record(out, i0, k, C0, th0, q0, w0, v0, tau0)
+        if live1:
+            _record(out, i1, k, C1, th1, q1, w1, v1, tau1)
+        if k == n:
+            break
+        if live0 and not math.isfinite(tau0):
+            status[i0], fail_tick[i0], live0 = BAD_TORQUE, k + 1, False
+        if live1 and not math.isfinite(tau1):
+            status[i1], fail_tick[i1], live1 = BAD_TORQUE, k + 1, False
+        if not (live0 or live1):
+            break
+        for _ in range(nsub):
+            if d0 != 0.0 and d1 != 0.0:
+                x0, x1 = rk4_slide2(C0, C1, th0, q0, w0, v0, tau0, d0,
+                                    th1, q1, w1, v1, tau1, d1, h, general)
+                ok0 = ok1 = True
+                if x0[2] * d0 > 0.0:
+                    th0, q0, w0, v0 = x0
                 else:
-                    ok0, th0, q0, w0, v0, d0 = _step(C0, S0, th0, q0, w0, v0, d0, tau0, h)
-                    ok1, th1, q1, w1, v1, d1 = _step(C1, S1, th1, q1, w1, v1, d1, tau1, h)
-                if live0 and not ok0:
-                    status[i0], fail_tick[i0], live0 = CHATTER, k + 1, False
-                if live1 and not ok1:
-                    status[i1], fail_tick[i1], live1 = CHATTER, k + 1, False
-            if live0 and _invalid(C0, th0, q0, w0, v0):
-                status[i0], fail_tick[i0], live0 = INVALID, k + 1, False
-            if live1 and _invalid(C1, th1, q1, w1, v1):
-                status[i1], fail_tick[i1], live1 = INVALID, k + 1, False
-            if not (live0 or live1):
-                break
-        events[i0] = int(S0[5] + S0[6] + S0[7])
-        events[i1] = int(S1[5] + S1[6] + S1[7])
+                    ok0, th0, q0, w0, v0, d0 = _event_step(C0, S0, th0, q0, w0, v0, d0, tau0, h)
+                if x1[2] * d1 > 0.0:
+                    th1, q1, w1, v1 = x1
+                else:
+                    ok1, th1, q1, w1, v1, d1 = _event_step(C1, S1, th1, q1, w1, v1, d1, tau1, h)
+            else:
+                ok0, th0, q0, w0, v0, d0 = _step(C0, S0, th0, q0, w0, v0, d0, tau0, h, general)
+                ok1, th1, q1, w1, v1, d1 = _step(C1, S1, th1, q1, w1, v1, d1, tau1, h, general)
+            if live0 and not ok0:
+                status[i0], fail_tick[i0], live0 = CHATTER, k + 1, False
+            if live1 and not ok1:
+                status[i1], fail_tick[i1], live1 = CHATTER, k + 1, False
+        if live0 and _invalid(C0, th0, q0, w0, v0):
+            status[i0], fail_tick[i0], live0 = INVALID, k + 1, False
+        if live1 and _invalid(C1, th1, q1, w1, v1):
+            status[i1], fail_tick[i1], live1 = INVALID, k + 1, False
+        if not (live0 or live1):
+            break
+    events[i0] = int(S0[5] + S0[6] + S0[7])
+    events[i1] = int(S1[5] + S1[6] + S1[7])

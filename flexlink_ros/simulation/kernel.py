@@ -17,6 +17,7 @@ never runs in the kernel: :func:`covers` says no and the callers take the refere
 """
 from __future__ import annotations
 
+import importlib
 import os
 import time
 
@@ -168,8 +169,8 @@ def _load():
     if _compiled is not None or _disabled_reason is not None:
         return _compiled
     start = time.perf_counter()
-    try:
-        import numba  # noqa: F401  (heavy: imported only when a simulation needs it)
+    try:  # heavy: imported only when a simulation needs it
+        importlib.import_module("numba")
     except ImportError as exc:  # the reference path still works
         _disabled_reason = f"numba is not installed ({exc})"
         return None
