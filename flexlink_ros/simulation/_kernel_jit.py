@@ -42,10 +42,12 @@ def _forces(C, th, q):
         C[COG_N] * th + C[COG_PH])
     return f1, C[GP] * C[SPHI] * s
 
-@jit_inline
+@jit
 def acc_slide_g(C, th, q, w, v, tau, d, general):
-    """acc_slide; ``general`` False (a constant the compiler folds) leaves out Stribeck
-    friction and the external torques, for a caller whose coefficients have neither."""
+    """acc_slide; ``general`` False (a constant: LLVM inlines this and folds it) leaves out
+    Stribeck friction and the external torques, for a caller whose coefficients have neither.
+    (Not inlined by numba itself: its inlining of every stage's copy multiplies the compile
+    time.)"""
     kq = C[KC] * q
     if general and C[ST_EX] != 0.0:  # Stribeck: d (cd + (fs - cd) exp(-(w/vs)^2))
         x = w / C[ST_V]
