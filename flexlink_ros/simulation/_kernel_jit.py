@@ -48,18 +48,19 @@ def acc_slide_g(C, th, q, w, v, tau, d, general):
     Stribeck friction and the external torques, for a caller whose coefficients have neither.
     (Not inlined by numba itself: its inlining of every stage's copy multiplies the compile
     time.)"""
-    kq = C[KC] * q
     if general and C[ST_EX] != 0.0:  # Stribeck: d (cd + (fs - cd) exp(-(w/vs)^2))
         x = w / C[ST_V]
         r1 = tau - (C[CD] + C[ST_EX] * math.exp(-x * x)) * d - C[BV] * w
     else:
         r1 = tau - C[CD] * d - C[BV] * w  # tau - cd d: the same in every stage of a step
     if C[LAG] != 0.0:
+        kq = C[KC] * q
         m11 = C[J] - kq * q
         r1 = r1 + 2.0 * kq * v * w
+        r2 = -(C[CQ] * v + C[KQQ] * q + kq * w * w)  # q is ready before w, v: w last
     else:
         m11 = C[J]
-    r2 = -(C[CQ] * v + C[KQQ] * q + kq * w * w)  # q is ready before w, v: w last
+        r2 = -(C[CQ] * v + (C[KQQ] + C[KC] * w * w) * q)
     if general and C[EXT] != 0.0:
         f1, f2 = _forces(C, th, q)
         r1 = r1 - f1

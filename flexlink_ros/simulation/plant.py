@@ -345,18 +345,19 @@ def make_dynamics(c: Coefficients, sin, cos):
 
     def acc_slide(th, q, w, v, tau, d):
         # the terms in theta_dot last: the kernel's chain from one RK4 stage to the next
-        kq = Kc * q
         if stribeck:  # d (cd + (fs - cd) exp(-(w/vs)^2)); d = sign(w) while sliding
             x = w / st_velocity
             r1 = tau - (cd + st_excess * exp(-x * x)) * d - bv * w
         else:
             r1 = tau - cd * d - bv * w
         if lag:
+            kq = Kc * q
             m11 = J - kq * q
             r1 = r1 + 2.0 * kq * v * w
-        else:
+            r2 = -(cq * v + Kqq * q + kq * w * w)
+        else:  # the same r2, one multiplication fewer without Kc q at hand
             m11 = J
-        r2 = -(cq * v + Kqq * q + kq * w * w)
+            r2 = -(cq * v + (Kqq + Kc * w * w) * q)
         if ext:
             s = sin(th)
             # no augmented assignment: with arrays it would write into the caller's tau
