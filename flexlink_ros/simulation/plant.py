@@ -339,26 +339,32 @@ def make_dynamics(c: Coefficients, sin, cos):
     exp = math.exp
     ext = bool((gp != 0.0).any() or (cog_a != 0.0).any()) if hasattr(gp, "any") else (
         gp != 0.0 or cog_a != 0.0)
+    # reciprocals multiply: a division on every stage's dependency chain is what the compiled
+    # kernel (which repeats these expressions) waits on
+    Mtq_sq, inv_Mqq = Mtq * Mtq, 1.0 / Mqq
 
     def acc_slide(th, q, w, v, tau, d):
+        # the terms in theta_dot last: the kernel's chain from one RK4 stage to the next
         if stribeck:  # d (cd + (fs - cd) exp(-(w/vs)^2)); d = sign(w) while sliding
             x = w / st_velocity
-            r1 = tau - bv * w - (cd + st_excess * exp(-x * x)) * d
+            r1 = tau - (cd + st_excess * exp(-x * x)) * d - bv * w
         else:
-            r1 = tau - bv * w - cd * d
+            r1 = tau - cd * d - bv * w
         if lag:
-            m11 = J - Kc * q * q
-            r1 = r1 + 2.0 * Kc * q * v * w
-        else:
+            kq = Kc * q
+            m11 = J - kq * q
+            r1 = r1 + 2.0 * kq * v * w
+            r2 = -(cq * v + Kqq * q + kq * w * w)
+        else:  # the same r2, one multiplication fewer without Kc q at hand
             m11 = J
-        r2 = -(cq * v + (Kqq + Kc * w * w) * q)
+            r2 = -(cq * v + (Kqq + Kc * w * w) * q)
         if ext:
             s = sin(th)
             # no augmented assignment: with arrays it would write into the caller's tau
             r1 = r1 - (gp * (S0 * s + Sphi * q * cos(th)) + cog_a * sin(cog_n * th + cog_ph))
             r2 = r2 - gp * Sphi * s
-        det = m11 * Mqq - Mtq * Mtq
-        return (Mqq * r1 - Mtq * r2) / det, (m11 * r2 - Mtq * r1) / det
+        inv_det = 1.0 / (m11 * Mqq - Mtq_sq)
+        return (Mqq * r1 - Mtq * r2) * inv_det, (m11 * r2 - Mtq * r1) * inv_det
 
     def acc_stuck(th, q, v, tau):
         """(q'', f_req) with the hub clamped: f_req is what friction must supply."""
@@ -369,7 +375,7 @@ def make_dynamics(c: Coefficients, sin, cos):
             # no augmented assignment: with arrays it would write into the caller's tau
             r1 = r1 - (gp * (S0 * s + Sphi * q * cos(th)) + cog_a * sin(cog_n * th + cog_ph))
             r2 = r2 - gp * Sphi * s
-        qdd = r2 / Mqq
+        qdd = r2 * inv_Mqq
         return qdd, r1 - Mtq * qdd
 
     def rk4_slide(th, q, w, v, tau, d, h):
