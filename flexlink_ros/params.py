@@ -85,6 +85,10 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "form": Spec("str", "lagrangian", choices=("lagrangian", "paper"),
                      doc="lagrangian: energy-consistent M(q); paper: constant M of eq. 3"),
         "centrifugal_stiffening": Spec("bool", True),
+        "mode_shape": Spec("str", "polynomial", choices=("polynomial", "clamped_free"),
+                           doc="the flexible mode's shape: polynomial: eq. 3's phi = 3 L x^2 - "
+                           "x^3; clamped_free: the first eigenmode of the clamped beam with the "
+                           "tip mass (Rayleigh-Ritz)"),
         "substeps": Spec("int", 2, check="positive", doc="RK4 steps per servo period"),
         "max_tip_fraction": Spec("float", 0.5, check="positive", unit="1",
                                  doc="stop with an error when |tip| exceeds this fraction of L"),
@@ -296,6 +300,7 @@ class ModelParams:
     type: str = "flexible"
     form: str = "lagrangian"
     centrifugal_stiffening: bool = True
+    mode_shape: str = "polynomial"
     substeps: int = 2
     max_tip_fraction: float = 0.5
 

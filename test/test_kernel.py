@@ -255,3 +255,41 @@ def test_a_compliant_mesh_takes_the_reference():
     assert kernel.covers(P.replace(BACKLASH))
     a, b = simulate(p, STEP), simulate_reference(p, STEP)
     assert np.array_equal(a.theta, b.theta)
+
+
+#: model.mode_shape: clamped_free changes only the coefficients the kernel is packed with
+CLAMPED_FREE = {
+    "clamped_free step": ({"model.mode_shape": "clamped_free"}, STEP),
+    "clamped_free, second_mode, backlash, stiction": (
+        {"model.mode_shape": "clamped_free", **BACKLASH,
+         "effects.second_mode": {"frequency": 95.0, "damping": 0.003, "coupling": 0.2,
+                                 "tip_gain": -0.7},
+         "effects.stiction": {"breakaway": 0.03}}, STEP),
+    "clamped_free, paper form, gravity, noise": (
+        {"model.mode_shape": "clamped_free", "model.form": "paper",
+         "effects.gravity": {"tilt": 0.05}, "sensor.noise_tip": 2e-4, "sensor.seed": 4}, SLEW),
+}
+
+
+@pytest.mark.parametrize("name", list(CLAMPED_FREE))
+def test_kernel_agrees_with_reference_on_the_clamped_free_mode(name):
+    upd, cmd = CLAMPED_FREE[name]
+    p = P.replace(upd)
+    assert kernel.covers(p)
+    a = simulate(p, cmd)
+    _assert_same(a, simulate_reference(p, cmd), name)
+    # and it is the clamped-free model, not eq. 3's
+    assert np.max(np.abs(a.tip - simulate(P.replace({k: v for k, v in upd.items()
+                                                      if k != "model.mode_shape"}), cmd).tip)) > 1e-6
+
+
+def test_batch_kernel_agrees_with_reference_batch_on_the_clamped_free_mode():
+    p = P.replace({"model.mode_shape": "clamped_free", "effects.stiction": {"breakaway": 0.03}})
+    values = {"link.tip_mass": np.array([0.03, 0.05, 0.08]),
+              "link.stiffness_scale": np.array([0.9, 1.0, 1.1])}
+    a = simulate_batch(p, STEP, values=values)
+    b = simulate_batch_reference(p, STEP, values=values)
+    for f in ("theta", "theta_dot", "q", "tip", "tau"):
+        assert float(np.max(np.abs(getattr(a, f) - getattr(b, f)))) <= TOL, f
+    one = simulate(p.replace({"link.tip_mass": 0.08, "link.stiffness_scale": 1.1}), STEP)
+    assert float(np.max(np.abs(a.tip[2] - one.tip))) < 1e-9

@@ -16,6 +16,11 @@ Kc = -(int rho_bar phi^2 + 2 int rho_bar (r + x) g). Lagrange's equations::
     theta: (J - Kc q^2) theta'' + Mtq q'' - 2 Kc q q' theta' = tau - bv theta' - f_coulomb
     q:     Mtq theta'' + Mqq q'' + cq q' + (Kqq + Kc theta'^2) q = 0
 
+``mode_shape`` (``model.mode_shape``) chooses phi: ``polynomial`` is eq. 3's assumed mode above
+(closed forms); ``clamped_free`` is the first eigenmode of the beam clamped at the hub with the
+point tip mass, computed by Rayleigh-Ritz (:func:`clamped_free_mode`) and scaled so that
+phi(L) = 2 L^3 as well, so q keeps its units and meaning (tip deflection per unit q).
+
 ``form='lagrangian'`` (the default) keeps the two O(q^2) terms of the theta row, so energy is
 conserved exactly by the continuous model; ``form='paper'`` is eq. 3 as printed, with constant
 M = [[J, Mtq], [Mtq, Mqq]], which drifts in energy at O(q^2 theta'). The default is the
@@ -25,8 +30,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
+from numpy.polynomial import Legendre, Polynomial
+from scipy.linalg import eigh
 
 from ..params import Params, LinkParams
 
@@ -55,8 +63,168 @@ class LinkIntegrals:
     phi_L: float    # phi(L) = 2 L^3, tip deflection per unit q       m^3
 
 
-def link_integrals(link: LinkParams) -> LinkIntegrals:
-    """Closed forms of the beam integrals (checked against quadrature in the tests)."""
+MODE_SHAPES = ("polynomial", "clamped_free")
+
+#: Ritz basis size of the clamped-free mode: xi^2 P_j(2 xi - 1), j < RITZ_BASIS (degrees 2..11).
+#: The first frequency converges from above as the basis grows; at 10 functions it agrees with
+#: the exact eigenvalue to about 1e-13 and the integrals to about 1e-11 (test/test_model.py).
+RITZ_BASIS = 10
+
+
+def link_integrals(link: LinkParams, shape: str = "polynomial") -> LinkIntegrals:
+    """The beam integrals of the Lagrangian for mode shape ``shape`` (module docstring).
+
+    ``polynomial``: closed forms of eq. 3's phi (checked against quadrature in the tests);
+    ``clamped_free``: :func:`clamped_free_integrals`. The link fields may be numpy arrays (one
+    entry per batch member); the clamped-free integrals are then computed member by member.
+    """
+    if shape == "polynomial":
+        return _polynomial_integrals(link)
+    if shape != "clamped_free":
+        raise ValueError(f"model.mode_shape must be one of {', '.join(MODE_SHAPES)}, got {shape!r}")
+    fields = ("length", "hub_radius", "rho", "tip_mass", "EI")
+    values = [np.asarray(getattr(link, f), dtype=float) for f in fields]
+    if all(v.ndim == 0 for v in values):
+        return clamped_free_integrals(*(float(v) for v in values))
+    cols = np.broadcast_arrays(*values)
+    rows = [clamped_free_integrals(*(float(c.flat[i]) for c in cols))
+            for i in range(cols[0].size)]
+    return LinkIntegrals(**{name: np.array([getattr(r, name) for r in rows]).reshape(cols[0].shape)
+                            for name in LinkIntegrals.__dataclass_fields__})
+
+
+@dataclass(frozen=True)
+class RitzMode:
+    """The clamped-free first mode as a polynomial in xi = x / L (phi in m^3, phi(L) = 2 L^3).
+
+    ``phi`` and ``g`` (foreshortening, m^5) are Legendre series in xi on [0, 1]; ``frequency`` is the
+    Rayleigh quotient of the mode (clamped hub), rad/s.
+    """
+
+    length: float
+    phi: Legendre
+    g: Legendre
+    frequency: float
+
+    def shape(self, x):
+        """phi(x), m^3."""
+        return self.phi(np.asarray(x) / self.length)
+
+    def foreshortening(self, x):
+        """g(x) = -1/2 int_0^x phi'^2, m^5."""
+        return self.g(np.asarray(x) / self.length)
+
+
+UNIT = [0.0, 1.0]
+
+
+def _ritz_basis(n: int) -> list[Legendre]:
+    """xi^2 P_j(2 xi - 1), j = 0..n-1: spans x^2..x^(n+1), all with y(0) = y'(0) = 0; the
+    shifted Legendre factor keeps the Gram matrices far better conditioned than monomials."""
+    xi2 = Polynomial([0.0, 0.0, 1.0]).convert(kind=Legendre, domain=UNIT)
+    return [xi2 * Legendre.basis(j, domain=UNIT) for j in range(n)]
+
+
+@lru_cache(maxsize=1)
+def _unit_gauss(order: int = 2 * RITZ_BASIS) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on [0, 1]; exact up to degree 2 order - 1, which
+    covers every integrand of the Ritz mode (degree <= 2 (RITZ_BASIS + 1) + 1)."""
+    x, w = np.polynomial.legendre.leggauss(order)
+    return 0.5 * (x + 1.0), 0.5 * w
+
+
+def _definite(p: Legendre) -> float:
+    """int_0^1 p(xi) dxi, exact for a polynomial."""
+    P = p.integ()
+    return float(P(1.0) - P(0.0))
+
+
+@lru_cache(maxsize=8)
+def _ritz_gram(n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Gram matrices of the basis on [0, 1], independent of the link: (int psi_i psi_j,
+    int psi_i'' psi_j'', psi_i(1), Legendre coefficients of psi_i as rows)."""
+    basis = _ritz_basis(n)
+    dd = [b.deriv(2) for b in basis]
+    G0 = np.empty((n, n))
+    G2 = np.empty((n, n))
+    for i in range(n):
+        for j in range(i, n):
+            G0[i, j] = G0[j, i] = _definite(basis[i] * basis[j])
+            G2[i, j] = G2[j, i] = _definite(dd[i] * dd[j])
+    end = np.array([b(1.0) for b in basis])
+    width = max(len(b.coef) for b in basis)
+    coef = np.zeros((n, width))
+    for i, b in enumerate(basis):
+        coef[i, :len(b.coef)] = b.coef
+    return G0, G2, end, coef
+
+
+@lru_cache(maxsize=256)
+def clamped_free_mode(L: float, rho: float, Mt: float, EI: float,
+                      n_basis: int = RITZ_BASIS) -> RitzMode:
+    """First eigenmode of the Euler-Bernoulli beam clamped at x = 0 with a point tip mass Mt.
+
+    Rayleigh-Ritz on the admissible polynomials of :func:`_ritz_basis` (they satisfy the
+    geometric conditions y(0) = y'(0) = 0; the free-end conditions are natural): with
+    xi = x / L, the stationary points of EI int y''^2 / (int rho_bar y^2) are the generalised
+    eigenvectors of::
+
+        K_ij = EI / L^3 int_0^1 psi_i'' psi_j'' dxi
+        M_ij = rho L int_0^1 psi_i psi_j dxi + Mt psi_i(1) psi_j(1)
+
+    Every integral is exact (antiderivatives of the Legendre series, which keep the Gram
+    matrices' digits better than a power basis). The lowest eigenvector is the mode, scaled
+    to phi(L) = 2 L^3 (eq. 3's tip value); its frequency is the mode's Rayleigh quotient.
+    """
+    G0, G2, end, coef = _ritz_gram(n_basis)
+    K = EI / L ** 3 * G2
+    M = rho * L * G0 + Mt * np.outer(end, end)
+    _, vec = eigh(K, M, subset_by_index=[0, 0])
+    a = vec[:, 0]
+    mode = Legendre(a @ coef, domain=UNIT)
+    mode = mode * (2.0 * L ** 3 / float(mode(1.0)))
+    dphi = mode.deriv()      # d phi / d xi = L phi'(x)
+    g = (dphi * dphi * (-0.5 / L)).integ(lbnd=0.0)   # -1/2 int_0^x phi'^2 dx, in xi
+    g = g - float(g(0.0))
+    xq, wq = _unit_gauss()
+    w2 = (EI / L ** 3 * np.sum(wq * mode.deriv(2)(xq) ** 2)
+          / (rho * L * np.sum(wq * mode(xq) ** 2) + Mt * float(mode(1.0)) ** 2))
+    return RitzMode(length=L, phi=mode, g=g, frequency=float(math.sqrt(w2)))
+
+
+def clamped_free_integrals(L: float, r: float, rho: float, Mt: float, EI: float) -> LinkIntegrals:
+    """The beam integrals of the Lagrangian with the clamped-free first mode phi (m^3).
+
+    Parameters are the link's length L (m), hub radius r (m), mass per length rho (kg/m), tip
+    mass Mt (kg) and bending stiffness EI (N m^2, stiffness_scale included). Integrals over
+    x in [0, L] with rho_bar = rho + Mt delta(x - L) of the polynomial mode of
+    :func:`clamped_free_mode` and its foreshortening g, by Gauss-Legendre quadrature (exact for
+    these degrees; x = L xi, dx = L dxi, phi'' = phi_xi_xi / L^2).
+    """
+    mode = clamped_free_mode(float(L), float(rho), float(Mt), float(EI))
+    xq, wq = _unit_gauss()
+    ph, ddph, g = mode.phi(xq), mode.phi.deriv(2)(xq), mode.g(xq)
+    arm = r + L * xq                                   # r + x on the nodes
+    phL, gL = float(mode.phi(1.0)), float(mode.g(1.0))
+
+    def mass_int(f: np.ndarray, tip: float) -> float:   # int rho_bar f dx
+        return float(rho * L * np.sum(wq * f) + Mt * tip)
+
+    Mqq = mass_int(ph * ph, phL * phL)
+    return LinkIntegrals(
+        J_beam=rho * (L ** 3 / 3 + r * L ** 2 + r ** 2 * L) + Mt * (r + L) ** 2,
+        Mtq=mass_int(arm * ph, (r + L) * phL),
+        Mqq=Mqq,
+        Kqq=float(EI / L ** 3 * np.sum(wq * ddph ** 2)),
+        Kc=-(Mqq + 2.0 * mass_int(arm * g, (r + L) * gL)),
+        S0=rho * (r * L + L ** 2 / 2) + Mt * (r + L),
+        Sphi=mass_int(ph, phL),
+        phi_L=2.0 * L ** 3,    # the scaling of the mode (phL equals it to rounding)
+    )
+
+
+def _polynomial_integrals(link: LinkParams) -> LinkIntegrals:
+    """Closed forms of the beam integrals of eq. 3's phi (checked against quadrature)."""
     L, r, rho, Mt = link.length, link.hub_radius, link.rho, link.tip_mass
     return LinkIntegrals(
         J_beam=rho * (L ** 3 / 3 + r * L ** 2 + r ** 2 * L) + Mt * (r + L) ** 2,
@@ -112,15 +280,16 @@ class FlexibleLinkModel:
     form: str
     integrals: LinkIntegrals
     length: float
+    mode_shape: str = "polynomial"
 
     @classmethod
     def from_params(cls, p: Params) -> "FlexibleLinkModel":
-        I = link_integrals(p.link)
+        I = link_integrals(p.link, p.model.mode_shape)
         cq = 2.0 * p.link.structural_damping * math.sqrt(I.Kqq * I.Mqq)
         Kc = I.Kc if p.model.centrifugal_stiffening else 0.0
         return cls(J=p.actuator.inertia + I.J_beam, Mtq=I.Mtq, Mqq=I.Mqq, Kqq=I.Kqq, Kc=Kc, cq=cq,
                    bv=p.actuator.viscous, cd=p.actuator.coulomb, form=p.model.form, integrals=I,
-                   length=p.link.length)
+                   length=p.link.length, mode_shape=p.model.mode_shape)
 
     # -- eq. 3 matrices ---------------------------------------------------------------------
     def mass_matrix(self, q: float = 0.0) -> np.ndarray:

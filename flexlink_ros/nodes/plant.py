@@ -161,7 +161,7 @@ class PlantNode(FlexlinkNode):
         if self.shape_period_ns is None or self.core.now_ns < self._next_shape_ns:
             return
         self._next_shape_ns = self.core.now_ns + self.shape_period_ns
-        x, y = link_shape(self.params.link, q)
+        x, y = link_shape(self.params.link, q, mode_shape=self.params.model.mode_shape)
         m = Marker(type=Marker.LINE_STRIP, action=Marker.ADD, ns="flexlink", id=0)
         m.header.frame_id = HUB_FRAME
         m.header.stamp.sec, m.header.stamp.nanosec = ns // NS_PER_S, ns % NS_PER_S

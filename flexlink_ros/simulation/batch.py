@@ -205,7 +205,7 @@ def _second_order_batch(params, cmd, n, values, B) -> BatchResult:
 def _coefficients(params: Params, values: dict, B: int) -> tuple[Coefficients, LinkIntegrals, dict]:
     link = LinkParams(**{f: _value(params, values, f"link.{f}", B)
                          for f in LinkParams.__dataclass_fields__})
-    I = link_integrals(link)
+    I = link_integrals(link, params.model.mode_shape)
     Jm = _value(params, values, "actuator.inertia", B)
     cq = 2.0 * link.structural_damping * np.sqrt(I.Kqq * I.Mqq)
     Kc = I.Kc if params.model.centrifugal_stiffening else np.zeros(B)
