@@ -10,7 +10,11 @@ minimum-jerk move; 6 s each, 50 Hz) with sensor noise in the loop.
 
 Cases per seed (15; 45 over the default 3 seeds): 4 clean (the hardware plant with only the
 physics the nominal model has), 7 library effects (rotating so that every one appears), 1 pair,
-3 effects outside the library (rotating over 6). Magnitudes are drawn (seeded), small against
+3 effects outside the library (rotating over 6). The clean hardware's one mode has eq. 3's
+polynomial shape; the second_mode case switches the hardware to its clamped-free modes, so it
+conceals two effects, the second mode and the first mode's clamped-free shape (truth
+{second_mode, mode_shape}; `mode_shape` rides with it and is not rotated on its own, which
+keeps every other case and the seeds' draws). Magnitudes are drawn (seeded), small against
 the noise. A case is fully right when the verdict and the named effect set are right; an
 out-of-library case is right when it is 'unexplained' with no library effect named.
 
@@ -53,7 +57,12 @@ CLEAN_HARDWARE = {"hardware.modes": 1, "hardware.mode_shape": "polynomial", "har
                   "hardware.velocity": "tachometer"}
 LIBRARY = ("coulomb_friction", "stiction", "backlash", "torque_saturation", "input_delay",
            "second_mode", "gravity", "cogging", "encoder_quantization", "flexible_mode",
-           "centrifugal_stiffening", "differenced_velocity")
+           "centrifugal_stiffening", "differenced_velocity", "mode_shape")
+#: The effects a case may switch on alone, rotated over the seeds (LIBRARY without mode_shape).
+ROTATED = tuple(e for e in LIBRARY if e != "mode_shape")
+#: Effects a case's hardware change brings with it: the second mode exists only among the
+#: hardware's clamped-free modes, so the first mode's shape changes with it.
+CONCEALS = {"second_mode": ("mode_shape",)}
 OUT_OF_LIBRARY = ("tip_drift", "tip_gain_error", "ripple_in_time", "dac_quantization",
                   "position_ripple", "tip_sensor_lag")
 #: Library names that are equally right for a case's effect: the hardware breaks away on a
@@ -159,7 +168,8 @@ def build_cases(seed: int) -> list[dict]:
             true.update(t)
             extra.update(x)
         mis = mistune(len(cases))
-        expected = sorted(effects) if kind == "library" else []
+        concealed = list(effects) + [c for e in effects for c in CONCEALS.get(e, ())]
+        expected = sorted(set(concealed)) if kind == "library" else []
         accepted = [expected] + [sorted(alt if e == name else e for e in expected)
                                  for name in expected for alt in EQUIVALENT.get(name, ())]
         cases.append({"label": f"s{seed} {label}", "seed": seed, "kind": kind,
@@ -170,7 +180,7 @@ def build_cases(seed: int) -> list[dict]:
     for k in range(4):
         add(f"clean-{k}", [], "clean")
     r = seed % 3
-    lib = [LIBRARY[(r * 7 + j) % len(LIBRARY)] for j in range(7)]
+    lib = [ROTATED[(r * 7 + j) % len(ROTATED)] for j in range(7)]
     for e in lib:
         add(e, [e], "library")
     a, b = PAIRS[r]

@@ -56,3 +56,16 @@ def test_bad_options_are_one_line_errors(capsys):
             s.main(["--only", "clean-0", "--seeds", "1", "--scheduler", "tcp://127.0.0.1:1"])
         assert exc.value.code == 2
         assert "dask" in capsys.readouterr().err
+
+
+def test_the_second_mode_case_conceals_the_first_modes_shape_too():
+    """Its hardware has clamped-free modes (the clean one eq. 3's polynomial): both are truth."""
+    s = _suite()
+    cases = [c for seed in (1, 2, 3) for c in s.build_cases(seed)]
+    sm = [c for c in cases if c["label"].endswith(" second_mode")]
+    assert sm and all(c["expected"] == ["mode_shape", "second_mode"] for c in sm)
+    assert all(c["hardware"]["hardware.mode_shape"] == "clamped_free" for c in sm)
+    others = [c for c in cases if c not in sm]
+    assert all(c["hardware"]["hardware.mode_shape"] == "polynomial" for c in others)
+    assert not any("mode_shape" in c["expected"] for c in others)
+    assert s.ROTATED == tuple(e for e in s.LIBRARY if e != "mode_shape") and len(s.ROTATED) == 12

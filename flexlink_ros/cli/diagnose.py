@@ -22,7 +22,7 @@ def register(sub) -> None:
         description="Refit the nominal model's physical parameters on the bags, locate where the "
         "residual is significant, rank a library of candidate effects (coulomb_friction, "
         "stiction, backlash, torque_saturation, input_delay, flexible_mode, second_mode, "
-        "centrifugal_stiffening, encoder_quantization, gravity, cogging) by BIC and held-out "
+        "centrifugal_stiffening, mode_shape, encoder_quantization, gravity, cogging) by BIC and held-out "
         "validation with forward selection, and report the verdict (no_mismatch, "
         "missing_physics, unexplained), an improved parameter file, report.json and an HTML page.")
     p.add_argument("bags", nargs="*", metavar="BAG", help="rosbag2 bag directories (or .mcap files)")

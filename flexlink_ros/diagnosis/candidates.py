@@ -19,6 +19,8 @@ flexible_mode               model.type: flexible (nominal second-order)     link
 second_mode                 effects.second_mode                             frequency, coupling,
                                                                             damping, tip gain
 centrifugal_stiffening      model.centrifugal_stiffening: true              (none)
+mode_shape                  model.mode_shape: clamped_free (the first       (none)
+                            mode's shape, not eq. 3's polynomial)
 encoder_quantization        sensor.encoder_counts (measurement effect)      counts/rev
 differenced_velocity        sensor.velocity: difference (measurement)       (none)
 gravity                     effects.gravity: tilted axis                    tilt, rad
@@ -450,6 +452,30 @@ def _centrifugal() -> Candidate:
                      "in fast motion (the link stiffens with theta_dot^2)")
 
 
+def _mode_shape() -> Candidate:
+    """model.mode_shape: clamped_free: the first mode is the clamped beam's eigenmode with the
+    tip mass instead of eq. 3's polynomial (model/flexible.py). No free parameter of its own:
+    the shape follows from the link's mass, tip mass and stiffness, which the base refit frees.
+    It changes the tip per unit q at large deflection (centrifugal coefficient Kc about 3 %
+    lower, hub coupling Mtq 0.3 % higher on the testbed), so it shows on fast, large moves."""
+    def applies(p, ctx):
+        if p.model.type != "flexible":
+            return "needs the flexible model"
+        return None if p.model.mode_shape != "clamped_free" else "already in the model"
+
+    def report(p):
+        m = FlexibleLinkModel.from_params(p)
+        return {"clamped_frequency_rad_s": m.clamped_frequency,
+                "centrifugal_coefficient_kg_m6": m.Kc}
+
+    return Candidate("mode_shape", "the first mode's shape is the clamped-free eigenmode with "
+                     "the tip mass (eq. 3 assumes phi = 3 L x^2 - x^3)", "structure", applies,
+                     lambda p, c: {"model.mode_shape": "clamped_free"},
+                     lambda p, c: [], lambda p, c: [{}], report,
+                     "the tip during large, fast deflections (the 90 deg step), at the first "
+                     "mode's frequency")
+
+
 def _flexible_mode() -> Candidate:
     def applies(p, ctx):
         return None if p.model.type == "second_order" else "the model already has the flexible mode"
@@ -504,7 +530,7 @@ def library() -> list[Candidate]:
     """Every candidate effect, in a fixed order."""
     return [_coulomb(), _stiction(), _stribeck(), _backlash(), _saturation(), _delay(),
             _flexible_mode(), _second_mode(), _centrifugal(), _encoder(), _gravity(), _cogging(),
-            _velocity()]
+            _velocity(), _mode_shape()]
 
 
 CANDIDATE_NAMES = tuple(c.name for c in library())
@@ -523,7 +549,8 @@ def apply_values(params: Params, values: dict) -> Params:
             st_excess = float(v)
         elif k in ("sensor.encoder_counts", "effects.cogging.cycles_per_rev"):
             upd[k] = int(round(v))
-        elif k in ("model.type", "model.centrifugal_stiffening", "sensor.velocity"):
+        elif k in ("model.type", "model.centrifugal_stiffening", "sensor.velocity",
+                   "model.mode_shape"):
             upd[k] = v
         else:
             upd[k] = float(v)

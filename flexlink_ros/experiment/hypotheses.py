@@ -107,7 +107,8 @@ def default_hypotheses(params: Params, effects: list[str] | None = None) -> list
 
 
 _STRUCTURE = {"centrifugal_stiffening": {"model.centrifugal_stiffening": True},
-              "flexible_mode": {"model.type": "flexible"}}
+              "flexible_mode": {"model.type": "flexible"},
+              "mode_shape": {"model.mode_shape": "clamped_free"}}
 
 
 def hypotheses_from_report(report: dict, params: Params | None = None,
