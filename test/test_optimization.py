@@ -280,3 +280,17 @@ def test_second_order_without_its_section_is_rejected(params):
 def test_a_design_beyond_the_one_mode_range_is_refused(params):
     with pytest.raises(OptimizationError, match="tip"):
         optimize(params, SlewProblem(tf=0.2, intervals=10))
+
+
+def test_high_fidelity_design_model_uses_the_clamped_free_mode(params):
+    """model.mode_shape: clamped_free reaches the design model: the same equations as the plant."""
+    p = params.replace({"actuator.coulomb": 0.0, "model.mode_shape": "clamped_free"})
+    pr = SlewProblem()
+    dm = HighFidelityDesignModel(p, pr)
+    u = _wiggly(pr, 3)
+    tr = dm.simulate(u)
+    res = simulate(p, from_rates(u, pr.tf), pr.tf)
+    np.testing.assert_allclose(tr.state[:, 0], res.theta, atol=1e-10)
+    np.testing.assert_allclose(dm.tip(tr.state[:, 1]), res.tip, atol=1e-11)
+    poly = simulate(p.replace({"model.mode_shape": "polynomial"}), from_rates(u, pr.tf), pr.tf)
+    assert np.max(np.abs(poly.tip - res.tip)) > 1e-7

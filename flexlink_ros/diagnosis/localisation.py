@@ -451,7 +451,8 @@ def zero_phase_filter(sos: np.ndarray):
 def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
                     residuals: Sequence[dict], masks: Sequence[np.ndarray], sigma: dict,
                     signals: Sequence[str], model, lo: float, top: int = 2,
-                    family_alpha: float = 1e-3) -> list[tuple[float, float, float]]:
+                    family_alpha: float = 1e-3, scored: list | None = None
+                    ) -> list[tuple[float, float, float]]:
     """Screen a second flexible mode: at which frequency does a resonator explain the tip residual?
 
     A mode q2 excited by the hub obeys q2'' + 2 zeta w q2' + w^2 q2 = -(c Mtq / Mqq) theta''
@@ -463,7 +464,8 @@ def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
     Nyquist rate) around the best few coarse points. Returns (w rad/s, regression coefficient
     c g, damping ratio) of the significant ones (F-test at 99.9 %, Bonferroni over the coarse
     grid and the dampings), best first, at least 5 % apart; [] without a tip
-    signal.
+    signal. ``scored`` (a list), when given, receives (p-value, w, c g, damping, alpha) of
+    every refined frequency, significant or not (how far below the threshold a mode is).
     """
     if "tip" not in signals:
         return []
@@ -538,6 +540,8 @@ def mode_resonances(recordings: Sequence[Recording], outputs: Sequence[dict],
             fine = scores([(float(w), z) for w in best[1] * np.exp(np.linspace(-span, span, n))
                            for z in RESONATOR_DAMPING if w < top_w])
             best = min(fine + [best], key=lambda f: f[4])
+        if scored is not None:
+            scored.append((best[0], best[1], best[2], best[3], alpha))
         if best[0] < alpha and all(abs(math.log(best[1] / p[1])) >= 0.05 for p in picked):
             picked.append(best)
     picked.sort(key=lambda f: f[4])
