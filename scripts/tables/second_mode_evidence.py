@@ -4,7 +4,9 @@
 
 For each case (default: the suite's two second_mode cases) the recordings are made as
 benchmarks/concealed_hardware_suite.py makes them, and again with ``hardware.modes: 1`` (the
-same clamped-free first mode, no second mode, the same noise seeds). Printed per case:
+same clamped-free first mode, no second mode, the same noise seeds). Printed first: the
+hardware's second mode (flexlink_ros.hardware.modes), normalised to the first mode's modal mass
+as effects.second_mode is (coupling x Mtq to the hub, tip gain x phi(L) at the tip). Per case:
 
 * the second mode's ringing in the tip: sum over the samples of ((hp(tip_2 - tip_1)) /
   noise_tip)^2, hp being the resonator screening's zero-phase high-pass
@@ -37,6 +39,7 @@ from flexlink_ros.diagnosis import candidates as C  # noqa: E402
 from flexlink_ros.diagnosis import diagnose  # noqa: E402
 from flexlink_ros.diagnosis.data import fold_masks  # noqa: E402
 from flexlink_ros.diagnosis.localisation import mode_resonances, zero_phase_filter  # noqa: E402
+from flexlink_ros.hardware.modes import modal_beam  # noqa: E402
 from flexlink_ros.model.flexible import FlexibleLinkModel  # noqa: E402
 from flexlink_ros.params import testbed_params  # noqa: E402
 
@@ -80,6 +83,13 @@ def main(argv: list[str]) -> int:
     S = _suite()
     labels = argv or ["s2 second_mode", "s3 second_mode"]
     noise_tip = S.NOISE["sensor.noise_tip"]
+    beam = modal_beam(testbed_params().link, 2)   # the hardware's exact eigenfunctions
+    gain = math.sqrt(beam.M[0, 0] / beam.M[1, 1])  # mode 2 normalised to mode 1's modal mass
+    coupling = beam.m[1] / beam.m[0] * gain
+    print(f"The hardware's second mode: {beam.clamped_frequencies[1]:.2f} rad/s clamped, "
+          f"{beam.hub_free_frequencies(testbed_params().actuator.inertia)[1]:.2f} rad/s hub "
+          f"free; coupling {coupling:+.3f}, tip gain {gain:.3f}, c g {coupling * gain:+.4f}")
+    print()
     print("| case | ringing chi^2 on the step (all / training) | verdict, named | second_mode "
           "screened delta BIC | resonator: w rad/s, damping, c g, p (threshold) |")
     print("|---|---|---|---|---|")
