@@ -456,7 +456,7 @@ def _mode_shape() -> Candidate:
     """model.mode_shape: clamped_free: the first mode is the clamped beam's eigenmode with the
     tip mass instead of eq. 3's polynomial (model/flexible.py). No free parameter of its own:
     the shape follows from the link's mass, tip mass and stiffness, which the base refit frees.
-    It changes the tip per unit q at large deflection (centrifugal coefficient Kc about 3 %
+    It changes the tip per unit q at large deflection (centrifugal coefficient Kc 2.8 %
     lower, hub coupling Mtq 0.3 % higher on the testbed), so it shows on fast, large moves."""
     def applies(p, ctx):
         if p.model.type != "flexible":

@@ -66,8 +66,9 @@ class LinkIntegrals:
 MODE_SHAPES = ("polynomial", "clamped_free")
 
 #: Ritz basis size of the clamped-free mode: xi^2 P_j(2 xi - 1), j < RITZ_BASIS (degrees 2..11).
-#: The first frequency converges from above as the basis grows; at 10 functions it agrees with
-#: the exact eigenvalue to about 1e-13 and the integrals to about 1e-11 (test/test_model.py).
+#: The first frequency converges from above as the basis grows (1.5e-7 high at 4 functions,
+#: 4e-13 at 6); at 10 it equals the exact eigenvalue to rounding and the integrals agree with
+#: the exact eigenfunction's to about 1e-13 (test/test_mode_shape.py asserts 1e-10).
 RITZ_BASIS = 10
 
 
