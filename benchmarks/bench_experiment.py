@@ -51,27 +51,44 @@ from flexlink_ros.params import testbed_params  # noqa: E402
 DEG = math.pi / 180
 RATE = 50.0
 KINDS = ("stiction", "backlash", "input_delay", "gravity", "second_mode")
-ARMS = ("standard", "prbs", "chirp", "designed", "sequential")
+ARMS = ("standard", "prbs", "chirp", "designed", "designed_fixed", "sequential")
 #: The arms of a plain run (sequential designs once per case: opt in with --arms)
 DEFAULT_ARMS = ("standard", "prbs", "chirp", "designed")
 TARGETS = {"designed_right_where_standard_weak_min": 0.80, "standard_weak_max": 0.20,
            "design_time_s_max": 30.0}
 
 
-def hardware_effect(kind: str, rng) -> dict:
-    """Hardware-plant settings of one seeded case (magnitudes small against the noise)."""
+#: Magnitude bands the cases are drawn from (log-uniform): per kind, the largest band of
+#: CALIBRATION_BANDS at which the *standard* arm names the effect in at most 20 % of the seeds
+#: (``--calibrate``, the standard arm alone; docs/experiment.md). This defines the cases
+#: ("effects the standard three recordings leave undetected or confused"); it is not tuned
+#: for any other arm. Units: stiction, fraction of the breakaway above the Coulomb level;
+#: backlash, deg; input delay, s; gravity, rad of tilt (random sign).
+CASE_BANDS = {"stiction": (0.02, 0.04), "backlash": (0.01, 0.03), "input_delay": (5e-5, 1e-4),
+              "gravity": (1e-4, 2e-4)}
+#: The grid ``--calibrate`` runs the standard arm on (smallest first).
+CALIBRATION_BANDS = {"stiction": ((0.02, 0.04), (0.04, 0.07), (0.07, 0.10)),
+                     "backlash": ((0.002, 0.004), (0.004, 0.007), (0.007, 0.01)),
+                     "input_delay": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4)),
+                     "gravity": ((5e-5, 1e-4), (1e-4, 2e-4))}
+
+
+def hardware_effect(kind: str, rng, band: tuple[float, float] | None = None) -> dict:
+    """Hardware-plant settings of one seeded case, its magnitude drawn log-uniform in
+    ``band`` (default CASE_BANDS[kind]; units there)."""
     P = testbed_params()
 
     def lu(lo, hi):
         return float(math.exp(rng.uniform(math.log(lo), math.log(hi))))
+    lo, hi = band or CASE_BANDS.get(kind, (0.0, 0.0))
     if kind == "stiction":
-        return {"hardware.breakaway": P.actuator.coulomb * (1 + lu(0.10, 0.25))}
+        return {"hardware.breakaway": P.actuator.coulomb * (1 + lu(lo, hi))}
     if kind == "backlash":
-        return {"hardware.backlash": lu(0.01, 0.03) * DEG, "hardware.mesh_frequency": lu(50., 80.)}
+        return {"hardware.backlash": lu(lo, hi) * DEG, "hardware.mesh_frequency": lu(50., 80.)}
     if kind == "input_delay":
-        return {"hardware.delay": lu(3e-4, 1e-3)}
+        return {"hardware.delay": lu(lo, hi)}
     if kind == "gravity":
-        return {"hardware.tilt": lu(2e-4, 6e-4) * (1 if rng.uniform() < 0.5 else -1)}
+        return {"hardware.tilt": lu(lo, hi) * (1 if rng.uniform() < 0.5 else -1)}
     if kind == "second_mode":
         return {"hardware.modes": 2, "hardware.mode_shape": "clamped_free",
                 "hardware.higher_mode_damping": lu(0.002, 0.005)}
@@ -112,6 +129,8 @@ def run_case(case: dict) -> dict:
         out["arms"][arm] = {"named": named, "verdict": rep.verdict,
                             "right": rep.verdict == "missing_physics" and named in right,
                             "diagnose_s": time.perf_counter() - t0}
+        print(f"{case['label']} {arm}: {rep.verdict} {named} "
+              f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     return out
 
 
@@ -131,6 +150,55 @@ def _sequential_design(P, recs, case):
                        "set_aside": d.extra.get("untestable", {})}
 
 
+def case_rng(seed: int, kind: str):
+    """The magnitude draw of one case: its own stream per (seed, kind), so a case is the same
+    in ``--calibrate`` and in any run of a subset of kinds."""
+    return np.random.default_rng([7000 + seed, KINDS.index(kind)])
+
+
+def _run_all(cases, workers):
+    workers = min(workers, len(cases))
+    if workers == 1:
+        return [run_case(c) for c in cases]
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        return list(pool.map(run_case, cases))
+
+
+def calibrate(seeds, kinds, args) -> int:
+    """The standard arm alone on the bands of CALIBRATION_BANDS, largest first; per kind the
+    chosen band: the first (largest) at which it is right in at most
+    TARGETS['standard_weak_max'] of the seeds (the smaller ones are then not run)."""
+    n_null = args.n_null if args.n_null is not None else 20
+    t0, load_start = time.perf_counter(), os.getloadavg()
+    bands, chosen = {}, {}
+    for k in kinds:
+        bands[k] = []
+        for band in reversed(CALIBRATION_BANDS[k]):
+            cases = [{"label": f"s{s} {k} {band}", "seed": s, "kind": k, "duration": 6.0,
+                      "hardware": hardware_effect(k, case_rng(s, k), band), "commands": {},
+                      "arms": ["standard"], "n_null": n_null} for s in seeds]
+            rows = _run_all(cases, args.workers)
+            right = float(np.mean([r["arms"]["standard"]["right"] for r in rows]))
+            bands[k].append({"band": list(band), "standard_right": right,
+                             "cases": [{"seed": c["seed"], "hardware": c["hardware"],
+                                        **r["arms"]["standard"]} for c, r in zip(cases, rows)]})
+            print(f"calibrate {k} {band}: standard right {right:.2f} "
+                  f"{[r['arms']['standard']['named'] for r in rows]} "
+                  f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+            if right <= TARGETS["standard_weak_max"]:
+                chosen[k] = list(band)
+                break
+    out = {"benchmark": "bench_experiment", "mode": "calibrate", "seeds": seeds,
+           "kinds": kinds, "n_null": n_null, "bands": bands, "chosen_bands": chosen,
+           "wall_s": time.perf_counter() - t0,
+           "load_average_1_5_15_min": {"start": list(load_start), "end": list(os.getloadavg())}}
+    text = json.dumps(out, default=float)
+    print(text)
+    if args.json:
+        Path(args.json).write_text(text)
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--seeds", default="1,2,3")
@@ -141,6 +209,9 @@ def main(argv=None) -> int:
     ap.add_argument("--n-null", type=int, default=None, help="null replicas of the diagnosis")
     ap.add_argument("--smoke", action="store_true",
                     help="one 2 s case, the designed arm only, two hypotheses, a tiny null")
+    ap.add_argument("--calibrate", action="store_true",
+                    help="the standard arm alone on every band of CALIBRATION_BANDS: which "
+                    "magnitudes it misses (how CASE_BANDS are chosen)")
     ap.add_argument("--json", metavar="FILE")
     args = ap.parse_args(argv)
     try:
@@ -154,7 +225,10 @@ def main(argv=None) -> int:
     if bad or args.workers < 1:
         print(f"error: unknown kinds/arms {bad} or --workers < 1", file=sys.stderr)
         return 2
-    from flexlink_ros.experiment import ExperimentProblem, default_hypotheses, design_experiment
+    if args.calibrate:
+        return calibrate(seeds, [k for k in kinds if k in CALIBRATION_BANDS], args)
+    from flexlink_ros.experiment import (ExperimentProblem, default_hypotheses, design_experiment,
+                                         undetected_hypotheses)
     from flexlink_ros.simulation import simulate, step
     duration, n_null = 6.0, args.n_null
     problem = ExperimentProblem()
@@ -168,30 +242,34 @@ def main(argv=None) -> int:
     baseline_s = time.perf_counter() - t0
     slew = np.asarray(json.loads((ROOT / "bags" / "designs" / "high_fidelity_90deg_2s.json")
                                  .read_text())["theta_c"])
+    noise = {"theta": NOISE["sensor.noise_theta"], "tip": NOISE["sensor.noise_tip"]}
     hyps = default_hypotheses(P, ["stiction"] if args.smoke else None)
-    design = design_experiment(hyps, {"theta": NOISE["sensor.noise_theta"],
-                                                       "tip": NOISE["sensor.noise_tip"]},
-                               problem, slew=slew)
+    prior = [cmd for _, cmd in manoeuvres(duration)]
+    # the designed arm: after the standard three (their commands are known before any
+    # recording), the library effects at the largest magnitudes those leave undecided
+    t0 = time.perf_counter()
+    hyps_u, undetected = undetected_hypotheses(hyps, noise, problem, prior)
+    design = design_experiment(hyps_u, noise, problem, slew=slew, prior=prior)
+    design_time_s = time.perf_counter() - t0
     from flexlink_ros.experiment import chirp, prbs
     commands = {"designed": design.theta_c,
                 "prbs": prbs(design.extra["prbs_amplitude_rad"], duration, RATE, problem.seed),
                 "chirp": chirp(design.extra["chirp_amplitude_rad"], duration, RATE)}
+    fixed = None
+    if "designed_fixed" in arms:   # the library-default magnitudes, the command scored alone
+        fixed = design_experiment(hyps, noise, problem, slew=slew)
+        commands["designed_fixed"] = fixed.theta_c
     cases = []
     for s in seeds:
-        rng = np.random.default_rng(7000 + s)
         for k in kinds:
             cases.append({"label": f"s{s} {k}", "seed": s, "kind": k, "duration": duration,
-                          "hardware": hardware_effect(k, rng), "commands": commands,
+                          "hardware": hardware_effect(k, case_rng(s, k)), "commands": commands,
                           "arms": arms, "n_null": n_null if n_null is not None else 20,
                           "problem": problem, "slew": slew})
     t1 = time.perf_counter()
     load_start = os.getloadavg()
     workers = min(args.workers, len(cases))
-    if workers == 1:
-        rows = [run_case(c) for c in cases]
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            rows = list(pool.map(run_case, cases))
+    rows = _run_all(cases, workers)
     frac = {a: float(np.mean([r["arms"][a]["right"] for r in rows])) for a in arms}
     by_kind = {k: {a: float(np.mean([r["arms"][a]["right"] for r in rows if r["kind"] == k]))
                    for a in arms} for k in kinds}
@@ -202,13 +280,26 @@ def main(argv=None) -> int:
     figures = {"cases": len(rows), "right_fraction": frac, "right_by_kind": by_kind,
                "standard_weak_kinds": weak, "designed_right_where_standard_weak": designed_weak,
                "design": {"criterion": design.score.criterion,
-                          "comparisons": {c.name: c.criterion for c in design.comparisons},
-                          "time_s": design.design_time_s, "baseline_simulation_s": baseline_s,
-                          "time_in_baseline_simulations": design.design_time_s / baseline_s,
-                          "simulations": design.evaluations, "start": design.extra["start"]},
+                          "min_distance": design.score.min_distance,
+                          "worst_pair": list(design.score.worst_pair),
+                          "distances": design.score.distances,
+                          "comparisons": {c.name: {"criterion": c.criterion,
+                                                   "min_distance": c.min_distance,
+                                                   "worst_pair": list(c.worst_pair)}
+                                          for c in design.comparisons},
+                          "undetected": undetected,
+                          "time_s": design_time_s, "baseline_simulation_s": baseline_s,
+                          "time_in_baseline_simulations": design_time_s / baseline_s,
+                          "simulations": design.evaluations + undetected["simulations"],
+                          "start": design.extra["start"]},
                "diagnose_wall_s": time.perf_counter() - t1,
                "load_average_1_5_15_min": {"start": list(load_start),
                                            "end": list(os.getloadavg())}}
+    if fixed is not None:
+        figures["design_fixed"] = {"criterion": fixed.score.criterion,
+                                   "min_distance": fixed.score.min_distance,
+                                   "worst_pair": list(fixed.score.worst_pair),
+                                   "time_s": fixed.design_time_s}
     if "sequential" in arms and weak_rows:
         figures["sequential_right_where_standard_weak"] = float(
             np.mean([r["arms"]["sequential"]["right"] for r in weak_rows]))
@@ -218,7 +309,7 @@ def main(argv=None) -> int:
            frac["designed"] > frac["prbs"],
            "designed_beats_chirp": "chirp" in frac and "designed" in frac and
            frac["designed"] > frac["chirp"],
-           "design_time_s": design.design_time_s <= TARGETS["design_time_s_max"]}
+           "design_time_s": design_time_s <= TARGETS["design_time_s_max"]}
     out = {"benchmark": "bench_experiment", "plant": "flexlink_ros.hardware", "smoke": args.smoke,
            "seeds": seeds, "kinds": kinds, "arms": arms, "workers": workers,
            "machine_note": "design_time_s measured on this machine in this run; target is for a "

@@ -9,13 +9,15 @@ and a chirp by the same criterion; or, with the d-optimal criterion, the command
 pins down weakly identified parameters (log det of their Fisher information).
 """
 from .design import (CRITERIA, DEFAULT_NOISE, NUISANCE, CommandScore, ExperimentDesign,
-                     ExperimentProblem, ExperimentResult, chirp, design_experiment, prbs, standard_commands)
+                     ExperimentProblem, ExperimentResult, chirp, design_experiment, prbs, standard_commands,
+                     undetected_hypotheses, undetected_level)
 from .hypotheses import (ExperimentError, Hypothesis, default_effect_values, default_hypotheses,
-                         hypotheses_from_report)
+                         hypotheses_from_report, scaled_effect_values)
 from .sources import load_hypotheses, load_slew, parse_effects, read_json, weak_parameters
 
 __all__ = ["CRITERIA", "CommandScore", "DEFAULT_NOISE", "ExperimentDesign", "ExperimentError",
            "ExperimentProblem", "ExperimentResult", "Hypothesis", "NUISANCE", "chirp",
            "default_effect_values", "default_hypotheses", "design_experiment",
            "hypotheses_from_report", "load_hypotheses", "load_slew", "parse_effects", "prbs",
-           "read_json", "standard_commands", "weak_parameters"]
+           "read_json", "scaled_effect_values", "standard_commands", "undetected_hypotheses",
+           "undetected_level", "weak_parameters"]

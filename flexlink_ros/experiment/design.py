@@ -49,7 +49,7 @@ import numpy as np
 from ..errors import FlexlinkError, SimulationError
 from ..simulation import from_rates, min_jerk, step
 from ..simulation.batch import simulate_batch
-from .hypotheses import ExperimentError, Hypothesis
+from .hypotheses import ExperimentError, Hypothesis, _variant, scaled_effect_values
 
 DEG = math.pi / 180.0
 #: Nominal parameters the diagnosis refits before any effect (candidates.base_free).
@@ -263,7 +263,7 @@ class ExperimentDesign:
     """The hypotheses, the noise and the constraints, and the criterion of any commands."""
 
     def __init__(self, hypotheses: list[Hypothesis], noise: dict[str, float],
-                 problem: ExperimentProblem):
+                 problem: ExperimentProblem, prior: list[np.ndarray] | None = None):
         problem.check()
         self.d_optimal = problem.criterion == "d-optimal"
         if self.d_optimal:   # the information is that of the base model's parameters
@@ -313,6 +313,11 @@ class ExperimentDesign:
                                       + "; ".join(f"{k}: {v}" for k, v in self.untestable.items()))
             self.hyps = hypotheses = kept
         self.pairs = [(i, j) for i in range(len(hypotheses)) for j in range(i + 1, len(hypotheses))]
+        # the recordings already made (their commands, fitted to the design's length): a
+        # command's D is then that of all of them together with it, the nuisance refitted
+        # jointly, as the diagnosis of every recording sees it
+        self.prior = [_fit_length(np.asarray(c, dtype=float), self.n + 1) for c in prior or ()]
+        self._prior_out = None
 
     def _default_torque_limit(self) -> float:
         cmd = step(math.pi / 2, self.problem.duration, self.rate)
@@ -441,10 +446,34 @@ class ExperimentDesign:
         S = (y.reshape(P, M, -1) - y0[None]) / 0.01
         return np.transpose(S, (1, 2, 0))
 
-    def _distances(self, Y, S) -> np.ndarray:
-        """(M, pairs) D_ij, after projecting out span(S) when given."""
+    def _prior_outputs(self):
+        """(Y (H, n_prior_out), S (n_prior_out, P) or None) of the prior commands, stacked."""
+        if self._prior_out is None:
+            Y, S, _, _ = self._simulate(np.stack(self.prior))
+            H, Mp = Y.shape[0], Y.shape[1]
+            self._prior_out = (Y.reshape(H, -1),
+                               None if S is None else S.reshape(Mp * S.shape[1], -1))
+        return self._prior_out
+
+    def prior_distances(self) -> np.ndarray:
+        """(pairs,) D_ij of the prior recordings alone (nuisance refitted on them)."""
+        if not self.prior:
+            return np.zeros(len(self.pairs))
+        Yp, Sp = self._prior_outputs()
+        return self._distances(Yp[:, None, :], None if Sp is None else Sp[None], joint=False)[0]
+
+    def _distances(self, Y, S, joint: bool = True) -> np.ndarray:
+        """(M, pairs) D_ij, after projecting out span(S) when given; with prior commands
+        (``joint``) each command's outputs are stacked under theirs and projected together."""
         M = Y.shape[1]
         D = np.empty((M, len(self.pairs)))
+        if joint and self.prior:
+            Yp, Sp = self._prior_outputs()
+            Y = np.concatenate([np.repeat(Yp[:, None, :], M, axis=1), Y], axis=2)
+            if S is not None and Sp is not None:
+                S = np.concatenate([np.repeat(Sp[None], M, axis=0), S], axis=1)
+            else:
+                S = None
         Q = None
         if S is not None:
             Q = [np.linalg.qr(S[m])[0] for m in range(M)]
@@ -578,7 +607,8 @@ def _fit_length(cmd: np.ndarray, n: int) -> np.ndarray:
 
 def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | None = None,
                       problem: ExperimentProblem | None = None,
-                      slew: np.ndarray | None = None) -> ExperimentResult:
+                      slew: np.ndarray | None = None,
+                      prior: list[np.ndarray] | None = None) -> ExperimentResult:
     """Design the command that maximises the soft-min discrimination (module docstring).
 
     Parameters
@@ -590,6 +620,11 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
     problem : ExperimentProblem, optional
     slew : array, optional
         Samples of the 2 s optimized slew, compared among the standard manoeuvres.
+    prior : list of arrays, optional
+        Commands of the recordings already made (e.g. the standard three), at the servo rate;
+        fitted to the design's duration (held or cut). Every score is then that of the prior
+        recordings together with the command (D of all of them, the nuisance refitted on all),
+        so the design aims at what they leave undecided. The d-optimal criterion ignores it.
 
     Returns
     -------
@@ -598,7 +633,8 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
     """
     problem = problem or ExperimentProblem()
     start = time.perf_counter()
-    des = ExperimentDesign(hypotheses, noise or {}, problem)
+    des = ExperimentDesign(hypotheses, noise or {}, problem,
+                           prior=None if problem.criterion == "d-optimal" else prior)
     # the comparisons first: the best feasible one is the design's starting command
     comps = [des.score(name, c) for name, c in
              standard_commands(problem.duration, des.rate, slew).items()]
@@ -666,4 +702,78 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
                             extra={"prbs_amplitude_rad": a_prbs, "chirp_amplitude_rad": a_chirp,
                                    "start": best.name, "criterion_name": problem.criterion,
                                    "untestable": dict(des.untestable),
+                                   "prior_recordings": len(des.prior),
                                    "parameters": list(problem.parameters)})
+
+
+def undetected_level(prior_samples: int) -> float:
+    """D (2 KL) below which the finder does not accept an effect on recordings of
+    ``prior_samples`` output samples (hub angle and tip counted apart).
+
+    The finder accepts an effect of k = 1 parameter when its delta BIC on the training half of
+    the samples, -D_train + ln(n_train), is below -BIC_THRESHOLD (diagnosis.core), with
+    D_train about D / 2: D > 2 (BIC_THRESHOLD + ln(n / 2)). About 34 for three 6 s recordings.
+    """
+    from ..diagnosis.core import BIC_THRESHOLD
+    return 2.0 * (BIC_THRESHOLD + math.log(max(prior_samples / 2.0, 2.0)))
+
+
+def undetected_hypotheses(hypotheses: list[Hypothesis], noise: dict[str, float] | None,
+                          problem: ExperimentProblem, prior: list[np.ndarray],
+                          level: float | None = None, iterations: int = 5
+                          ) -> tuple[list[Hypothesis], dict[str, dict]]:
+    """The hypotheses at the largest magnitudes the prior recordings leave undecided.
+
+    Each effect hypothesis' magnitude (:func:`scaled_effect_values`) is scaled so that the
+    prior recordings' D against the base model (nuisance refitted on them) is ``level``
+    (default :func:`undetected_level`): the magnitude the finder would just not accept on
+    them, the largest the data cannot yet rule out. Log-secant steps on log D against log
+    scale (D grows about as scale^2 for a small effect), from the given magnitudes.
+
+    Returns
+    -------
+    (hypotheses, info): the rescaled list (base first, as given) and {"level": D aimed at,
+    "simulations": count, "hypotheses": {name: {"scale", "prior_distance", "values"}}}
+    (hypotheses without one magnitude are kept as given and not listed).
+    """
+    if not prior:
+        raise ExperimentError("undetected magnitudes need the prior recordings' commands")
+    base = hypotheses[0]
+    probe = ExperimentDesign(hypotheses[:2], noise or {}, problem)
+    if problem.torque_limit is None:   # one default budget for every probe
+        from dataclasses import replace
+        problem = replace(problem, torque_limit=probe.torque_limit)
+    n_out = len(prior) * (probe.n + 1) * len(SIGNALS)
+    level = float(level if level is not None else undetected_level(n_out))
+    out, rows, evals = [base], {}, 0
+
+    def distance(h, sc):
+        nonlocal evals
+        vals = scaled_effect_values(base.params, h.effect, h.values, sc)
+        hs = _variant(base.params, h.effect, vals)
+        d = ExperimentDesign([base, hs], noise or {}, problem, prior=prior)
+        D = float(d.prior_distances()[0])
+        evals += d.evaluations
+        return hs, D
+    for h in hypotheses[1:]:
+        if h.effect is None or scaled_effect_values(base.params, h.effect, h.values, 1.0) is None:
+            out.append(h)
+            continue
+        sc, (hs, D) = 1.0, distance(h, 1.0)
+        pts = [(sc, D)]
+        for _ in range(iterations):
+            if D > 0 and abs(math.log(D / level)) < 0.1:
+                break
+            if len(pts) >= 2 and pts[-1][1] > 0 and pts[-2][1] > 0 and pts[-1][0] != pts[-2][0]:
+                (s0, d0), (s1, d1) = pts[-2], pts[-1]
+                slope = (math.log(d1) - math.log(d0)) / (math.log(s1) - math.log(s0))
+                slope = min(max(slope, 0.5), 4.0)
+            else:
+                slope = 2.0
+            step_ = (math.log(level) - math.log(max(D, 1e-12))) / slope
+            sc = float(sc * math.exp(min(max(step_, -3.0), 3.0)))
+            hs, D = distance(h, sc)
+            pts.append((sc, D))
+        out.append(Hypothesis(h.name, hs.params, h.effect, hs.values))
+        rows[h.name] = {"scale": sc, "prior_distance": D, "values": hs.values}
+    return out, {"level": level, "simulations": evals, "hypotheses": rows}

@@ -76,6 +76,25 @@ def default_effect_values(params: Params) -> dict[str, dict]:
     return out
 
 
+def scaled_effect_values(params: Params, effect: str, values: dict, scale: float) -> dict | None:
+    """``values`` of ``effect`` with its magnitude times ``scale`` (a breakaway: its excess over
+    the sliding level ``params.actuator.coulomb``; a second mode: its coupling); None when the
+    effect has no one magnitude (structure changes, a saturation limit)."""
+    out = dict(values)
+    if effect == "stiction":
+        cd = params.actuator.coulomb
+        out["effects.stiction.breakaway"] = cd + scale * (values["effects.stiction.breakaway"] - cd)
+        return out
+    key = {"coulomb_friction": "actuator.coulomb", "backlash": "effects.backlash.width",
+           "input_delay": "effects.input_delay.delay", "gravity": "effects.gravity.tilt",
+           "second_mode": "effects.second_mode.coupling",
+           "cogging": "effects.cogging.amplitude"}.get(effect)
+    if key is None or key not in values:
+        return None
+    out[key] = scale * values[key]
+    return out
+
+
 def _variant(base: Params, effect: str, values: dict) -> Hypothesis:
     try:
         p = apply_values(base, values)
