@@ -50,7 +50,7 @@ from flexlink_ros.params import testbed_params  # noqa: E402
 
 DEG = math.pi / 180
 RATE = 50.0
-KINDS = ("stiction", "backlash", "input_delay", "gravity", "second_mode")
+KINDS = ("stiction", "backlash", "input_delay", "gravity", "cogging", "second_mode")
 ARMS = ("standard", "prbs", "chirp", "designed", "designed_fixed", "sequential")
 #: The arms of a plain run (sequential designs once per case: opt in with --arms)
 DEFAULT_ARMS = ("standard", "prbs", "chirp", "designed")
@@ -63,14 +63,16 @@ TARGETS = {"designed_right_where_standard_weak_min": 0.80, "standard_weak_max": 
 #: (``--calibrate``, the standard arm alone; docs/experiment.md). This defines the cases
 #: ("effects the standard three recordings leave undetected or confused"); it is not tuned
 #: for any other arm. Units: stiction, fraction of the breakaway above the Coulomb level;
-#: backlash, deg; input delay, s; gravity, rad of tilt (random sign).
+#: backlash, deg; input delay, s; gravity, rad of tilt (random sign); cogging, N m of ripple
+#: amplitude (8 to 36 cycles per revolution, random phase).
 CASE_BANDS = {"stiction": (0.02, 0.04), "backlash": (0.01, 0.03), "input_delay": (5e-5, 1e-4),
-              "gravity": (1e-4, 2e-4)}
+              "gravity": (1e-4, 2e-4), "cogging": (1e-4, 2e-4)}
 #: The grid ``--calibrate`` runs the standard arm on (smallest first).
 CALIBRATION_BANDS = {"stiction": ((0.02, 0.04), (0.04, 0.07), (0.07, 0.10)),
                      "backlash": ((0.002, 0.004), (0.004, 0.007), (0.007, 0.01)),
                      "input_delay": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4)),
-                     "gravity": ((5e-5, 1e-4), (1e-4, 2e-4))}
+                     "gravity": ((5e-5, 1e-4), (1e-4, 2e-4)),
+                     "cogging": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4))}
 
 
 def hardware_effect(kind: str, rng, band: tuple[float, float] | None = None) -> dict:
@@ -89,6 +91,10 @@ def hardware_effect(kind: str, rng, band: tuple[float, float] | None = None) -> 
         return {"hardware.delay": lu(lo, hi)}
     if kind == "gravity":
         return {"hardware.tilt": lu(lo, hi) * (1 if rng.uniform() < 0.5 else -1)}
+    if kind == "cogging":
+        return {"hardware.cogging_amplitude": lu(lo, hi),
+                "hardware.cogging_cycles": int(rng.integers(8, 37)),
+                "hardware.cogging_phase": float(rng.uniform(0, 2 * math.pi))}
     if kind == "second_mode":
         return {"hardware.modes": 2, "hardware.mode_shape": "clamped_free",
                 "hardware.higher_mode_damping": lu(0.002, 0.005)}

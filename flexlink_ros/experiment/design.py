@@ -84,6 +84,7 @@ class ExperimentProblem:
     softmin: float = 0.5             # temperature of the soft minimum, log units
     nuisance: bool = True
     max_iterations: int = 5
+    starts: int = 1                  # descents, from the best feasible comparisons in turn
     seed: int = 0
     penalty: float = 200.0
     fd_step: float = 0.25            # rad/s, central-difference step on u (large: the
@@ -112,6 +113,8 @@ class ExperimentProblem:
             bad("softmin", self.softmin, "must be > 0")
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
             bad("max_iterations", self.max_iterations, "must be an integer >= 0")
+        if not (isinstance(self.starts, int) and self.starts >= 1):
+            bad("starts", self.starts, "must be an integer >= 1")
         if self.criterion not in CRITERIA:
             bad("criterion", self.criterion, f"must be one of {', '.join(CRITERIA)}")
         if self.criterion == "d-optimal" and not self.parameters:
@@ -647,51 +650,60 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
     comps += [des.score(name, c) for name, c in extra_cmds.items()]
     cmds = {**standard_commands(problem.duration, des.rate, slew), **extra_cmds}
     feasible = [c for c in comps if c.feasible] or comps
-    best = max(feasible, key=lambda c: c.criterion)
-    base_cmd = _fit_length(cmds[best.name], des.n + 1)
+    ranked = sorted(feasible, key=lambda c: c.criterion, reverse=True)
     big = 1e6
-
-    def command(u):
-        return base_cmd + des.command(u)
-
-    def objective(U):
-        try:
-            return des.evaluate(np.stack([command(u) for u in U]))[1]
-        except SimulationError:
-            return np.full(len(U), big)
-
     h = problem.fd_step
-    x = np.zeros(problem.intervals)
-    f_x = float(objective(x[None])[0])
-    iters = 0
     lo, hi = -problem.max_rate, problem.max_rate
-    for _ in range(problem.max_iterations):
-        # central differences, all 2N perturbed commands in one batch per hypothesis group;
-        # their points are trial steps too (the criterion jumps where the hub starts or
-        # stops sticking, so a difference quotient alone can point the wrong way)
-        E = h * np.eye(x.size)
-        pts = np.clip(np.vstack([x + E, x - E]), lo, hi)
-        f = objective(pts)
-        g = (f[:x.size] - f[x.size:]) / (2 * h)
-        norm = float(np.linalg.norm(g))
-        trials = [pts]
-        if np.isfinite(norm) and norm > 0:
-            trials.append(np.stack([np.clip(x - a * problem.max_rate * g / norm, lo, hi)
-                                    for a in (1.0, 0.4, 0.15)]))
-            f = np.concatenate([f, objective(trials[-1])])
-        pts = np.vstack(trials)
-        k = int(np.argmin(f))
-        iters += 1
-        if f[k] >= f_x:
-            break
-        x, f_x = pts[k], float(f[k])
-    scale = des.feasible_scale(lambda s: s * command(x))
-    theta_c = scale * command(x)
-    u = scale * x
-    score = des.score("designed", theta_c)
-    if score.criterion < best.criterion and best.feasible:   # the search made it worse
-        theta_c, u, scale = base_cmd.copy(), np.zeros(problem.intervals), 1.0
-        score = des.score("designed", theta_c)
+
+    def descend(base_cmd):
+        """Projected steepest descent on the correction rates from ``base_cmd``."""
+        def command(u):
+            return base_cmd + des.command(u)
+
+        def objective(U):
+            try:
+                return des.evaluate(np.stack([command(u) for u in U]))[1]
+            except SimulationError:
+                return np.full(len(U), big)
+        x = np.zeros(problem.intervals)
+        f_x = float(objective(x[None])[0])
+        iters = 0
+        for _ in range(problem.max_iterations):
+            # central differences, all 2N perturbed commands in one batch per hypothesis
+            # group; their points are trial steps too (the criterion jumps where the hub
+            # starts or stops sticking, so a difference quotient alone can point the wrong way)
+            E = h * np.eye(x.size)
+            pts = np.clip(np.vstack([x + E, x - E]), lo, hi)
+            f = objective(pts)
+            g = (f[:x.size] - f[x.size:]) / (2 * h)
+            norm = float(np.linalg.norm(g))
+            trials = [pts]
+            if np.isfinite(norm) and norm > 0:
+                trials.append(np.stack([np.clip(x - a * problem.max_rate * g / norm, lo, hi)
+                                        for a in (1.0, 0.4, 0.15)]))
+                f = np.concatenate([f, objective(trials[-1])])
+            pts = np.vstack(trials)
+            k = int(np.argmin(f))
+            iters += 1
+            if f[k] >= f_x:
+                break
+            x, f_x = pts[k], float(f[k])
+        scale = des.feasible_scale(lambda s: s * command(x))
+        theta_c = scale * command(x)
+        return theta_c, scale * x, scale, des.score("designed", theta_c), iters
+
+    # from each of the best ``starts`` feasible comparisons; the best feasible end wins
+    runs = []
+    for c in ranked[:max(1, problem.starts)]:
+        base_cmd = _fit_length(cmds[c.name], des.n + 1)
+        theta_c, u, scale, score, it = descend(base_cmd)
+        if score.criterion < c.criterion and c.feasible:   # the search made it worse
+            theta_c, u, scale = base_cmd.copy(), np.zeros(problem.intervals), 1.0
+            score = des.score("designed", theta_c)
+        runs.append((not score.feasible, -score.criterion, c.name, theta_c, u, scale, score, it))
+    runs.sort(key=lambda r: (r[0], r[1]))
+    _, _, start_name, theta_c, u, scale, score, _ = runs[0]
+    iters = sum(r[7] for r in runs)
     t = np.arange(des.n + 1) / des.rate
     return ExperimentResult(t=t, theta_c=theta_c, u=u, score=score, comparisons=comps,
                             hypotheses=des.hyps, noise=des.noise,
@@ -700,9 +712,14 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
                             iterations=iters, evaluations=des.evaluations, scale=scale,
                             design_time_s=time.perf_counter() - start,
                             extra={"prbs_amplitude_rad": a_prbs, "chirp_amplitude_rad": a_chirp,
-                                   "start": best.name, "criterion_name": problem.criterion,
+                                   "start": start_name, "criterion_name": problem.criterion,
+                                   "starts": [r[2] for r in sorted(runs, key=lambda r: r[2])],
                                    "untestable": dict(des.untestable),
                                    "prior_recordings": len(des.prior),
+                                   "prior_distances": {
+                                       f"{des.hyps[i].name}|{des.hyps[j].name}": float(d)
+                                       for (i, j), d in zip(des.pairs, des.prior_distances())}
+                                   if des.prior else {},
                                    "parameters": list(problem.parameters)})
 
 

@@ -9,7 +9,8 @@ simulation of it. Two sources:
   or its best screening probe: these are the effects the data could not decide.
 * :func:`default_hypotheses`: the model alone. The base is the model; the effects are the
   diagnosis candidate library's at magnitudes small against the sensor noise (the cases the
-  standard manoeuvres leave undetected: a breakaway 10 % above the sliding level, a backlash
+  standard manoeuvres leave undetected: a breakaway 10 % above the sliding level (sticking,
+  and as a Stribeck curve fading over 0.05 rad/s), a backlash
   of 0.03 deg, a 1 ms delay, a second mode at 75 rad/s with coupling 0.08, a tilt of 1 mrad,
   a cogging ripple of 0.5 mN m).
 """
@@ -60,6 +61,9 @@ def default_effect_values(params: Params) -> dict[str, dict]:
         out["coulomb_friction"] = {"actuator.coulomb": params.servo.kp * 0.3 * DEG}
     elif "stiction" not in params.effects and not stribeck:
         out["stiction"] = {"effects.stiction.breakaway": 1.1 * cd}
+        # the same breakaway fading to the sliding level over the candidate's 0.05 rad/s
+        out["stribeck"] = {"effects.stribeck.static": 1.1 * cd,
+                           "effects.stribeck.velocity": 0.05}
     if "backlash" not in params.effects and not stribeck:
         out["backlash"] = {"effects.backlash.width": 0.03 * DEG}
     if "input_delay" not in params.effects:
@@ -81,9 +85,10 @@ def scaled_effect_values(params: Params, effect: str, values: dict, scale: float
     the sliding level ``params.actuator.coulomb``; a second mode: its coupling); None when the
     effect has no one magnitude (structure changes, a saturation limit)."""
     out = dict(values)
-    if effect == "stiction":
+    if effect in ("stiction", "stribeck"):
         cd = params.actuator.coulomb
-        out["effects.stiction.breakaway"] = cd + scale * (values["effects.stiction.breakaway"] - cd)
+        key = f"effects.{effect}." + ("breakaway" if effect == "stiction" else "static")
+        out[key] = cd + scale * (values[key] - cd)
         return out
     key = {"coulomb_friction": "actuator.coulomb", "backlash": "effects.backlash.width",
            "input_delay": "effects.input_delay.delay", "gravity": "effects.gravity.tilt",
