@@ -215,6 +215,10 @@ def main(argv=None) -> int:
     ap.add_argument("--n-null", type=int, default=None, help="null replicas of the diagnosis")
     ap.add_argument("--smoke", action="store_true",
                     help="one 2 s case, the designed arm only, two hypotheses, a tiny null")
+    ap.add_argument("--budget", choices=("step", "model"), default="model",
+                    help="limits of the added recordings: the 90 deg step's peak torque and "
+                    "the design model's tip range 0.1 L (model, default) or the step's peak "
+                    "torque and peak tip (step: as far as the standard recordings go)")
     ap.add_argument("--calibrate", action="store_true",
                     help="the standard arm alone on every band of CALIBRATION_BANDS: which "
                     "magnitudes it misses (how CASE_BANDS are chosen)")
@@ -243,9 +247,15 @@ def main(argv=None) -> int:
         duration, n_null = 2.0, 2 if n_null is None else n_null
         problem = ExperimentProblem(duration=2.0, intervals=4, max_iterations=1)
     P = testbed_params()
+    base = default_hypotheses(P, [])[0].params   # the design model: noise-free reference plant
     t0 = time.perf_counter()
-    simulate(P, step(math.pi / 2, duration, RATE), duration)
+    ref = simulate(base, step(math.pi / 2, duration, RATE), duration)
     baseline_s = time.perf_counter() - t0
+    # the budget of every added recording: the standard 90 deg step's peak torque, and the
+    # design model's tip range or (--budget step) the step's peak tip deflection
+    from dataclasses import replace
+    problem = replace(problem, torque_limit=float(np.max(np.abs(ref.tau))),
+                      tip_limit=float(np.max(np.abs(ref.tip))) if args.budget == "step" else None)
     slew = np.asarray(json.loads((ROOT / "bags" / "designs" / "high_fidelity_90deg_2s.json")
                                  .read_text())["theta_c"])
     noise = {"theta": NOISE["sensor.noise_theta"], "tip": NOISE["sensor.noise_tip"]}
@@ -317,6 +327,8 @@ def main(argv=None) -> int:
            frac["designed"] > frac["chirp"],
            "design_time_s": design_time_s <= TARGETS["design_time_s_max"]}
     out = {"benchmark": "bench_experiment", "plant": "flexlink_ros.hardware", "smoke": args.smoke,
+           "budget": {"name": args.budget, "torque_limit_nm": design.torque_limit,
+                      "tip_limit_m": design.tip_limit},
            "seeds": seeds, "kinds": kinds, "arms": arms, "workers": workers,
            "machine_note": "design_time_s measured on this machine in this run; target is for a "
            "quiet 2-core machine: compare time_in_baseline_simulations",
