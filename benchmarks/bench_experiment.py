@@ -2,18 +2,24 @@
 """Does the designed experiment let the finder name effects the standard recordings miss?
 
 Cases: effects the standard three recordings (90 deg step, the 2 s optimized slew, 45 deg
-minimum-jerk; 6 s each) leave undetected or confused, at small seeded magnitudes: a breakaway
-10-25 % above the sliding level, a backlash of 0.01-0.03 deg, a delay of 0.3-1 ms, an axis tilt
-of 0.2-0.6 mrad, a second link mode (the plant's clamped-free second mode). Recordings come
-from the hardware-grade plant (flexlink_ros.hardware.record, an implementation independent of
-the candidate effects' code), with sensor noise in the loop. At equal total recording time
-(4 x 6 s) and torque budget, four arms add a fourth recording to the standard three:
+minimum-jerk; 6 s each) leave undetected. Their magnitudes are defined by the standard arm
+alone: ``--calibrate`` runs only the standard arm on the bands of CALIBRATION_BANDS, largest
+first, and a kind's case band (CASE_BANDS) is the largest at which it is right in at most
+20 % of the seeds; no other arm is run on that grid, so the bands do not favour any arm.
+Kinds: a breakaway a few % above the sliding level, a delay of a tenth of a millisecond, a
+small axis tilt, a small cogging ripple, a backlash (band not calibrated: its diagnoses take
+minutes), the plant's clamped-free second mode. Recordings come from the hardware-grade plant
+(flexlink_ros.hardware.record, an implementation independent of the candidate effects' code),
+with sensor noise in the loop. At equal total recording time (4 x 6 s) and torque budget (the
+step's peak torque; tip: ``--budget``), the arms add a fourth recording to the standard three:
 
 * ``standard``: one more standard manoeuvre (a 90 deg minimum-jerk move in 2 s),
 * ``prbs`` and ``chirp``: of the design's duration, amplitudes the largest within the same
   torque, tip and travel limits,
-* ``designed``: `flexlink_ros.experiment.design_experiment` from the nominal model alone (the
-  library's default hypotheses),
+* ``designed``: `flexlink_ros.experiment.design_experiment` from the nominal model after the
+  standard three (``prior``: their commands), the library effects at the magnitudes those
+  leave undecided (`undetected_hypotheses`); nothing of a case is seen,
+* ``designed_fixed``: the same from the library's fixed default magnitudes, scored alone,
 * ``sequential``: the loop of the main job: the standard three diagnosed, the experiment
   designed from that diagnosis' report (its improved model and undecided candidates, its
   noise), recorded, and the four diagnosed (one design per case).
@@ -24,6 +30,7 @@ the concealed hardware suite's equivalence). Design time is
 reported with a baseline measured in the same run (one 6 s simulation of the nominal model).
 
     PYTHONPATH=. python benchmarks/bench_experiment.py [--seeds 1,2,3] [--kinds ...] [--workers N]
+    PYTHONPATH=. python benchmarks/bench_experiment.py --calibrate [--kinds ...]
     PYTHONPATH=. python benchmarks/bench_experiment.py --smoke
 """
 from __future__ import annotations
