@@ -226,6 +226,9 @@ def main(argv=None) -> int:
                     help="limits of the added recordings: the 90 deg step's peak torque and "
                     "the design model's tip range 0.1 L (model, default) or the step's peak "
                     "torque and peak tip (step: as far as the standard recordings go)")
+    ap.add_argument("--shapes", choices=("points", "families"), default="points",
+                    help="the designed arm's hypotheses: one shape per effect (points) or the "
+                    "Stribeck widths and cogging periods as families (default %(default)s)")
     ap.add_argument("--calibrate", action="store_true",
                     help="the standard arm alone on every band of CALIBRATION_BANDS: which "
                     "magnitudes it misses (how CASE_BANDS are chosen)")
@@ -266,7 +269,8 @@ def main(argv=None) -> int:
     slew = np.asarray(json.loads((ROOT / "bags" / "designs" / "high_fidelity_90deg_2s.json")
                                  .read_text())["theta_c"])
     noise = {"theta": NOISE["sensor.noise_theta"], "tip": NOISE["sensor.noise_tip"]}
-    hyps = default_hypotheses(P, ["stiction"] if args.smoke else None)
+    hyps = default_hypotheses(P, ["stiction"] if args.smoke else None,
+                              families=args.shapes == "families")
     prior = [cmd for _, cmd in manoeuvres(duration)]
     # the designed arm: after the standard three (their commands are known before any
     # recording), the library effects at the largest magnitudes those leave undecided
@@ -314,7 +318,10 @@ def main(argv=None) -> int:
                           "time_s": design_time_s, "baseline_simulation_s": baseline_s,
                           "time_in_baseline_simulations": design_time_s / baseline_s,
                           "simulations": design.evaluations + undetected["simulations"],
-                          "start": design.extra["start"]},
+                          "start": design.extra["start"],
+                          "shapes": args.shapes,
+                          "prbs_amplitude_rad": design.extra["prbs_amplitude_rad"],
+                          "chirp_amplitude_rad": design.extra["chirp_amplitude_rad"]},
                "diagnose_wall_s": time.perf_counter() - t1,
                "load_average_1_5_15_min": {"start": list(load_start),
                                            "end": list(os.getloadavg())}}

@@ -73,3 +73,17 @@ def test_design_after_prior_beats_the_comparisons_given_the_same_prior():
     best = max(c.criterion for c in r.comparisons if c.feasible)
     assert r.score.criterion >= best and r.score.feasible
     assert np.max(np.abs(r.theta_c)) <= r.travel + 1e-12
+
+
+def test_a_family_scores_the_mean_distance_of_its_shapes():
+    P = testbed_params()
+    fam = default_hypotheses(P, ["cogging"], families=True)
+    assert len(fam[1].alternatives) == 7
+    prob = ExperimentProblem(duration=DURATION)
+    cmd = chirp(0.3, DURATION, 50.0)
+    d_fam = ExperimentDesign(fam, NOISE, prob).score("c", cmd).min_distance
+    members = [fam[1]] + fam[1].alternatives
+    d_each = [ExperimentDesign([fam[0], m], NOISE, prob).score("c", cmd).min_distance
+              for m in members]
+    assert d_fam == pytest.approx(float(np.mean(d_each)), rel=1e-9)
+    assert fam[1].as_dict()["alternatives"][0]["effects.cogging.cycles_per_rev"] == 6

@@ -316,6 +316,16 @@ class ExperimentDesign:
                                       + "; ".join(f"{k}: {v}" for k, v in self.untestable.items()))
             self.hyps = hypotheses = kept
         self.pairs = [(i, j) for i in range(len(hypotheses)) for j in range(i + 1, len(hypotheses))]
+        # a hypothesis with alternatives is a family (one effect, shapes it may have): every
+        # member is simulated and a pair's D is the mean over its members' pairs
+        self.flat, self.family = [], []
+        for f, h in enumerate(hypotheses):
+            for m in [h] + list(h.alternatives):
+                self.flat.append(Hypothesis(h.name, m.params, h.effect, m.values))
+                self.family.append(f)
+        self._flat_pairs = [[(i, j) for i in range(len(self.flat)) for j in range(len(self.flat))
+                             if self.family[i] == a and self.family[j] == b]
+                            for a, b in self.pairs]
         # the recordings already made (their commands, fitted to the design's length): a
         # command's D is then that of all of them together with it, the nuisance refitted
         # jointly, as the diagnosis of every recording sees it
@@ -341,11 +351,11 @@ class ExperimentDesign:
         from ..simulation.batch import BATCH_EFFECTS, VECTOR_FIELDS
         base = self.base
         merged = {}
-        if any("stiction" in h.params.effects for h in self.hyps):
+        if any("stiction" in h.params.effects for h in self.flat):
             merged["effects.stiction.breakaway"] = base.actuator.coulomb
-        if any("gravity" in h.params.effects for h in self.hyps):
+        if any("gravity" in h.params.effects for h in self.flat):
             merged["effects.gravity.tilt"] = 0.0
-        cog = [h.params.effects["cogging"] for h in self.hyps if "cogging" in h.params.effects]
+        cog = [h.params.effects["cogging"] for h in self.flat if "cogging" in h.params.effects]
         if cog and len({c["cycles_per_rev"] for c in cog}) == 1:
             merged.update({"effects.cogging.amplitude": 0.0,
                            "effects.cogging.cycles_per_rev": int(cog[0]["cycles_per_rev"]),
@@ -353,7 +363,7 @@ class ExperimentDesign:
         mbase = base.replace(merged) if merged else base
         fields = [f for f in VECTOR_FIELDS]
         together, alone = [], []
-        for k, h in enumerate(self.hyps):
+        for k, h in enumerate(self.flat):
             p = h.params
             ok = (set(p.effects) <= set(BATCH_EFFECTS) and set(p.effects) <= set(mbase.effects)
                   and p.model == mbase.model and p.sensor == mbase.sensor
@@ -384,7 +394,7 @@ class ExperimentDesign:
             self._plan()
         M = cmds.shape[0]
         w = np.array([1.0 / self.noise[s] for s in SIGNALS])
-        H = len(self.hyps)
+        H = len(self.flat)
         outs = [None] * H
         tau_pk, tip_pk = np.zeros(M), np.zeros(M)
 
@@ -418,7 +428,7 @@ class ExperimentDesign:
                 tip_pk = np.maximum(tip_pk, tip[g])
             nt = len(self._together)
         for k in self._alone:
-            r = simulate_batch(self.hyps[k].params, cmds, self.problem.duration)
+            r = simulate_batch(self.flat[k].params, cmds, self.problem.duration)
             self.evaluations += M
             outs[k] = weighted(r)
             tau_pk = np.maximum(tau_pk, np.max(np.abs(r.tau), axis=1))
@@ -480,11 +490,14 @@ class ExperimentDesign:
         Q = None
         if S is not None:
             Q = [np.linalg.qr(S[m])[0] for m in range(M)]
-        for p, (i, j) in enumerate(self.pairs):
-            d = Y[i] - Y[j]
-            if Q is not None:
-                d = np.stack([d[m] - Q[m] @ (Q[m].T @ d[m]) for m in range(M)])
-            D[:, p] = np.sum(d * d, axis=1)
+        for p, members in enumerate(self._flat_pairs):
+            acc = np.zeros(M)
+            for i, j in members:
+                d = Y[i] - Y[j]
+                if Q is not None:
+                    d = np.stack([d[m] - Q[m] @ (Q[m].T @ d[m]) for m in range(M)])
+                acc += np.sum(d * d, axis=1)
+            D[:, p] = acc / len(members)
         return D
 
     def _softmin(self, D: np.ndarray) -> np.ndarray:
@@ -766,8 +779,10 @@ def undetected_hypotheses(hypotheses: list[Hypothesis], noise: dict[str, float] 
 
     def distance(h, sc):
         nonlocal evals
-        vals = scaled_effect_values(base.params, h.effect, h.values, sc)
-        hs = _variant(base.params, h.effect, vals)
+        hs, *alts = [_variant(base.params, h.effect,
+                              scaled_effect_values(base.params, h.effect, m.values, sc))
+                     for m in [h] + list(h.alternatives)]
+        hs.alternatives = alts
         d = ExperimentDesign([base, hs], noise or {}, problem, prior=prior)
         D = float(d.prior_distances()[0])
         evals += d.evaluations
@@ -791,6 +806,6 @@ def undetected_hypotheses(hypotheses: list[Hypothesis], noise: dict[str, float] 
             sc = float(sc * math.exp(min(max(step_, -3.0), 3.0)))
             hs, D = distance(h, sc)
             pts.append((sc, D))
-        out.append(Hypothesis(h.name, hs.params, h.effect, hs.values))
+        out.append(Hypothesis(h.name, hs.params, h.effect, hs.values, hs.alternatives))
         rows[h.name] = {"scale": sc, "prior_distance": D, "values": hs.values}
     return out, {"level": level, "simulations": evals, "hypotheses": rows}

@@ -38,9 +38,15 @@ class Hypothesis:
     params: Params
     effect: str | None = None
     values: dict = field(default_factory=dict)   # dotted field -> value that switches it on
+    #: other Hypotheses of the same effect (shapes it may have: a family); the design
+    #: scores the mean D over the members
+    alternatives: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
-        return {"name": self.name, "effect": self.effect, "values": dict(self.values)}
+        d = {"name": self.name, "effect": self.effect, "values": dict(self.values)}
+        if self.alternatives:
+            d["alternatives"] = [dict(a.values) for a in self.alternatives]
+        return d
 
 
 def _plain_base(params: Params) -> Params:
@@ -108,7 +114,16 @@ def _variant(base: Params, effect: str, values: dict) -> Hypothesis:
     return Hypothesis(effect, p, effect, dict(values))
 
 
-def default_hypotheses(params: Params, effects: list[str] | None = None) -> list[Hypothesis]:
+#: Shapes an effect may have besides its default (families=True): the Stribeck candidate's
+#: probed widths, cogging over a log-spaced range of periods per revolution in quadrature.
+SHAPES = {"stribeck": [{"effects.stribeck.velocity": v} for v in (0.01, 0.25)],
+          "cogging": [{"effects.cogging.cycles_per_rev": n, "effects.cogging.phase": ph}
+                      for n in (6, 12, 24, 36) for ph in (0.0, 0.5 * math.pi)
+                      if (n, ph) != (36, 0.0)]}
+
+
+def default_hypotheses(params: Params, effects: list[str] | None = None,
+                       families: bool = False) -> list[Hypothesis]:
     """The base model and one variant per library effect at the default small magnitude.
 
     Parameters
@@ -117,6 +132,9 @@ def default_hypotheses(params: Params, effects: list[str] | None = None) -> list
         The model (flexible or second-order; designs run on the flexible reference plant).
     effects : list of str, optional
         Restrict to these library effects (default: every one with a default magnitude).
+    families : bool
+        Give the effects of :data:`SHAPES` their other shapes as alternatives (the design
+        then scores the mean D over them: a shape the data has not fixed yet).
     """
     base = _plain_base(params)
     table = default_effect_values(base)
@@ -126,7 +144,11 @@ def default_hypotheses(params: Params, effects: list[str] | None = None) -> list
         if e not in table:
             known = ", ".join(table)
             raise ExperimentError(f"effect {e!r} has no default hypothesis here (known: {known})")
-        out.append(_variant(base, e, table[e]))
+        h = _variant(base, e, table[e])
+        if families:
+            h.alternatives = [_variant(base, e, {**table[e], **shape})
+                              for shape in SHAPES.get(e, ())]
+        out.append(h)
     return out
 
 
