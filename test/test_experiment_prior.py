@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from flexlink_ros.experiment import (ExperimentError, ExperimentProblem, chirp,
+from flexlink_ros.experiment import (ExperimentError, ExperimentProblem, Hypothesis, chirp,
                                      default_hypotheses, design_experiment,
                                      scaled_effect_values, standard_commands,
                                      undetected_hypotheses, undetected_level)
@@ -69,7 +69,7 @@ def test_design_after_prior_beats_the_comparisons_given_the_same_prior():
     hyps = default_hypotheses(testbed_params(), ["stiction", "gravity"])
     prob = ExperimentProblem(duration=DURATION, intervals=4, max_iterations=2)
     r = design_experiment(hyps, NOISE, prob, prior=_prior())
-    assert r.extra["prior_recordings"] == 3
+    assert r.extra["prior_recordings"] == len(_prior()) == 2   # step and 45 deg move
     best = max(c.criterion for c in r.comparisons if c.feasible)
     assert r.score.criterion >= best and r.score.feasible
     assert np.max(np.abs(r.theta_c)) <= r.travel + 1e-12
@@ -82,7 +82,8 @@ def test_a_family_scores_the_mean_distance_of_its_shapes():
     prob = ExperimentProblem(duration=DURATION)
     cmd = chirp(0.3, DURATION, 50.0)
     d_fam = ExperimentDesign(fam, NOISE, prob).score("c", cmd).min_distance
-    members = [fam[1]] + fam[1].alternatives
+    members = [Hypothesis(fam[1].name, fam[1].params, "cogging", fam[1].values)] \
+        + fam[1].alternatives   # the first member alone, without its family
     d_each = [ExperimentDesign([fam[0], m], NOISE, prob).score("c", cmd).min_distance
               for m in members]
     assert d_fam == pytest.approx(float(np.mean(d_each)), rel=1e-9)
