@@ -312,7 +312,8 @@ def main(argv=None) -> int:
                           "distances": design.score.distances,
                           "comparisons": {c.name: {"criterion": c.criterion,
                                                    "min_distance": c.min_distance,
-                                                   "worst_pair": list(c.worst_pair)}
+                                                   "worst_pair": list(c.worst_pair),
+                                                   "distances": c.distances}
                                           for c in design.comparisons},
                           "undetected": undetected,
                           "time_s": design_time_s, "baseline_simulation_s": baseline_s,
