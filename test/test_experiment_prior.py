@@ -88,3 +88,24 @@ def test_a_family_scores_the_mean_distance_of_its_shapes():
               for m in members]
     assert d_fam == pytest.approx(float(np.mean(d_each)), rel=1e-9)
     assert fam[1].as_dict()["alternatives"][0]["effects.cogging.cycles_per_rev"] == 6
+
+
+def test_cli_after_standard_designs_past_the_standard_recordings(tmp_path, capsys):
+    from flexlink_ros.cli.main import main
+    out = tmp_path / "design.json"
+    rc = main(["experiment", "--effects", "gravity", "--duration", "2", "--intervals", "4",
+               "--max-iterations", "1", "--after-standard", "--json", str(out)])
+    assert rc == 0
+    import json
+    d = json.loads(out.read_text())
+    assert d["prior_recordings"] >= 2 and "nominal|gravity" in d["prior_distances"]
+    assert d["criterion"]["distances"]["nominal|gravity"] >= \
+        d["prior_distances"]["nominal|gravity"] * (1 - 1e-9)
+    level = d["undecided_magnitudes"]["level"]
+    assert abs(math.log(d["undecided_magnitudes"]["hypotheses"]["gravity"]["prior_distance"]
+                        / level)) < 0.3
+    assert "--after-standard" in d["command"] and "undecided" in capsys.readouterr().out
+    rc = main(["experiment", "--criterion", "d-optimal", "--parameters", "actuator.viscous",
+               "--after-standard", "--json", str(tmp_path / "e.json")])
+    assert rc == 2 and "--after-standard" in capsys.readouterr().err
+    assert not (tmp_path / "e.json").exists()

@@ -55,6 +55,11 @@ def register(sub) -> None:
     p.add_argument("--standard-slew", metavar="JSON", default=None,
                    help="the 2 s optimized slew scored among the standard manoeuvres (default "
                    f"{SLEW} of the working directory or the source tree; skipped if absent)")
+    p.add_argument("--after-standard", action="store_true",
+                   help="the standard three recordings (90 deg step, the 2 s slew, 45 deg "
+                   "move; --duration each) are already made: score every command jointly "
+                   "with them and, without --report, put each library effect at the largest "
+                   "magnitude they leave undecided")
     p.add_argument("--json", metavar="FILE", required=True, help="write the design here")
     p.set_defaults(func=run)
 
@@ -77,6 +82,8 @@ def _problem(args):
         if not parameters:
             raise ExperimentError(f"--identification {args.identification}: every parameter is "
                                   "identified to 10 % or better; name --parameters to pin down")
+    if args.criterion == "d-optimal" and getattr(args, "after_standard", False):
+        raise ExperimentError("--after-standard: only with --criterion discrimination")
     if args.criterion == "d-optimal" and not parameters:
         raise ExperimentError("--criterion d-optimal needs --parameters or --identification")
     prob = ExperimentProblem(duration=args.duration, intervals=args.intervals,
@@ -105,10 +112,22 @@ def run(args) -> int:
     params = load_params(args.model or default_params_path())
     hyps, noise = load_hypotheses(params, args.report, parse_effects(args.effects))
     slew = load_slew(args.standard_slew, STANDARD_SLEW_FILES)
-    result = design_experiment(hyps, noise, problem, slew=slew)
+    prior, undecided = None, None
+    if args.after_standard:
+        from ..experiment import standard_commands, undetected_hypotheses
+        prior = list(standard_commands(problem.duration, params.servo.rate, slew).values())
+        if not args.report:
+            hyps, undecided = undetected_hypotheses(hyps, noise, problem, prior)
+    result = design_experiment(hyps, noise, problem, slew=slew, prior=prior)
     print(result.summary())
+    if undecided:
+        print(f"  undecided magnitudes after the standard recordings (D = "
+              f"{undecided['level']:.3g}): " + ", ".join(
+                  f"{k} x{v['scale']:.3g}" for k, v in undecided["hypotheses"].items()))
     d = result.as_dict()
     d["params"] = params.source
+    if undecided:
+        d["undecided_magnitudes"] = undecided
     d["command"] = shlex.join(["flexlink", "experiment"] + [
         x for flag, v in (("--model", args.model), ("--report", args.report),
                           ("--duration", args.duration), ("--torque-limit", args.torque_limit),
@@ -118,6 +137,7 @@ def run(args) -> int:
                           ("--effects", args.effects), ("--json", args.json))
         + (("--criterion", args.criterion), ("--parameters", ",".join(problem.parameters)))
         * (args.criterion == "d-optimal")
-        if v is not None for x in (flag, f"{v:g}" if isinstance(v, float) else str(v))])
+        if v is not None for x in (flag, f"{v:g}" if isinstance(v, float) else str(v))]
+        + ["--after-standard"] * bool(args.after_standard))
     write_json(args.json, d)
     return 0
