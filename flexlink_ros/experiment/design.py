@@ -13,6 +13,13 @@ nuisance parameters of :data:`NUISANCE`, on the base model) the difference is pr
 complement of span(S) first (``nuisance=True``). The design maximises a soft minimum over the
 pairs of log D_ij (temperature ``softmin``, in log units), so the worst-told pair counts most.
 
+After recordings already made (``prior``: their commands), a command's D_ij is that of all
+of them together with it, the outputs stacked and the nuisance projected out of all at once
+(one refit over every recording, as the diagnosis makes it). :func:`undetected_hypotheses`
+scales each effect to the magnitude whose prior D equals the finder's detection level
+(:func:`undetected_level`): the largest those recordings cannot yet rule out. A hypothesis
+with alternatives (a family of shapes) scores the mean D over its members.
+
 D-optimal criterion (``criterion="d-optimal"``, for parameters a fit left weakly identified):
 log det F, F = J^T J the Fisher information of the logarithms of ``parameters`` under the same
 Gaussian noise (J: noise-weighted output sensitivities of the base model), after the nuisance
