@@ -13,6 +13,13 @@ nuisance parameters of :data:`NUISANCE`, on the base model) the difference is pr
 complement of span(S) first (``nuisance=True``). The design maximises a soft minimum over the
 pairs of log D_ij (temperature ``softmin``, in log units), so the worst-told pair counts most.
 
+After recordings already made (``prior``: their commands), a command's D_ij is that of all
+of them together with it, the outputs stacked and the nuisance projected out of all at once
+(one refit over every recording, as the diagnosis makes it). :func:`undetected_hypotheses`
+scales each effect to the magnitude whose prior D equals the finder's detection level
+(:func:`undetected_level`): the largest those recordings cannot yet rule out. A hypothesis
+with alternatives (a family of shapes) scores the mean D over its members.
+
 D-optimal criterion (``criterion="d-optimal"``, for parameters a fit left weakly identified):
 log det F, F = J^T J the Fisher information of the logarithms of ``parameters`` under the same
 Gaussian noise (J: noise-weighted output sensitivities of the base model), after the nuisance
@@ -49,7 +56,7 @@ import numpy as np
 from ..errors import FlexlinkError, SimulationError
 from ..simulation import from_rates, min_jerk, step
 from ..simulation.batch import simulate_batch
-from .hypotheses import ExperimentError, Hypothesis
+from .hypotheses import ExperimentError, Hypothesis, _variant, scaled_effect_values
 
 DEG = math.pi / 180.0
 #: Nominal parameters the diagnosis refits before any effect (candidates.base_free).
@@ -84,6 +91,7 @@ class ExperimentProblem:
     softmin: float = 0.5             # temperature of the soft minimum, log units
     nuisance: bool = True
     max_iterations: int = 5
+    starts: int = 1                  # descents, from the best feasible comparisons in turn
     seed: int = 0
     penalty: float = 200.0
     fd_step: float = 0.25            # rad/s, central-difference step on u (large: the
@@ -112,6 +120,8 @@ class ExperimentProblem:
             bad("softmin", self.softmin, "must be > 0")
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
             bad("max_iterations", self.max_iterations, "must be an integer >= 0")
+        if not (isinstance(self.starts, int) and self.starts >= 1):
+            bad("starts", self.starts, "must be an integer >= 1")
         if self.criterion not in CRITERIA:
             bad("criterion", self.criterion, f"must be one of {', '.join(CRITERIA)}")
         if self.criterion == "d-optimal" and not self.parameters:
@@ -263,7 +273,7 @@ class ExperimentDesign:
     """The hypotheses, the noise and the constraints, and the criterion of any commands."""
 
     def __init__(self, hypotheses: list[Hypothesis], noise: dict[str, float],
-                 problem: ExperimentProblem):
+                 problem: ExperimentProblem, prior: list[np.ndarray] | None = None):
         problem.check()
         self.d_optimal = problem.criterion == "d-optimal"
         if self.d_optimal:   # the information is that of the base model's parameters
@@ -313,6 +323,21 @@ class ExperimentDesign:
                                       + "; ".join(f"{k}: {v}" for k, v in self.untestable.items()))
             self.hyps = hypotheses = kept
         self.pairs = [(i, j) for i in range(len(hypotheses)) for j in range(i + 1, len(hypotheses))]
+        # a hypothesis with alternatives is a family (one effect, shapes it may have): every
+        # member is simulated and a pair's D is the mean over its members' pairs
+        self.flat, self.family = [], []
+        for f, h in enumerate(hypotheses):
+            for m in [h] + list(h.alternatives):
+                self.flat.append(Hypothesis(h.name, m.params, h.effect, m.values))
+                self.family.append(f)
+        self._flat_pairs = [[(i, j) for i in range(len(self.flat)) for j in range(len(self.flat))
+                             if self.family[i] == a and self.family[j] == b]
+                            for a, b in self.pairs]
+        # the recordings already made (their commands, fitted to the design's length): a
+        # command's D is then that of all of them together with it, the nuisance refitted
+        # jointly, as the diagnosis of every recording sees it
+        self.prior = [_fit_length(np.asarray(c, dtype=float), self.n + 1) for c in prior or ()]
+        self._prior_out = None
 
     def _default_torque_limit(self) -> float:
         cmd = step(math.pi / 2, self.problem.duration, self.rate)
@@ -333,11 +358,11 @@ class ExperimentDesign:
         from ..simulation.batch import BATCH_EFFECTS, VECTOR_FIELDS
         base = self.base
         merged = {}
-        if any("stiction" in h.params.effects for h in self.hyps):
+        if any("stiction" in h.params.effects for h in self.flat):
             merged["effects.stiction.breakaway"] = base.actuator.coulomb
-        if any("gravity" in h.params.effects for h in self.hyps):
+        if any("gravity" in h.params.effects for h in self.flat):
             merged["effects.gravity.tilt"] = 0.0
-        cog = [h.params.effects["cogging"] for h in self.hyps if "cogging" in h.params.effects]
+        cog = [h.params.effects["cogging"] for h in self.flat if "cogging" in h.params.effects]
         if cog and len({c["cycles_per_rev"] for c in cog}) == 1:
             merged.update({"effects.cogging.amplitude": 0.0,
                            "effects.cogging.cycles_per_rev": int(cog[0]["cycles_per_rev"]),
@@ -345,7 +370,7 @@ class ExperimentDesign:
         mbase = base.replace(merged) if merged else base
         fields = [f for f in VECTOR_FIELDS]
         together, alone = [], []
-        for k, h in enumerate(self.hyps):
+        for k, h in enumerate(self.flat):
             p = h.params
             ok = (set(p.effects) <= set(BATCH_EFFECTS) and set(p.effects) <= set(mbase.effects)
                   and p.model == mbase.model and p.sensor == mbase.sensor
@@ -376,7 +401,7 @@ class ExperimentDesign:
             self._plan()
         M = cmds.shape[0]
         w = np.array([1.0 / self.noise[s] for s in SIGNALS])
-        H = len(self.hyps)
+        H = len(self.flat)
         outs = [None] * H
         tau_pk, tip_pk = np.zeros(M), np.zeros(M)
 
@@ -410,7 +435,7 @@ class ExperimentDesign:
                 tip_pk = np.maximum(tip_pk, tip[g])
             nt = len(self._together)
         for k in self._alone:
-            r = simulate_batch(self.hyps[k].params, cmds, self.problem.duration)
+            r = simulate_batch(self.flat[k].params, cmds, self.problem.duration)
             self.evaluations += M
             outs[k] = weighted(r)
             tau_pk = np.maximum(tau_pk, np.max(np.abs(r.tau), axis=1))
@@ -441,18 +466,45 @@ class ExperimentDesign:
         S = (y.reshape(P, M, -1) - y0[None]) / 0.01
         return np.transpose(S, (1, 2, 0))
 
-    def _distances(self, Y, S) -> np.ndarray:
-        """(M, pairs) D_ij, after projecting out span(S) when given."""
+    def _prior_outputs(self):
+        """(Y (H, n_prior_out), S (n_prior_out, P) or None) of the prior commands, stacked."""
+        if self._prior_out is None:
+            Y, S, _, _ = self._simulate(np.stack(self.prior))
+            H, Mp = Y.shape[0], Y.shape[1]
+            self._prior_out = (Y.reshape(H, -1),
+                               None if S is None else S.reshape(Mp * S.shape[1], -1))
+        return self._prior_out
+
+    def prior_distances(self) -> np.ndarray:
+        """(pairs,) D_ij of the prior recordings alone (nuisance refitted on them)."""
+        if not self.prior:
+            return np.zeros(len(self.pairs))
+        Yp, Sp = self._prior_outputs()
+        return self._distances(Yp[:, None, :], None if Sp is None else Sp[None], joint=False)[0]
+
+    def _distances(self, Y, S, joint: bool = True) -> np.ndarray:
+        """(M, pairs) D_ij, after projecting out span(S) when given; with prior commands
+        (``joint``) each command's outputs are stacked under theirs and projected together."""
         M = Y.shape[1]
         D = np.empty((M, len(self.pairs)))
+        if joint and self.prior:
+            Yp, Sp = self._prior_outputs()
+            Y = np.concatenate([np.repeat(Yp[:, None, :], M, axis=1), Y], axis=2)
+            if S is not None and Sp is not None:
+                S = np.concatenate([np.repeat(Sp[None], M, axis=0), S], axis=1)
+            else:
+                S = None
         Q = None
         if S is not None:
             Q = [np.linalg.qr(S[m])[0] for m in range(M)]
-        for p, (i, j) in enumerate(self.pairs):
-            d = Y[i] - Y[j]
-            if Q is not None:
-                d = np.stack([d[m] - Q[m] @ (Q[m].T @ d[m]) for m in range(M)])
-            D[:, p] = np.sum(d * d, axis=1)
+        for p, members in enumerate(self._flat_pairs):
+            acc = np.zeros(M)
+            for i, j in members:
+                d = Y[i] - Y[j]
+                if Q is not None:
+                    d = np.stack([d[m] - Q[m] @ (Q[m].T @ d[m]) for m in range(M)])
+                acc += np.sum(d * d, axis=1)
+            D[:, p] = acc / len(members)
         return D
 
     def _softmin(self, D: np.ndarray) -> np.ndarray:
@@ -578,7 +630,8 @@ def _fit_length(cmd: np.ndarray, n: int) -> np.ndarray:
 
 def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | None = None,
                       problem: ExperimentProblem | None = None,
-                      slew: np.ndarray | None = None) -> ExperimentResult:
+                      slew: np.ndarray | None = None,
+                      prior: list[np.ndarray] | None = None) -> ExperimentResult:
     """Design the command that maximises the soft-min discrimination (module docstring).
 
     Parameters
@@ -590,6 +643,11 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
     problem : ExperimentProblem, optional
     slew : array, optional
         Samples of the 2 s optimized slew, compared among the standard manoeuvres.
+    prior : list of arrays, optional
+        Commands of the recordings already made (e.g. the standard three), at the servo rate;
+        fitted to the design's duration (held or cut). Every score is then that of the prior
+        recordings together with the command (D of all of them, the nuisance refitted on all),
+        so the design aims at what they leave undecided. The d-optimal criterion ignores it.
 
     Returns
     -------
@@ -598,7 +656,8 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
     """
     problem = problem or ExperimentProblem()
     start = time.perf_counter()
-    des = ExperimentDesign(hypotheses, noise or {}, problem)
+    des = ExperimentDesign(hypotheses, noise or {}, problem,
+                           prior=None if problem.criterion == "d-optimal" else prior)
     # the comparisons first: the best feasible one is the design's starting command
     comps = [des.score(name, c) for name, c in
              standard_commands(problem.duration, des.rate, slew).items()]
@@ -611,51 +670,60 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
     comps += [des.score(name, c) for name, c in extra_cmds.items()]
     cmds = {**standard_commands(problem.duration, des.rate, slew), **extra_cmds}
     feasible = [c for c in comps if c.feasible] or comps
-    best = max(feasible, key=lambda c: c.criterion)
-    base_cmd = _fit_length(cmds[best.name], des.n + 1)
+    ranked = sorted(feasible, key=lambda c: c.criterion, reverse=True)
     big = 1e6
-
-    def command(u):
-        return base_cmd + des.command(u)
-
-    def objective(U):
-        try:
-            return des.evaluate(np.stack([command(u) for u in U]))[1]
-        except SimulationError:
-            return np.full(len(U), big)
-
     h = problem.fd_step
-    x = np.zeros(problem.intervals)
-    f_x = float(objective(x[None])[0])
-    iters = 0
     lo, hi = -problem.max_rate, problem.max_rate
-    for _ in range(problem.max_iterations):
-        # central differences, all 2N perturbed commands in one batch per hypothesis group;
-        # their points are trial steps too (the criterion jumps where the hub starts or
-        # stops sticking, so a difference quotient alone can point the wrong way)
-        E = h * np.eye(x.size)
-        pts = np.clip(np.vstack([x + E, x - E]), lo, hi)
-        f = objective(pts)
-        g = (f[:x.size] - f[x.size:]) / (2 * h)
-        norm = float(np.linalg.norm(g))
-        trials = [pts]
-        if np.isfinite(norm) and norm > 0:
-            trials.append(np.stack([np.clip(x - a * problem.max_rate * g / norm, lo, hi)
-                                    for a in (1.0, 0.4, 0.15)]))
-            f = np.concatenate([f, objective(trials[-1])])
-        pts = np.vstack(trials)
-        k = int(np.argmin(f))
-        iters += 1
-        if f[k] >= f_x:
-            break
-        x, f_x = pts[k], float(f[k])
-    scale = des.feasible_scale(lambda s: s * command(x))
-    theta_c = scale * command(x)
-    u = scale * x
-    score = des.score("designed", theta_c)
-    if score.criterion < best.criterion and best.feasible:   # the search made it worse
-        theta_c, u, scale = base_cmd.copy(), np.zeros(problem.intervals), 1.0
-        score = des.score("designed", theta_c)
+
+    def descend(base_cmd):
+        """Projected steepest descent on the correction rates from ``base_cmd``."""
+        def command(u):
+            return base_cmd + des.command(u)
+
+        def objective(U):
+            try:
+                return des.evaluate(np.stack([command(u) for u in U]))[1]
+            except SimulationError:
+                return np.full(len(U), big)
+        x = np.zeros(problem.intervals)
+        f_x = float(objective(x[None])[0])
+        iters = 0
+        for _ in range(problem.max_iterations):
+            # central differences, all 2N perturbed commands in one batch per hypothesis
+            # group; their points are trial steps too (the criterion jumps where the hub
+            # starts or stops sticking, so a difference quotient alone can point the wrong way)
+            E = h * np.eye(x.size)
+            pts = np.clip(np.vstack([x + E, x - E]), lo, hi)
+            f = objective(pts)
+            g = (f[:x.size] - f[x.size:]) / (2 * h)
+            norm = float(np.linalg.norm(g))
+            trials = [pts]
+            if np.isfinite(norm) and norm > 0:
+                trials.append(np.stack([np.clip(x - a * problem.max_rate * g / norm, lo, hi)
+                                        for a in (1.0, 0.4, 0.15)]))
+                f = np.concatenate([f, objective(trials[-1])])
+            pts = np.vstack(trials)
+            k = int(np.argmin(f))
+            iters += 1
+            if f[k] >= f_x:
+                break
+            x, f_x = pts[k], float(f[k])
+        scale = des.feasible_scale(lambda s: s * command(x))
+        theta_c = scale * command(x)
+        return theta_c, scale * x, scale, des.score("designed", theta_c), iters
+
+    # from each of the best ``starts`` feasible comparisons; the best feasible end wins
+    runs = []
+    for c in ranked[:max(1, problem.starts)]:
+        base_cmd = _fit_length(cmds[c.name], des.n + 1)
+        theta_c, u, scale, score, it = descend(base_cmd)
+        if score.criterion < c.criterion and c.feasible:   # the search made it worse
+            theta_c, u, scale = base_cmd.copy(), np.zeros(problem.intervals), 1.0
+            score = des.score("designed", theta_c)
+        runs.append((not score.feasible, -score.criterion, c.name, theta_c, u, scale, score, it))
+    runs.sort(key=lambda r: (r[0], r[1]))
+    _, _, start_name, theta_c, u, scale, score, _ = runs[0]
+    iters = sum(r[7] for r in runs)
     t = np.arange(des.n + 1) / des.rate
     return ExperimentResult(t=t, theta_c=theta_c, u=u, score=score, comparisons=comps,
                             hypotheses=des.hyps, noise=des.noise,
@@ -664,6 +732,87 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
                             iterations=iters, evaluations=des.evaluations, scale=scale,
                             design_time_s=time.perf_counter() - start,
                             extra={"prbs_amplitude_rad": a_prbs, "chirp_amplitude_rad": a_chirp,
-                                   "start": best.name, "criterion_name": problem.criterion,
+                                   "start": start_name, "criterion_name": problem.criterion,
+                                   "starts": [r[2] for r in sorted(runs, key=lambda r: r[2])],
                                    "untestable": dict(des.untestable),
+                                   "prior_recordings": len(des.prior),
+                                   "prior_distances": {
+                                       f"{des.hyps[i].name}|{des.hyps[j].name}": float(d)
+                                       for (i, j), d in zip(des.pairs, des.prior_distances())}
+                                   if des.prior else {},
                                    "parameters": list(problem.parameters)})
+
+
+def undetected_level(prior_samples: int) -> float:
+    """D (2 KL) below which the finder does not accept an effect on recordings of
+    ``prior_samples`` output samples (hub angle and tip counted apart).
+
+    The finder accepts an effect of k = 1 parameter when its delta BIC on the training half of
+    the samples, -D_train + ln(n_train), is below -BIC_THRESHOLD (diagnosis.core), with
+    D_train about D / 2: D > 2 (BIC_THRESHOLD + ln(n / 2)). About 34 for three 6 s recordings.
+    """
+    from ..diagnosis.core import BIC_THRESHOLD
+    return 2.0 * (BIC_THRESHOLD + math.log(max(prior_samples / 2.0, 2.0)))
+
+
+def undetected_hypotheses(hypotheses: list[Hypothesis], noise: dict[str, float] | None,
+                          problem: ExperimentProblem, prior: list[np.ndarray],
+                          level: float | None = None, iterations: int = 5
+                          ) -> tuple[list[Hypothesis], dict[str, dict]]:
+    """The hypotheses at the largest magnitudes the prior recordings leave undecided.
+
+    Each effect hypothesis' magnitude (:func:`scaled_effect_values`) is scaled so that the
+    prior recordings' D against the base model (nuisance refitted on them) is ``level``
+    (default :func:`undetected_level`): the magnitude the finder would just not accept on
+    them, the largest the data cannot yet rule out. Log-secant steps on log D against log
+    scale (D grows about as scale^2 for a small effect), from the given magnitudes.
+
+    Returns
+    -------
+    (hypotheses, info): the rescaled list (base first, as given) and {"level": D aimed at,
+    "simulations": count, "hypotheses": {name: {"scale", "prior_distance", "values"}}}
+    (hypotheses without one magnitude are kept as given and not listed).
+    """
+    if not prior:
+        raise ExperimentError("undetected magnitudes need the prior recordings' commands")
+    base = hypotheses[0]
+    probe = ExperimentDesign(hypotheses[:2], noise or {}, problem)
+    if problem.torque_limit is None:   # one default budget for every probe
+        from dataclasses import replace
+        problem = replace(problem, torque_limit=probe.torque_limit)
+    n_out = len(prior) * (probe.n + 1) * len(SIGNALS)
+    level = float(level if level is not None else undetected_level(n_out))
+    out, rows, evals = [base], {}, 0
+
+    def distance(h, sc):
+        nonlocal evals
+        hs, *alts = [_variant(base.params, h.effect,
+                              scaled_effect_values(base.params, h.effect, m.values, sc))
+                     for m in [h] + list(h.alternatives)]
+        hs.alternatives = alts
+        d = ExperimentDesign([base, hs], noise or {}, problem, prior=prior)
+        D = float(d.prior_distances()[0])
+        evals += d.evaluations
+        return hs, D
+    for h in hypotheses[1:]:
+        if h.effect is None or scaled_effect_values(base.params, h.effect, h.values, 1.0) is None:
+            out.append(h)
+            continue
+        sc, (hs, D) = 1.0, distance(h, 1.0)
+        pts = [(sc, D)]
+        for _ in range(iterations):
+            if D > 0 and abs(math.log(D / level)) < 0.1:
+                break
+            if len(pts) >= 2 and pts[-1][1] > 0 and pts[-2][1] > 0 and pts[-1][0] != pts[-2][0]:
+                (s0, d0), (s1, d1) = pts[-2], pts[-1]
+                slope = (math.log(d1) - math.log(d0)) / (math.log(s1) - math.log(s0))
+                slope = min(max(slope, 0.5), 4.0)
+            else:
+                slope = 2.0
+            step_ = (math.log(level) - math.log(max(D, 1e-12))) / slope
+            sc = float(sc * math.exp(min(max(step_, -3.0), 3.0)))
+            hs, D = distance(h, sc)
+            pts.append((sc, D))
+        out.append(Hypothesis(h.name, hs.params, h.effect, hs.values, hs.alternatives))
+        rows[h.name] = {"scale": sc, "prior_distance": D, "values": hs.values}
+    return out, {"level": level, "simulations": evals, "hypotheses": rows}

@@ -9,7 +9,8 @@ simulation of it. Two sources:
   or its best screening probe: these are the effects the data could not decide.
 * :func:`default_hypotheses`: the model alone. The base is the model; the effects are the
   diagnosis candidate library's at magnitudes small against the sensor noise (the cases the
-  standard manoeuvres leave undetected: a breakaway 10 % above the sliding level, a backlash
+  standard manoeuvres leave undetected: a breakaway 10 % above the sliding level (sticking,
+  and as a Stribeck curve fading over 0.05 rad/s), a backlash
   of 0.03 deg, a 1 ms delay, a second mode at 75 rad/s with coupling 0.08, a tilt of 1 mrad,
   a cogging ripple of 0.5 mN m).
 """
@@ -37,9 +38,15 @@ class Hypothesis:
     params: Params
     effect: str | None = None
     values: dict = field(default_factory=dict)   # dotted field -> value that switches it on
+    #: other Hypotheses of the same effect (shapes it may have: a family); the design
+    #: scores the mean D over the members
+    alternatives: list = field(default_factory=list)
 
     def as_dict(self) -> dict:
-        return {"name": self.name, "effect": self.effect, "values": dict(self.values)}
+        d = {"name": self.name, "effect": self.effect, "values": dict(self.values)}
+        if self.alternatives:
+            d["alternatives"] = [dict(a.values) for a in self.alternatives]
+        return d
 
 
 def _plain_base(params: Params) -> Params:
@@ -60,6 +67,9 @@ def default_effect_values(params: Params) -> dict[str, dict]:
         out["coulomb_friction"] = {"actuator.coulomb": params.servo.kp * 0.3 * DEG}
     elif "stiction" not in params.effects and not stribeck:
         out["stiction"] = {"effects.stiction.breakaway": 1.1 * cd}
+        # the same breakaway fading to the sliding level over the candidate's 0.05 rad/s
+        out["stribeck"] = {"effects.stribeck.static": 1.1 * cd,
+                           "effects.stribeck.velocity": 0.05}
     if "backlash" not in params.effects and not stribeck:
         out["backlash"] = {"effects.backlash.width": 0.03 * DEG}
     if "input_delay" not in params.effects:
@@ -76,6 +86,26 @@ def default_effect_values(params: Params) -> dict[str, dict]:
     return out
 
 
+def scaled_effect_values(params: Params, effect: str, values: dict, scale: float) -> dict | None:
+    """``values`` of ``effect`` with its magnitude times ``scale`` (a breakaway: its excess over
+    the sliding level ``params.actuator.coulomb``; a second mode: its coupling); None when the
+    effect has no one magnitude (structure changes, a saturation limit)."""
+    out = dict(values)
+    if effect in ("stiction", "stribeck"):
+        cd = params.actuator.coulomb
+        key = f"effects.{effect}." + ("breakaway" if effect == "stiction" else "static")
+        out[key] = cd + scale * (values[key] - cd)
+        return out
+    key = {"coulomb_friction": "actuator.coulomb", "backlash": "effects.backlash.width",
+           "input_delay": "effects.input_delay.delay", "gravity": "effects.gravity.tilt",
+           "second_mode": "effects.second_mode.coupling",
+           "cogging": "effects.cogging.amplitude"}.get(effect)
+    if key is None or key not in values:
+        return None
+    out[key] = scale * values[key]
+    return out
+
+
 def _variant(base: Params, effect: str, values: dict) -> Hypothesis:
     try:
         p = apply_values(base, values)
@@ -84,7 +114,16 @@ def _variant(base: Params, effect: str, values: dict) -> Hypothesis:
     return Hypothesis(effect, p, effect, dict(values))
 
 
-def default_hypotheses(params: Params, effects: list[str] | None = None) -> list[Hypothesis]:
+#: Shapes an effect may have besides its default (families=True): the Stribeck candidate's
+#: probed widths, cogging over a log-spaced range of periods per revolution in quadrature.
+SHAPES = {"stribeck": [{"effects.stribeck.velocity": v} for v in (0.01, 0.25)],
+          "cogging": [{"effects.cogging.cycles_per_rev": n, "effects.cogging.phase": ph}
+                      for n in (6, 12, 24, 36) for ph in (0.0, 0.5 * math.pi)
+                      if (n, ph) != (36, 0.0)]}
+
+
+def default_hypotheses(params: Params, effects: list[str] | None = None,
+                       families: bool = False) -> list[Hypothesis]:
     """The base model and one variant per library effect at the default small magnitude.
 
     Parameters
@@ -93,6 +132,9 @@ def default_hypotheses(params: Params, effects: list[str] | None = None) -> list
         The model (flexible or second-order; designs run on the flexible reference plant).
     effects : list of str, optional
         Restrict to these library effects (default: every one with a default magnitude).
+    families : bool
+        Give the effects of :data:`SHAPES` their other shapes as alternatives (the design
+        then scores the mean D over them: a shape the data has not fixed yet).
     """
     base = _plain_base(params)
     table = default_effect_values(base)
@@ -102,7 +144,11 @@ def default_hypotheses(params: Params, effects: list[str] | None = None) -> list
         if e not in table:
             known = ", ".join(table)
             raise ExperimentError(f"effect {e!r} has no default hypothesis here (known: {known})")
-        out.append(_variant(base, e, table[e]))
+        h = _variant(base, e, table[e])
+        if families:
+            h.alternatives = [_variant(base, e, {**table[e], **shape})
+                              for shape in SHAPES.get(e, ())]
+        out.append(h)
     return out
 
 
