@@ -34,7 +34,6 @@ from functools import lru_cache
 
 import numpy as np
 from numpy.polynomial import Legendre, Polynomial
-from scipy.linalg import eigh
 
 from ..params import Params, LinkParams
 
@@ -177,6 +176,8 @@ def clamped_free_mode(L: float, rho: float, Mt: float, EI: float,
     matrices' digits better than a power basis). The lowest eigenvector is the mode, scaled
     to phi(L) = 2 L^3 (eq. 3's tip value); its frequency is the mode's Rayleigh quotient.
     """
+    from scipy.linalg import eigh  # here: the loop nodes import this module and start without scipy
+
     G0, G2, end, coef = _ritz_gram(n_basis)
     K = EI / L ** 3 * G2
     M = rho * L * G0 + Mt * np.outer(end, end)
