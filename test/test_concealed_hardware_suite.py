@@ -49,9 +49,7 @@ def test_bad_options_are_one_line_errors(capsys):
     assert s.main(["--seeds", "x"]) == 2
     assert "--seeds" in capsys.readouterr().err
     assert s.main(["--workers", "0"]) == 2
-    try:
-        import dask.distributed  # noqa: F401
-    except ImportError:
+    if importlib.util.find_spec("dask") is None or importlib.util.find_spec("dask.distributed") is None:
         with pytest.raises(SystemExit) as exc:
             s.main(["--only", "clean-0", "--seeds", "1", "--scheduler", "tcp://127.0.0.1:1"])
         assert exc.value.code == 2
