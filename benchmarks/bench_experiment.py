@@ -50,7 +50,7 @@ ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 sys.path.insert(0, str(ROOT / "benchmarks"))
 
-from concealed_hardware_suite import (CLEAN_HARDWARE, EQUIVALENT, NOISE,  # noqa: E402
+from concealed_hardware_suite import (CLEAN_HARDWARE, CONCEALS, EQUIVALENT, NOISE,  # noqa: E402
                                       manoeuvres)
 
 from flexlink_ros.params import testbed_params  # noqa: E402
@@ -138,7 +138,10 @@ def run_case(case: dict) -> dict:
         named = sorted(f["effect"] for f in rep.findings)
         # the hardware's breakaway is a Stribeck curve: `stribeck` names it as well as
         # `stiction` does (the concealed hardware suite's equivalence)
-        right = [[case["kind"]]] + [[e] for e in EQUIVALENT.get(case["kind"], ())]
+        # the second mode comes with the clamped-free first mode (the suite's CONCEALS)
+        kinds = [case["kind"]] + list(CONCEALS.get(case["kind"], ()))
+        right = [sorted(kinds)] + [sorted([e] + kinds[1:])
+                                   for e in EQUIVALENT.get(case["kind"], ())]
         out["arms"][arm] = {"named": named, "verdict": rep.verdict,
                             "right": rep.verdict == "missing_physics" and named in right,
                             "diagnose_s": time.perf_counter() - t0}
