@@ -47,6 +47,8 @@ DEG = math.pi / 180
 RATE = 50.0
 DURATION = 6.0
 NOISE = {"sensor.noise_theta": 3e-4, "sensor.noise_theta_dot": 3e-3, "sensor.noise_tip": 2e-4}
+#: Tip sensor of the second_mode case, m (1 sigma): a precise one, no draw (the seeds' draws stay)
+PRECISE_TIP_NOISE = 3e-5
 #: The hardware plant with only the physics the nominal model has (one mode, rigid mesh, no
 #: backlash, plain Coulomb friction, ideal amplifier, no cogging): the "clean" testbed.
 CLEAN_HARDWARE = {"hardware.modes": 1, "hardware.mode_shape": "polynomial", "hardware.mesh_frequency": 0.0, "hardware.backlash": 0.0,
@@ -111,8 +113,11 @@ def _effect(name: str, rng, P) -> tuple[dict, dict, dict, dict]:
         d = lu(1.5e-3, 4e-3)
         return {"hardware.delay": d}, {}, {"effects.input_delay.delay": d}, {}
     if name == "second_mode":
+        # seen by a precise tip sensor (issue 18's case: 0.02-0.04 mm); at the suite's 0.2 mm
+        # the second mode's ringing is below what its four parameters cost (docs/diagnosis.md)
         return {"hardware.modes": 2, "hardware.mode_shape": "clamped_free",
-                "hardware.higher_mode_damping": lu(0.002, 0.005)}, {}, {}, {}
+                "hardware.higher_mode_damping": lu(0.002, 0.005),
+                "sensor.noise_tip": PRECISE_TIP_NOISE}, {}, {}, {}
     if name == "gravity":
         tilt = lu(5e-4, 1.5e-3) * (1 if rng.uniform() < 0.5 else -1)
         return {"hardware.tilt": tilt}, {}, {"effects.gravity.tilt": tilt}, {}
