@@ -39,7 +39,8 @@ from .data import (DiagnosisError, check_inputs, encoder_lattice, fold_masks, no
                    rate_is_difference, signals_of)
 from .fitting import Budget, FitResult, FreeParam, Problem, fit_quality, jacobian_columns
 from .localisation import (Window, cogging_orders, locate, mode_resonances,
-                           regressor_correlations, shared_regime, spectral_peaks, whiteness)
+                           regressor_correlations, rest_groups, rest_runs, shared_regime,
+                           spectral_peaks, whiteness, without_rest_offsets)
 from .null import (N_NULL, ALPHA, ProbeEffect, loop_noise, replicate, screening_null,
                    structure_test)
 from .report import CandidateResult, DiagnosisReport
@@ -202,6 +203,8 @@ def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n, e
     (the projection), and a trial's effect is also rescaled linearly along its magnitude.
     ``effects`` (a list), when given, receives every probe's first-order effect on the
     residual (null.ProbeEffect), from which the screening is replayed on null replicas.
+    Each probe pays for the free parameters of its own form (a rigid backlash probe 1, a
+    compliant one 3), in the data's screening and in the null's.
     """
     penalty = len(cand.free(current.params, ctx)) * log_n
     probes = cand.probes(current.params, ctx)
@@ -217,11 +220,12 @@ def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n, e
         except Exception:  # noqa: BLE001 - a trial value the model cannot run
             continue
         e = proj(problem.stacked(ev.residuals))
-        dbic = -2.0 * (_screen_loglik(problem, e) - ll_cur) + penalty
+        pen = len(cand.free(p_probe, ctx)) * log_n
+        dbic = -2.0 * (_screen_loglik(problem, e) - ll_cur) + pen
         if effects is not None:
             scalable = bool(cand.magnitude and cand.magnitude in probe)
             effects.append(ProbeEffect("scale" if scalable else "fixed", r_cur - e,
-                                       bool(cand.signed)))
+                                       bool(cand.signed), pen))
         if best is None or dbic < best[0]:
             best = (dbic, probe, p_probe)
         if cand.magnitude and cand.magnitude in probe:
@@ -233,7 +237,7 @@ def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n, e
                 alpha = alpha if cand.signed else min(max(alpha, 0.0), 1.5)
                 if 0.02 < abs(alpha) and abs(alpha - 1.0) > 0.05:
                     es = r_cur - alpha * delta
-                    db = -2.0 * (_screen_loglik(problem, es) - ll_cur) + penalty
+                    db = -2.0 * (_screen_loglik(problem, es) - ll_cur) + pen
                     if db < best[0]:
                         scaled = dict(probe)
                         scaled[cand.magnitude] = probe[cand.magnitude] * alpha
@@ -253,9 +257,13 @@ def _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur,
     To first order the effect of an amplitude A at phase phi is A cos(phi) times the first
     probe's plus A sin(phi) times the second's (per unit amplitude): one linear least-squares
     fit per pair gives amplitude and phase, and the pair that explains most gives the order.
+    With ``cand.rest_offsets_free`` the pair's columns get one free offset per rest run of the
+    hub (localisation.rest_runs), so that the order is chosen by what the effect does while the
+    hub moves, not by where it stopped (see localisation.cogging_orders).
     """
     mag, quad = cand.magnitude, cand.quadrature
     best = None
+    groups = _stacked_rest_groups(problem) if cand.rest_offsets_free else []
     for a, b in zip(probes[::2], probes[1::2]):
         deltas = []
         for probe in (a, b):
@@ -267,7 +275,7 @@ def _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur,
             deltas.append(r_cur - proj(problem.stacked(ev.residuals)))
         if len(deltas) != 2:
             continue
-        D = np.column_stack(deltas)
+        D = without_rest_offsets(np.column_stack(deltas), groups)
         if effects is not None:
             effects.append(ProbeEffect("pair", D))
         beta, *_ = np.linalg.lstsq(D, r_cur, rcond=None)
@@ -279,6 +287,20 @@ def _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur,
             probe[quad] = float(a[quad] + math.atan2(beta[1], beta[0]))
             best = (dbic, probe, None)
     return best
+
+
+def _stacked_rest_groups(problem: Problem) -> list[np.ndarray]:
+    """Rest runs of the hub (localisation.rest_runs) as index arrays into problem.stacked's
+    training vector, hub-angle series only (a resting hub's angle is where it stopped)."""
+    out, offset = [], 0
+    for i, s in problem.series:
+        m = problem.train[i]
+        if s == "theta":
+            rec = problem.recordings[i]
+            labels = rest_runs(rec.theta, problem.sigma["theta"], rec.rate)
+            out += [offset + g for g in rest_groups([labels], [m])]
+        offset += int(np.count_nonzero(m))
+    return out
 
 
 def _candidate_start(stage: Stage, cand: C.Candidate, ctx: C.Context, probe: dict) -> Params:

@@ -279,12 +279,15 @@ class ProbeEffect:
     """A screened probe's first-order effect on the stacked normalised training residual.
 
     kind 'fixed': the probe as simulated; 'scale': any amplitude along it (alpha in [0, 1.5]
-    unless signed); 'pair': two columns in quadrature (amplitude and phase free).
+    unless signed); 'pair': two columns in quadrature (amplitude and phase free). ``penalty``:
+    the probe's own BIC penalty (its form's free parameters x log n) when the candidate's forms
+    differ in size (backlash: rigid 1, compliant 3); None: the candidate's.
     """
 
     kind: str
     columns: np.ndarray
     signed: bool = False
+    penalty: float | None = None
 
 
 def _gain(ll, r: np.ndarray, eff: ProbeEffect) -> float:
@@ -317,7 +320,8 @@ def screening_null(ll, null_residuals: Sequence[np.ndarray],
     null_residuals : sequence of ndarray
         Replica residuals, stacked, normalised and projected like the data's.
     effects : dict name -> (BIC penalty, probe effects)
-        Every screened candidate.
+        Every screened candidate (a probe's own penalty, when it has one, replaces the
+        candidate's).
 
     Returns
     -------
@@ -331,8 +335,8 @@ def screening_null(ll, null_residuals: Sequence[np.ndarray],
         for name, (penalty, effs) in effects.items():
             if not effs:
                 continue
-            g = max(_gain(ll, r, e) for e in effs)
-            d = penalty - 2.0 * g
+            d = min((penalty if e.penalty is None else e.penalty) - 2.0 * _gain(ll, r, e)
+                    for e in effs)
             if d < b:
                 b, w = d, name
         if math.isfinite(b):
