@@ -80,9 +80,6 @@ class Candidate:
     magnitude: str | None = None   # the parameter that scales the effect (screening rescales it)
     signed: bool = False           # the magnitude may change sign (gravity's tilt)
     quadrature: str | None = None  # phase parameter: probes come in pairs at phase 0 and pi/2
-    # screened with one free offset per rest run of the hub: friction holds a resting hub, so
-    # the effect shows there only as where the hub stopped, which the loop's noise decides too
-    rest_offsets_free: bool = False
 
     def applicable(self, params: Params, ctx: Context) -> str | None:
         return self.applies(params, ctx)
@@ -360,8 +357,7 @@ def _cogging() -> Candidate:
                                 ("effects.cogging.cycles_per_rev",
                                  p.effects["cogging"]["cycles_per_rev"]))},
                      "a ripple periodic in the hub angle while it moves",
-                     magnitude="effects.cogging.amplitude", quadrature="effects.cogging.phase",
-                     rest_offsets_free=True)
+                     magnitude="effects.cogging.amplitude", quadrature="effects.cogging.phase")
 
 
 #: A second mode is searched above this multiple of the first mode's clamped frequency: a

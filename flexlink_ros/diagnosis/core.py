@@ -39,8 +39,7 @@ from .data import (DiagnosisError, check_inputs, encoder_lattice, fold_masks, no
                    rate_is_difference, signals_of)
 from .fitting import Budget, FitResult, FreeParam, Problem, fit_quality, jacobian_columns
 from .localisation import (Window, cogging_orders, locate, mode_resonances,
-                           regressor_correlations, rest_groups, rest_runs, shared_regime,
-                           spectral_peaks, whiteness, without_rest_offsets)
+                           regressor_correlations, shared_regime, spectral_peaks, whiteness)
 from .null import (N_NULL, ALPHA, ProbeEffect, loop_noise, replicate, screening_null,
                    structure_test)
 from .report import CandidateResult, DiagnosisReport
@@ -257,13 +256,9 @@ def _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur,
     To first order the effect of an amplitude A at phase phi is A cos(phi) times the first
     probe's plus A sin(phi) times the second's (per unit amplitude): one linear least-squares
     fit per pair gives amplitude and phase, and the pair that explains most gives the order.
-    With ``cand.rest_offsets_free`` the pair's columns get one free offset per rest run of the
-    hub (localisation.rest_runs), so that the order is chosen by what the effect does while the
-    hub moves, not by where it stopped (see localisation.cogging_orders).
     """
     mag, quad = cand.magnitude, cand.quadrature
     best = None
-    groups = _stacked_rest_groups(problem) if cand.rest_offsets_free else []
     for a, b in zip(probes[::2], probes[1::2]):
         deltas = []
         for probe in (a, b):
@@ -275,7 +270,7 @@ def _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur,
             deltas.append(r_cur - proj(problem.stacked(ev.residuals)))
         if len(deltas) != 2:
             continue
-        D = without_rest_offsets(np.column_stack(deltas), groups)
+        D = np.column_stack(deltas)
         if effects is not None:
             effects.append(ProbeEffect("pair", D))
         beta, *_ = np.linalg.lstsq(D, r_cur, rcond=None)
@@ -287,20 +282,6 @@ def _screen_quadrature(problem, current, cand, ctx, probes, proj, r_cur, ll_cur,
             probe[quad] = float(a[quad] + math.atan2(beta[1], beta[0]))
             best = (dbic, probe, None)
     return best
-
-
-def _stacked_rest_groups(problem: Problem) -> list[np.ndarray]:
-    """Rest runs of the hub (localisation.rest_runs) as index arrays into problem.stacked's
-    training vector, hub-angle series only (a resting hub's angle is where it stopped)."""
-    out, offset = [], 0
-    for i, s in problem.series:
-        m = problem.train[i]
-        if s == "theta":
-            rec = problem.recordings[i]
-            labels = rest_runs(rec.theta, problem.sigma["theta"], rec.rate)
-            out += [offset + g for g in rest_groups([labels], [m])]
-        offset += int(np.count_nonzero(m))
-    return out
 
 
 def _candidate_start(stage: Stage, cand: C.Candidate, ctx: C.Context, probe: dict) -> Params:

@@ -357,66 +357,6 @@ def closed_loop_filter(J: float, kp: float, kd: float, bv: float, rate: float):
     return np.ravel(b), np.ravel(a)
 
 
-#: A hub at rest: its measured angle moves less than this many noise levels (sigma sqrt 2 of a
-#: difference) across REST_SPAN_S, for at least REST_MIN_S.
-REST_NOISE_LEVELS = 3.0
-REST_SPAN_S = 0.2
-REST_MIN_S = 0.3
-
-
-def rest_runs(theta: np.ndarray, sigma_theta: float, rate: float) -> np.ndarray:
-    """Label each sample of a hub-angle recording with its rest run (-1 while the hub moves).
-
-    A sample is at rest when the measured angle changes by less than REST_NOISE_LEVELS x
-    sigma_theta sqrt(2) between REST_SPAN_S / 2 before and after it (a speed of a few mrad/s
-    at the testbed's noise, whatever the velocity sensor); runs shorter than REST_MIN_S are
-    not counted. Friction holds a hub at rest, so a small torque changes its angle there only
-    through where it stopped, which the sensor noise in the loop decides as much.
-    """
-    th = np.asarray(theta, float)
-    n = th.size
-    h = max(1, int(round(0.5 * REST_SPAN_S * rate)))
-    still = np.zeros(n, bool)
-    if n > 2 * h:
-        d = np.abs(th[2 * h:] - th[:-2 * h])
-        still[h:n - h] = d < REST_NOISE_LEVELS * math.sqrt(2.0) * max(sigma_theta, 1e-12)
-        still[:h], still[n - h:] = still[h], still[n - h - 1]   # the ends: as their neighbours
-    labels = np.full(n, -1, int)
-    k, run, min_n = 0, 0, max(2, int(round(REST_MIN_S * rate)))
-    while k < n:
-        if not still[k]:
-            k += 1
-            continue
-        j = k
-        while j < n and still[j]:
-            j += 1
-        if j - k >= min_n:
-            labels[k:j] = run
-            run += 1
-        k = j
-    return labels
-
-
-def rest_groups(labels: Sequence[np.ndarray], masks: Sequence[np.ndarray]) -> list[np.ndarray]:
-    """Index arrays, in the concatenation of ``x[mask]`` over the recordings, of each rest run."""
-    out, offset = [], 0
-    for lab, m in zip(labels, masks):
-        lm = np.asarray(lab)[m]
-        for r in np.unique(lm[lm >= 0]):
-            out.append(offset + np.flatnonzero(lm == r))
-        offset += int(np.count_nonzero(m))
-    return out
-
-
-def without_rest_offsets(X: np.ndarray, groups: Sequence[np.ndarray]) -> np.ndarray:
-    """X (samples along axis 0) with each rest run's mean removed: one free offset per run."""
-    X = np.array(X, float, copy=True)
-    for g in groups:
-        if g.size:
-            X[g] -= X[g].mean(axis=0)
-    return X
-
-
 def cogging_orders(recordings: Sequence[Recording], residuals: Sequence[dict],
                    masks: Sequence[np.ndarray], sigma_theta: float, J: float, kp: float,
                    kd: float, bv: float, max_order: int = 72, top: int = 3
@@ -425,20 +365,12 @@ def cogging_orders(recordings: Sequence[Recording], residuals: Sequence[dict],
 
     For each order n the torques sin(n theta) and cos(n theta) along the measured angle are
     passed through the rigid closed loop (a linear filter) and the residual is regressed on the
-    two responses, with one free offset per rest run of the hub (:func:`rest_runs`) in both:
-    friction holds a hub at rest, so a cogging torque does not move it there as the frictionless
-    filter says; its only effect at rest is where the hub stopped, which the noise in the loop
-    decides as much, and orders whose values at the few rest angles happen to match those
-    offsets (n and n + 8 agree at multiples of pi / 4) would otherwise win. Returns
-    [(n, amplitude N m, phase rad)] of the best orders whose fit is significant (F-test at
-    99.9 %, Bonferroni over the orders tried), best first.
+    two responses. Returns [(n, amplitude N m, phase rad)] of the best orders whose fit is
+    significant (F-test at 99.9 %, Bonferroni over the orders tried), best first.
     """
     b, a = closed_loop_filter(J, kp, kd, bv, recordings[0].rate)
-    groups = rest_groups([rest_runs(rec.theta, sigma_theta, rec.rate) for rec in recordings],
-                         masks)
     r_all = np.concatenate([res["theta"][m] for res, m in zip(residuals, masks)]) / sigma_theta
-    r_all = without_rest_offsets(r_all, groups)
-    n_tot = r_all.size - len(groups)
+    n_tot = r_all.size
     if n_tot < 50:
         return []
     rss0 = float(r_all @ r_all)
@@ -450,7 +382,7 @@ def cogging_orders(recordings: Sequence[Recording], residuals: Sequence[dict],
             ys = sps.lfilter(b, a, -np.sin(n * th))
             yc = sps.lfilter(b, a, -np.cos(n * th))
             cols.append(np.column_stack([ys, yc])[m])
-        X = without_rest_offsets(np.vstack(cols) / sigma_theta, groups)
+        X = np.vstack(cols) / sigma_theta
         if not np.all(np.isfinite(X)) or np.linalg.norm(X) == 0:
             continue
         coef, *_ = np.linalg.lstsq(X, r_all, rcond=None)

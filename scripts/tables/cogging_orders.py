@@ -12,8 +12,8 @@ and prints one JSON object:
 * ``orders``: for every order 1-72 the exact screening of diagnose() (a pair of probes in
   quadrature simulated through the reference plant, base parameters re-adjusted to first
   order): delta BIC with the rest offsets charged to the effect (``plain``) and with one free
-  offset per rest run of the hub (``rest_free``, what the screening uses), and the chi^2 the
-  pair removes from the residual with the rest offsets removed (``moving_chi2``);
+  offset per rest run of the hub (``rest_free``, :func:`rest_runs`), and the chi^2 the pair
+  removes from the residual with the rest offsets removed (``moving_chi2``);
 * ``linear``: the significant orders of localisation.cogging_orders;
 * ``true_order_refit``: the full refit of the true order started at the true values.
 Only cases with cogging in the hardware.
@@ -38,9 +38,53 @@ from flexlink_ros.diagnosis import core as K  # noqa: E402
 from flexlink_ros.diagnosis.data import (check_inputs, encoder_lattice, fold_masks,  # noqa: E402
                                          noise_levels, signals_of)
 from flexlink_ros.diagnosis.fitting import Budget, Problem  # noqa: E402
-from flexlink_ros.diagnosis.localisation import without_rest_offsets  # noqa: E402
 from flexlink_ros.model.flexible import FlexibleLinkModel  # noqa: E402
 from flexlink_ros.params import testbed_params  # noqa: E402
+
+
+def rest_runs(theta: np.ndarray, sigma_theta: float, rate: float) -> np.ndarray:
+    """Label each sample with its rest run of the hub (-1 while it moves): the measured angle
+    changes by less than 3 sigma sqrt 2 between 0.1 s before and after, for at least 0.3 s."""
+    th = np.asarray(theta, float)
+    n, h = th.size, max(1, int(round(0.1 * rate)))
+    still = np.zeros(n, bool)
+    if n > 2 * h:
+        still[h:n - h] = np.abs(th[2 * h:] - th[:-2 * h]) < 3.0 * math.sqrt(2.0) * sigma_theta
+        still[:h], still[n - h:] = still[h], still[n - h - 1]
+    labels, k, run, min_n = np.full(n, -1, int), 0, 0, max(2, int(round(0.3 * rate)))
+    while k < n:
+        if not still[k]:
+            k += 1
+            continue
+        j = k
+        while j < n and still[j]:
+            j += 1
+        if j - k >= min_n:
+            labels[k:j] = run
+            run += 1
+        k = j
+    return labels
+
+
+def stacked_rest_groups(problem: Problem) -> list[np.ndarray]:
+    """Rest runs as index arrays into problem.stacked's training vector (hub angle only)."""
+    out, offset = [], 0
+    for i, s in problem.series:
+        m = problem.train[i]
+        if s == "theta":
+            rec = problem.recordings[i]
+            lab = rest_runs(rec.theta, problem.sigma["theta"], rec.rate)[m]
+            out += [offset + np.flatnonzero(lab == r) for r in np.unique(lab[lab >= 0])]
+        offset += int(np.count_nonzero(m))
+    return out
+
+
+def without_rest_offsets(X: np.ndarray, groups) -> np.ndarray:
+    """X (samples along axis 0) with each rest run's mean removed: one free offset per run."""
+    X = np.array(X, float, copy=True)
+    for g in groups:
+        X[g] -= X[g].mean(axis=0)
+    return X
 
 
 def _case(label: str, seed: int) -> dict:
@@ -93,7 +137,7 @@ def main(argv=None) -> int:
     r_cur = proj(problem.stacked(base.fit.residuals))
     ll_cur = K._screen_loglik(problem, r_cur)
     pen = 2 * math.log(max(K._n(problem, "train"), 1))
-    groups = K._stacked_rest_groups(problem)
+    groups = stacked_rest_groups(problem)
     cand = next(c for c in C.library() if c.name == "cogging")
     ctx.cogging_orders = [(1, 5e-4, 0.0)]
     rr = without_rest_offsets(r_cur, groups)
