@@ -202,6 +202,8 @@ def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n, e
     (the projection), and a trial's effect is also rescaled linearly along its magnitude.
     ``effects`` (a list), when given, receives every probe's first-order effect on the
     residual (null.ProbeEffect), from which the screening is replayed on null replicas.
+    Each probe pays for the free parameters of its own form (a rigid backlash probe 1, a
+    compliant one 3), in the data's screening and in the null's.
     """
     penalty = len(cand.free(current.params, ctx)) * log_n
     probes = cand.probes(current.params, ctx)
@@ -217,11 +219,12 @@ def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n, e
         except Exception:  # noqa: BLE001 - a trial value the model cannot run
             continue
         e = proj(problem.stacked(ev.residuals))
-        dbic = -2.0 * (_screen_loglik(problem, e) - ll_cur) + penalty
+        pen = len(cand.free(p_probe, ctx)) * log_n
+        dbic = -2.0 * (_screen_loglik(problem, e) - ll_cur) + pen
         if effects is not None:
             scalable = bool(cand.magnitude and cand.magnitude in probe)
             effects.append(ProbeEffect("scale" if scalable else "fixed", r_cur - e,
-                                       bool(cand.signed)))
+                                       bool(cand.signed), pen))
         if best is None or dbic < best[0]:
             best = (dbic, probe, p_probe)
         if cand.magnitude and cand.magnitude in probe:
@@ -233,7 +236,7 @@ def _screen_candidate(problem, current, cand, ctx, proj, r_cur, ll_cur, log_n, e
                 alpha = alpha if cand.signed else min(max(alpha, 0.0), 1.5)
                 if 0.02 < abs(alpha) and abs(alpha - 1.0) > 0.05:
                     es = r_cur - alpha * delta
-                    db = -2.0 * (_screen_loglik(problem, es) - ll_cur) + penalty
+                    db = -2.0 * (_screen_loglik(problem, es) - ll_cur) + pen
                     if db < best[0]:
                         scaled = dict(probe)
                         scaled[cand.magnitude] = probe[cand.magnitude] * alpha
