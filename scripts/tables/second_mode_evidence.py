@@ -3,7 +3,8 @@
     PYTHONPATH=. .venv/bin/python scripts/tables/second_mode_evidence.py ["s2 second_mode" ...]
 
 For each case (default: the suite's two second_mode cases) the recordings are made as
-benchmarks/concealed_hardware_suite.py makes them, and again with ``hardware.modes: 1`` (the
+benchmarks/concealed_hardware_suite.py makes them but with the other cases' 0.2 mm tip noise
+(the suite records this case with a 0.03 mm tip sensor), and again with ``hardware.modes: 1`` (the
 same clamped-free first mode, no second mode, the same noise seeds). Printed first: the
 hardware's second mode (flexlink_ros.hardware.modes), normalised to the first mode's modal mass
 as effects.second_mode is (coupling x Mtq to the hub, tip gain x phi(L) at the tip). Per case:
@@ -19,7 +20,7 @@ as effects.second_mode is (coupling x Mtq to the hub, tip gain x phi(L) at the t
   refined frequency, its damping, its tip response c g, its p-value and the threshold it must
   beat (99.9 % family-wise, Bonferroni over the grid);
 * ``diagnose`` on variants of the case: modes 1 (the shape alone), the second mode's damping
-  at 0.1 %, a tip sensor of 0.03 mm instead of 0.2 mm.
+  at 0.1 %, and the suite's own case (a tip sensor of 0.03 mm).
 """
 from __future__ import annotations
 
@@ -95,7 +96,8 @@ def main(argv: list[str]) -> int:
     print("|---|---|---|---|---|")
     variants = []
     for label in labels:
-        case = _case(S, label)
+        precise = _case(S, label)   # the suite's case: a precise tip sensor
+        case = _variant(precise, **{"sensor.noise_tip": noise_tip})   # the other cases' 0.2 mm
         rep, recs, sm_dbic = _diagnose(S, case)
         recs1 = S.make_recordings(_variant(case, **{"hardware.modes": 1}))
         m = FlexibleLinkModel.from_params(rep.improved_params)
@@ -116,21 +118,16 @@ def main(argv: list[str]) -> int:
         named = ", ".join(f["effect"] for f in rep.findings) or "-"
         print(f"| {label} | {chi_all:.1f} / {chi_train:.1f} | {rep.verdict}, {named} | {sm_dbic} "
               f"| {res} |")
-        variants.append((label, case))
+        variants.append((label, case, precise))
     print()
     print("| case, variant | verdict, named | second_mode screened delta BIC |")
     print("|---|---|---|")
-    for label, case in variants:
+    for label, case, precise in variants:
         for name, var in (("hardware.modes: 1", _variant(case, **{"hardware.modes": 1})),
                           ("second mode damping 0.1 %",
                            _variant(case, **{"hardware.higher_mode_damping": 0.001})),
-                          ("tip sensor 0.03 mm", case)):
-            if name.startswith("tip sensor"):
-                S.NOISE["sensor.noise_tip"] = 3e-5
-            try:
-                rep, _, sm_dbic = _diagnose(S, var)
-            finally:
-                S.NOISE["sensor.noise_tip"] = noise_tip
+                          ("tip sensor 0.03 mm (the suite's case)", precise)):
+            rep, _, sm_dbic = _diagnose(S, var)
             named = ", ".join(f["effect"] for f in rep.findings) or "-"
             print(f"| {label}, {name} | {rep.verdict}, {named} | {sm_dbic} |")
     return 0
