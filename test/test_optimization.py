@@ -73,12 +73,15 @@ def test_second_order_design_model_is_what_simulate_runs(params):
     np.testing.assert_allclose(dm.trajectory(u)[:, 0], res.theta, atol=1e-12)
 
 
-@pytest.mark.parametrize("form,centrifugal", [("lagrangian", True), ("paper", True),
-                                               ("lagrangian", False)])
-def test_high_fidelity_design_model_equals_the_plant_without_coulomb(params, form, centrifugal):
-    """With cd = 0 the design model and the plant are the same equations and the same RK4."""
+@pytest.mark.parametrize("form,centrifugal,shape", [
+    ("lagrangian", True, "polynomial"), ("paper", True, "polynomial"),
+    ("lagrangian", False, "polynomial"), ("lagrangian", True, "clamped_free")])
+def test_high_fidelity_design_model_equals_the_plant_without_coulomb(params, form, centrifugal,
+                                                                     shape):
+    """With cd = 0 the design model and the plant are the same equations and the same RK4
+    (model.mode_shape included)."""
     p = params.replace({"actuator.coulomb": 0.0, "model.form": form,
-                        "model.centrifugal_stiffening": centrifugal})
+                        "model.centrifugal_stiffening": centrifugal, "model.mode_shape": shape})
     pr = SlewProblem()
     dm = HighFidelityDesignModel(p, pr)
     u = _wiggly(pr, 3)
@@ -87,6 +90,9 @@ def test_high_fidelity_design_model_equals_the_plant_without_coulomb(params, for
     np.testing.assert_allclose(tr.state[:, 0], res.theta, atol=1e-10)
     np.testing.assert_allclose(dm.tip(tr.state[:, 1]), res.tip, atol=1e-11)
     np.testing.assert_allclose(tr.tau, res.tau[:-1], atol=1e-9)
+    if shape != "polynomial":   # and the shape matters
+        poly = simulate(p.replace({"model.mode_shape": "polynomial"}), from_rates(u, pr.tf), pr.tf)
+        assert np.max(np.abs(poly.tip - res.tip)) > 1e-7
 
 
 def test_high_fidelity_design_model_tracks_the_stick_slip_plant(params):
@@ -281,16 +287,3 @@ def test_a_design_beyond_the_one_mode_range_is_refused(params):
     with pytest.raises(OptimizationError, match="tip"):
         optimize(params, SlewProblem(tf=0.2, intervals=10))
 
-
-def test_high_fidelity_design_model_uses_the_clamped_free_mode(params):
-    """model.mode_shape: clamped_free reaches the design model: the same equations as the plant."""
-    p = params.replace({"actuator.coulomb": 0.0, "model.mode_shape": "clamped_free"})
-    pr = SlewProblem()
-    dm = HighFidelityDesignModel(p, pr)
-    u = _wiggly(pr, 3)
-    tr = dm.simulate(u)
-    res = simulate(p, from_rates(u, pr.tf), pr.tf)
-    np.testing.assert_allclose(tr.state[:, 0], res.theta, atol=1e-10)
-    np.testing.assert_allclose(dm.tip(tr.state[:, 1]), res.tip, atol=1e-11)
-    poly = simulate(p.replace({"model.mode_shape": "polynomial"}), from_rates(u, pr.tf), pr.tf)
-    assert np.max(np.abs(poly.tip - res.tip)) > 1e-7
