@@ -71,8 +71,9 @@ STAMP_TOLERANCE_NS = NS_PER_S
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # an endpoint discovered before its node's name
 OBSERVER_PATIENCE_S = 3.0  # an observer that records only some loop topics is not waited for
 STARTUP_GRACE_S = 0.1    # wall time between "graph complete" and t = 0
-MATCH_PATIENCE_S = 2.0  # matching follows the graph listing within ms; an endpoint unmatched this long
-                         # (across a link the graph lists some endpoints it never matches) is not waited for
+MATCH_PATIENCE_S = 10.0  # an endpoint the graph lists but no writer matches this long is not waited
+                         # for (under load matching can lag the listing by more than 2 s; across a
+                         # link some listed endpoints never match, which costs this much per start)
 FIRST_ANSWER_WARN_S = 5.0  # no answer to t = 0 for this long: say what may be wrong
 ACK_EVERY = WRITER_DEPTH // 4  # lockstep samples between waits for observers
 
