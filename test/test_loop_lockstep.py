@@ -14,7 +14,8 @@ TOLERANCE = 1_000_000_000
 
 @pytest.fixture
 def protocol():
-    return Lockstep(timeout_s=1.0, ack_every=4, tolerance_ns=TOLERANCE, first_answer_warn_s=5.0)
+    return Lockstep(timeout_s=1.0, ack_every=4, tolerance_ns=TOLERANCE, first_answer_warn_s=5.0,
+                    first_resend_s=50.0)
 
 
 def test_imports_no_ros():
@@ -102,3 +103,23 @@ def test_stop_and_end(protocol):
     assert protocol.awaiting is None
     assert protocol.supervise(100.0) is Wait.NOTHING
     assert protocol.receive(5 * TICK) is Effort.STALE
+
+
+def test_an_unanswered_first_tick_is_published_again():
+    """t = 0 may go out before a reader is matched: it is published again every
+    first_resend_s until answered, and never once the servo has answered."""
+    p = Lockstep(timeout_s=1.0, ack_every=4, tolerance_ns=TOLERANCE, first_answer_warn_s=5.0,
+                 first_resend_s=2.0)
+    p.wait_for(0, now=0.0)
+    assert p.supervise(1.9) is Wait.NOTHING
+    assert p.supervise(2.0) is Wait.RESEND
+    assert p.supervise(3.9) is Wait.NOTHING            # again only first_resend_s later
+    assert p.supervise(4.0) is Wait.RESEND
+    assert p.supervise(5.0) is Wait.WARN_FIRST         # the warning still comes
+    assert p.awaiting == 0                             # still t = 0: nothing advanced
+    assert p.receive(0) is Effort.ANSWER
+    p.answer()
+    p.wait_for(TICK, now=10.0)
+    assert p.receive(0) is Effort.STALE                # the answer to a repeat is ignored
+    assert p.supervise(10.5) is Wait.NOTHING
+    assert p.supervise(11.0) is Wait.LOST              # after t = 0: free run, no resend

@@ -7,7 +7,9 @@ runs on in real time with the held torque ("free run"), taking any effort stampe
 ``tolerance_ns`` before the awaited tick (or unstamped), until the servo answers the awaited
 tick again. While it is in lockstep, every ``ack_every`` published samples the observers
 (recorders) get to acknowledge what they have, so that no sample falls out of a writer's
-history before a slow reader has it.
+history before a slow reader has it. The sample of t = 0 is published again every
+``first_resend_s`` until it is answered: it may have gone out before a reader was matched
+(discovery under load), and the servo answers a repeated tick again.
 
 :class:`Lockstep` only decides; the plant node (:mod:`flexlink_ros.nodes.plant`) publishes,
 steps the physics and logs what the decisions say.
@@ -30,6 +32,7 @@ class Wait(Enum):
     """What the wall-clock supervisor should do (:meth:`Lockstep.supervise`)."""
     NOTHING = "nothing"        # not started, stopped, or the answer is not overdue
     WARN_FIRST = "warn_first"  # no answer to t = 0 yet after first_answer_warn_s: say so
+    RESEND = "resend"          # no answer to t = 0 for first_resend_s: publish t = 0 again
     LOST = "lost"              # the answer is overdue: free run begins now (say so), step
     FREE_STEP = "free_step"    # free run goes on: step one period
 
@@ -47,14 +50,18 @@ class Lockstep:
         Free run: an effort stamped up to this many ns before the awaited tick is held.
     first_answer_warn_s : float
         Wall seconds without an answer to t = 0 between warnings.
+    first_resend_s : float
+        Wall seconds without an answer to t = 0 between publications of it.
     """
 
     def __init__(self, timeout_s: float, ack_every: int, tolerance_ns: int,
-                 first_answer_warn_s: float):
+                 first_answer_warn_s: float, first_resend_s: float = 3.0):
         self.timeout_s = timeout_s
         self.ack_every = ack_every
         self.tolerance_ns = tolerance_ns
         self.first_answer_warn_s = first_answer_warn_s
+        self.first_resend_s = first_resend_s
+        self.sent_at = 0.0                 # wall time the awaited tick was last published, s
         self.awaiting: int | None = None   # stamp (ns) whose effort the plant waits for
         self.answered = False              # the servo has answered at least once
         self.free_run = False              # lockstep lost its servo: running in real time
@@ -66,6 +73,7 @@ class Lockstep:
         """The sample of ``stamp_ns`` was published at wall time ``now``: await its effort."""
         self.awaiting = stamp_ns
         self.wait_since = now
+        self.sent_at = now
 
     def stop(self) -> None:
         """The plant finished or failed: no tick is awaited any more."""
@@ -104,6 +112,9 @@ class Lockstep:
             if waited >= self.first_answer_warn_s:
                 self.wait_since = now
                 return Wait.WARN_FIRST
+            if now - self.sent_at >= self.first_resend_s:
+                self.sent_at = now
+                return Wait.RESEND
             return Wait.NOTHING
         if self.free_run:
             return Wait.FREE_STEP

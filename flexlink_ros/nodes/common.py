@@ -299,6 +299,69 @@ class InputMonitor:
                     f"stopped or died); {self.consequence}")
 
 
+#: How long a lockstep writer waits for the subscriptions the graph lists to be matched: the
+#: graph lists an endpoint when discovery announces it, the writer matches it later (under
+#: load by more than a second), and a volatile reader misses what went out before. Across a
+#: link some listed endpoints never match, so each start may cost this much.
+MATCH_PATIENCE_S = 2.0
+
+
+def unmatched_subscribers(node: Node, publisher) -> int:
+    """Subscriptions the graph lists on the publisher's topic that it has not matched yet."""
+    return max(0, node.count_subscribers(publisher.topic_name)
+               - publisher.get_subscription_count())
+
+
+class MatchGate:
+    """Holds a lockstep writer's first messages (in order) until it has matched every
+    subscription the graph lists, or ``patience_s`` passed; then it stays open.
+
+    Without it a recorder that subscribed a moment before t = 0 loses the start of the run
+    (its reader is listed but the servo's writer does not send to it yet).
+    """
+
+    def __init__(self, node: Node, publisher, patience_s: float = MATCH_PATIENCE_S,
+                 poll_s: float = 0.005):
+        self.node = node
+        self.publisher = publisher
+        self.patience_s = patience_s
+        self.poll_s = poll_s
+        self.open = False
+        self._held: list = []
+        self._since: float | None = None
+        self._timer = None
+
+    def publish(self, msg) -> None:
+        if self.open:
+            self.publisher.publish(msg)
+            return
+        self._held.append(msg)
+        if self._since is None:
+            self._since = time.monotonic()
+        self._check()
+
+    def _check(self) -> None:
+        missing = unmatched_subscribers(self.node, self.publisher)
+        waited = time.monotonic() - self._since
+        if missing and waited < self.patience_s:
+            if self._timer is None:
+                self._timer = self.node.create_timer(self.poll_s, self._check,
+                                                     clock=steady_clock())
+            return
+        if missing:
+            self.node.get_logger().warning(
+                f"{self.publisher.topic_name}: {missing} listed subscription(s) not matched "
+                f"after {waited:.1f} s (an incompatible QoS, or across a link); publishing "
+                "anyway: they may miss the start")
+        self.open = True
+        if self._timer is not None:
+            self.node.destroy_timer(self._timer)
+            self._timer = None
+        held, self._held = self._held, []
+        for msg in held:
+            self.publisher.publish(msg)
+
+
 #: How long a lockstep plant waits, per publisher, for observers to acknowledge its samples.
 ACK_WAIT = Duration(seconds=1)
 

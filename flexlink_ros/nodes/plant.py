@@ -27,7 +27,7 @@ from sensor_msgs.msg import JointState
 from visualization_msgs.msg import Marker
 
 from .common import (ACK_WAIT, CLOCK, CLOCK_QOS, COMMAND, DATA_QOS, EFFORT_COMMAND, INPUT_QOS, HUB,
-                     JOINT_STATES, LINK_SHAPE, MARKER_QOS, MODE, PARAMS_FILE, PLANT_STATE, FlexlinkNode, RosParam,
+                     JOINT_STATES, LINK_SHAPE, MARKER_QOS, MATCH_PATIENCE_S, MODE, PARAMS_FILE, PLANT_STATE, FlexlinkNode, RosParam,
                      Throttle, WRITER_DEPTH, await_acks, check_parameter_update, declare_parameters, joint_state, load_node_params,
                      msg_stamp_ns, node_main, steady_clock, apply_time_rules)
 from ..contract import HUB_FRAME, owner_node
@@ -71,10 +71,8 @@ STAMP_TOLERANCE_NS = NS_PER_S
 UNKNOWN_NODE = "_NODE_NAME_UNKNOWN_"  # an endpoint discovered before its node's name
 OBSERVER_PATIENCE_S = 3.0  # an observer that records only some loop topics is not waited for
 STARTUP_GRACE_S = 0.1    # wall time between "graph complete" and t = 0
-MATCH_PATIENCE_S = 10.0  # an endpoint the graph lists but no writer matches this long is not waited
-                         # for (under load matching can lag the listing by more than 2 s; across a
-                         # link some listed endpoints never match, which costs this much per start)
 FIRST_ANSWER_WARN_S = 5.0  # no answer to t = 0 for this long: say what may be wrong
+FIRST_RESEND_S = MATCH_PATIENCE_S + 1.0  # no answer to t = 0 for this long: publish it again
 ACK_EVERY = WRITER_DEPTH // 4  # lockstep samples between waits for observers
 
 
@@ -95,7 +93,7 @@ class PlantNode(FlexlinkNode):
         self.local = local
         self.publish_state = v["publish_state"]
         self.protocol = Lockstep(v["lockstep_timeout"], ACK_EVERY, STAMP_TOLERANCE_NS,
-                                 FIRST_ANSWER_WARN_S)
+                                 FIRST_ANSWER_WARN_S, FIRST_RESEND_S)
         self.wait_for_observers = v["wait_for_observers"]
         self._set_duration(v["duration"])
         self.add_on_set_parameters_callback(
@@ -119,6 +117,7 @@ class PlantNode(FlexlinkNode):
         self._ready_since: float | None = None
         self._observer_seen: dict = {}
         self._unmatched_since: dict[str, float] = {}
+        self._last_sent: tuple = ()   # lockstep: the last (joint_states, /clock) published
         self._started_at = time.monotonic()
         if not local:
             self._supervisor = self.create_timer(self.params.servo.period, self._supervise,
@@ -181,13 +180,15 @@ class PlantNode(FlexlinkNode):
         /clock in lockstep, then the true state), return it."""
         s = self.core.measure()
         ns = s.stamp_ns if self.lockstep else self.get_clock().now().nanoseconds
-        self.js_pub.publish(joint_state(ns, ["hub", "tip"], [s.theta, s.tip],
-                                        [s.theta_dot, s.tip_rate], [s.tau, 0.0]))
+        measured = joint_state(ns, ["hub", "tip"], [s.theta, s.tip], [s.theta_dot, s.tip_rate],
+                               [s.tau, 0.0])
+        self.js_pub.publish(measured)
         if self.lockstep:
             clock = Clock()
             clock.clock.sec = ns // NS_PER_S
             clock.clock.nanosec = ns % NS_PER_S
             self.clock_pub.publish(clock)
+            self._last_sent = (measured, clock)
         if self.publish_state:
             self.state_pub.publish(joint_state(ns, ["hub", "mode_1"], [s.true_theta, s.true_q],
                                                [s.true_theta_dot, s.true_q_dot], []))
@@ -305,14 +306,17 @@ class PlantNode(FlexlinkNode):
 
         The graph lists an endpoint once discovery announces it, but this node's writer (or
         reader) may match it later; a sample published before that is lost to a volatile
-        reader (the servo's and the player's inputs), so t = 0 would never be answered and
-        the lockstep would wait for ever. An endpoint the graph lists but that never
-        matches (an incompatible QoS) is not waited for beyond MATCH_PATIENCE_S.
+        reader (a recorder would miss t = 0; a servo that misses it gets it again,
+        FIRST_RESEND_S later). An endpoint the graph lists but that never matches (an
+        incompatible QoS, or across a link) is not waited for beyond MATCH_PATIENCE_S.
         """
         pairs = [(self.js_pub.topic_name, self.js_pub.get_subscription_count(),
                   len(infos[self.js_pub.topic_name]))]
         if self.clock_pub is not None:
             pairs.append((CLOCK, self.clock_pub.get_subscription_count(), len(infos[CLOCK])))
+        if self.publish_state:
+            state = self.state_pub.topic_name
+            pairs.append((state, self.state_pub.get_subscription_count(), len(infos[state])))
         if self.lockstep and not self.local and self.effort_sub is not None:
             pairs.append((self.effort_sub.topic_name, self.effort_sub.get_publisher_count(),
                           len(infos["effort publishers"])))
@@ -439,6 +443,15 @@ class PlantNode(FlexlinkNode):
         waited = now - protocol.wait_since
         action = protocol.supervise(now)
         if action is Wait.NOTHING:
+            return
+        if action is Wait.RESEND:
+            # the same messages again (the sensor noise is not drawn twice): the servo, the
+            # player and a recorder that matched late get t = 0; the servo answers a repeat
+            measured, clock = self._last_sent
+            self.js_pub.publish(measured)
+            self.clock_pub.publish(clock)
+            self.get_logger().info(f"no effort command for t = 0 after {waited:.1f} s: "
+                                   "published t = 0 again")
             return
         if action is Wait.WARN_FIRST:
             self.get_logger().warning(

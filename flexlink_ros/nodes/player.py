@@ -38,7 +38,7 @@ from trajectory_msgs.msg import JointTrajectory
 from ..errors import ParameterError
 from .common import (CLOCK, COMMAND, DATA_QOS, HUB, INPUT_QOS, TRAJECTORY_INPUT_QOS, JOINT_STATES, MODE,
                      LAST_SETPOINT, PARAMS_FILE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode,
-                     InputMonitor, RosParam, check_parameter_update, declare_parameters,
+                     InputMonitor, MatchGate, RosParam, check_parameter_update, declare_parameters,
                      joint_state, load_node_params, msg_stamp_ns, node_main, steady_clock,
                      apply_time_rules)
 from ..loop.cores import (BadMessage, PlayerCore, check_trajectory, joint_values,
@@ -138,6 +138,10 @@ class PlayerNode(FlexlinkNode):
         self.wait_for_trajectory = v["wait_for_trajectory"]
         self.core = PlayerCore(v["hold_position"])
         self.cmd_pub = None
+        self.local = local
+        self._cmd_gate: MatchGate | None = None   # lockstep: first commands wait for matching
+        self._last_clock_ns: int | None = None
+        self._last_batch: list[JointState] = []   # lockstep: what that clock was answered with
         self._pending = None   # trajectory loaded by the parameter check, applied after set
         if v["trajectory_file"]:
             self._load(checked_file(v["trajectory_file"], self.rate))
@@ -196,6 +200,8 @@ class PlayerNode(FlexlinkNode):
         # lockstep plant starts when it sees this publisher in the graph.
         if self.cmd_pub is None and (self.core.traj is not None or not self.wait_for_trajectory):
             self.cmd_pub = self.create_publisher(JointState, COMMAND, DATA_QOS)
+            if self.lockstep and not self.local:
+                self._cmd_gate = MatchGate(self, self.cmd_pub)
 
     def on_trajectory(self, msg: JointTrajectory, info: dict | None = None) -> None:
         if info is not None:   # the same sample through both subscriptions: take it once
@@ -256,7 +262,10 @@ class PlayerNode(FlexlinkNode):
     # -- publishing ---------------------------------------------------------------------------
     def _send(self, stamp: int) -> float:
         theta_c, theta_c_dot = self.core.next()
-        self.cmd_pub.publish(joint_state(stamp, ["hub"], [theta_c], [theta_c_dot], []))
+        msg = joint_state(stamp, ["hub"], [theta_c], [theta_c_dot], [])
+        (self._cmd_gate or self.cmd_pub).publish(msg)
+        if self.lockstep:
+            self._last_batch.append(msg)
         return theta_c
 
     def advance_to(self, ns: int) -> list[tuple[int, float]]:
@@ -267,6 +276,15 @@ class PlayerNode(FlexlinkNode):
         """
         if self.cmd_pub is None:
             return []
+        if ns == self._last_clock_ns:
+            # the plant published this time again (its t = 0 went unanswered): the same
+            # commands again, in case they went out before the servo's reader was matched
+            if self._cmd_gate is None or self._cmd_gate.open:
+                for msg in self._last_batch:
+                    self.cmd_pub.publish(msg)
+            return []
+        self._last_clock_ns = ns
+        self._last_batch = []
         k = ns // self.tick_ns
         first = k if ns % self.tick_ns == 0 else k + 1
         if self.next_tick is None and ns > 0 and self._can_rejoin:

@@ -23,7 +23,7 @@ from std_srvs.srv import Trigger
 
 from .common import (COMMAND, DATA_QOS, INPUT_QOS, EFFORT_COMMAND, HUB, JOINT_STATES, MODE, PARAMS_FILE,
                      FlexlinkNode, InputMonitor, RosParam, check_parameter_update,
-                     declare_parameters, joint_state, load_node_params, msg_stamp_ns, node_main,
+                     declare_parameters, joint_state, MatchGate, load_node_params, msg_stamp_ns, node_main,
                      steady_clock, apply_time_rules)
 from ..loop.cores import BadMessage, PeriodStats, ServoCore, joint_values, period_ns
 from ..contract import check_command
@@ -64,6 +64,9 @@ class ServoNode(FlexlinkNode):
         self.add_post_set_parameters_callback(self._apply_update)
         apply_time_rules(self, self.mode)
         self.effort_pub = self.create_publisher(JointState, EFFORT_COMMAND, DATA_QOS)
+        # lockstep: the first torques wait until every listed reader (plant, recorders) is matched
+        self._gate = MatchGate(self, self.effort_pub) if self.lockstep and not local else None
+        self._last_effort: JointState | None = None
         self._setpoint_stamp: int | None = None
         self.create_service(Trigger, "~/last_setpoint", self._srv_last_setpoint)
         self.js_sub = self.cmd_sub = None
@@ -113,7 +116,9 @@ class ServoNode(FlexlinkNode):
 
     # -- messages ---------------------------------------------------------------------------
     def _publish(self, stamp: int, tau: float) -> None:
-        self.effort_pub.publish(joint_state(stamp, ["hub"], [], [], [tau]))
+        msg = joint_state(stamp, ["hub"], [], [], [tau])
+        (self._gate or self.effort_pub).publish(msg)
+        self._last_effort = msg
         self._setpoint_stamp = stamp
 
     def _srv_last_setpoint(self, request, response):
@@ -146,6 +151,11 @@ class ServoNode(FlexlinkNode):
             self.core.latest_meas = (stamp, v["position"], v["velocity"])
             return
         self._follow_restarted_plant(stamp, info)
+        if stamp == self.core.last_ns and self._last_effort is not None and self._gate.open:
+            # the plant published this tick again: its answer may have been lost (sent before
+            # the plant's reader was matched); the plant ignores a second copy
+            self.effort_pub.publish(self._last_effort)
+            return
         tau = self.core.add_measurement(stamp, v["position"], v["velocity"])
         if tau is not None:
             self._publish(stamp, tau)
