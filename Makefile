@@ -7,13 +7,16 @@ PY     := $(VENV)/bin/python
 OUT    ?= out/demo
 PYTEST_ARGS ?=
 TESTS ?= test
+# Most tests wait on processes and DDS, so two workers halve the suite on 2 cores; each worker
+# has its own ROS domain ids (test/conftest.py). XDIST= runs in one process.
+XDIST ?= -n 2
 
 # Always go through the ros-jazzy-* metapackages: bare ros-* names resolve to
 # non-Jazzy releases. setuptools/wheel let the package reinstall without
 # build isolation (no network, ~1 s).
 DEPS := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces \
         numpy scipy pyyaml rosbags mcap mcap-ros2-support matplotlib numba \
-        pytest hypothesis pytest-rerunfailures setuptools wheel
+        pytest hypothesis pytest-rerunfailures pytest-xdist setuptools wheel
 
 # Environment for every ROS process we start (tests, demo, benchmarks):
 # default Fast DDS discovery multicasts on every interface, this machine's
@@ -47,7 +50,7 @@ $(VENV)/.deps-stamp: Makefile
 # -P keeps the source tree off sys.path, so tests import the installed
 # package; FLEXLINK_REQUIRE_INSTALLED turns "not installed" skips into failures.
 test: venv
-	FLEXLINK_REQUIRE_INSTALLED=1 $(PY) -P -m pytest $(PYTEST_ARGS) $(TESTS)
+	FLEXLINK_REQUIRE_INSTALLED=1 $(PY) -P -m pytest $(XDIST) $(PYTEST_ARGS) $(TESTS)
 
 # A second run moves the previous output to $(OUT).previous (never a folder it did not write).
 demo: venv
