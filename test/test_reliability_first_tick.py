@@ -24,14 +24,11 @@ def _spin_until(executor, done, timeout_s: float) -> bool:
     return done()
 
 
-def test_gate_delivers_the_first_messages_to_a_reader_listed_but_not_yet_matched(ros_context):
-    """Published the moment the reader is listed: the reader still gets every message, in
-    order (a plain publish at that moment may go to no one)."""
+@pytest.fixture
+def two_nodes(ros_context):
+    """(writer node, reader node, executor spinning both), torn down after the test."""
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.node import Node
-    from sensor_msgs.msg import JointState
-
-    from flexlink_ros.nodes.common import DATA_QOS, INPUT_QOS, MatchGate, joint_state
 
     writer = Node("gate_writer", context=ros_context)
     reader = Node("gate_reader", context=ros_context)
@@ -39,59 +36,59 @@ def test_gate_delivers_the_first_messages_to_a_reader_listed_but_not_yet_matched
     for n in (writer, reader):
         executor.add_node(n)
     try:
-        pub = writer.create_publisher(JointState, "/gate_test", DATA_QOS)
-        got: list[int] = []
-        reader.create_subscription(JointState, "/gate_test",
-                                   lambda m: got.append(m.header.stamp.nanosec), INPUT_QOS)
-        gate = MatchGate(writer, pub, patience_s=10.0)
-        assert _spin_until(executor, lambda: writer.count_subscribers("/gate_test") >= 1, 10.0)
-        for k in range(5):
-            gate.publish(joint_state(k, ["hub"], [0.0], [], []))
-        assert _spin_until(executor, lambda: len(got) == 5, 10.0), got
-        assert got == [0, 1, 2, 3, 4]
-        assert gate.open
+        yield writer, reader, executor
     finally:
         executor.shutdown()
         writer.destroy_node()
         reader.destroy_node()
 
 
-def test_gate_opens_after_its_patience_when_a_listed_reader_never_matches(ros_context):
+def test_gate_delivers_the_first_messages_to_a_reader_listed_but_not_yet_matched(two_nodes):
+    """Published the moment the reader is listed: the reader still gets every message, in
+    order (a plain publish at that moment may go to no one)."""
+    from sensor_msgs.msg import JointState
+
+    from flexlink_ros.nodes.common import DATA_QOS, INPUT_QOS, MatchGate, joint_state
+
+    writer, reader, executor = two_nodes
+    pub = writer.create_publisher(JointState, "/gate_test", DATA_QOS)
+    got: list[int] = []
+    reader.create_subscription(JointState, "/gate_test",
+                               lambda m: got.append(m.header.stamp.nanosec), INPUT_QOS)
+    gate = MatchGate(writer, pub, patience_s=10.0)
+    assert _spin_until(executor, lambda: writer.count_subscribers("/gate_test") >= 1, 10.0)
+    for k in range(5):
+        gate.publish(joint_state(k, ["hub"], [0.0], [], []))
+    assert _spin_until(executor, lambda: len(got) == 5, 10.0), got
+    assert got == [0, 1, 2, 3, 4]
+    assert gate.open
+
+
+def test_gate_opens_after_its_patience_when_a_listed_reader_never_matches(two_nodes):
     """A transient-local reader never matches a volatile writer: the gate waits its patience,
     then publishes what it held to the readers it has."""
-    from rclpy.executors import SingleThreadedExecutor
-    from rclpy.node import Node
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
     from flexlink_ros.nodes.common import INPUT_QOS, MatchGate, joint_state
 
-    writer = Node("gate_writer", context=ros_context)
-    reader = Node("gate_reader", context=ros_context)
-    executor = SingleThreadedExecutor(context=ros_context)
-    for n in (writer, reader):
-        executor.add_node(n)
-    try:
-        pub = writer.create_publisher(JointState, "/gate_test", 10)   # volatile
-        got: list[int] = []
-        reader.create_subscription(JointState, "/gate_test",
-                                   lambda m: got.append(m.header.stamp.nanosec), INPUT_QOS)
-        latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL)
-        reader.create_subscription(JointState, "/gate_test", lambda m: None, latched)
-        assert _spin_until(executor, lambda: pub.get_subscription_count() >= 1
-                           and writer.count_subscribers("/gate_test") >= 2, 10.0)
-        gate = MatchGate(writer, pub, patience_s=0.3)
-        start = time.monotonic()
-        gate.publish(joint_state(7, ["hub"], [0.0], [], []))
-        assert not gate.open
-        assert _spin_until(executor, lambda: gate.open, 10.0)
-        assert time.monotonic() - start >= 0.3
-        assert _spin_until(executor, lambda: got == [7], 10.0), got
-    finally:
-        executor.shutdown()
-        writer.destroy_node()
-        reader.destroy_node()
+    writer, reader, executor = two_nodes
+    pub = writer.create_publisher(JointState, "/gate_test", 10)   # volatile
+    got: list[int] = []
+    reader.create_subscription(JointState, "/gate_test",
+                               lambda m: got.append(m.header.stamp.nanosec), INPUT_QOS)
+    latched = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE,
+                         durability=DurabilityPolicy.TRANSIENT_LOCAL)
+    reader.create_subscription(JointState, "/gate_test", lambda m: None, latched)
+    assert _spin_until(executor, lambda: pub.get_subscription_count() >= 1
+                       and writer.count_subscribers("/gate_test") >= 2, 10.0)
+    gate = MatchGate(writer, pub, patience_s=0.3)
+    start = time.monotonic()
+    gate.publish(joint_state(7, ["hub"], [0.0], [], []))
+    assert not gate.open
+    assert _spin_until(executor, lambda: gate.open, 10.0)
+    assert time.monotonic() - start >= 0.3
+    assert _spin_until(executor, lambda: got == [7], 10.0), got
 
 
 def test_an_unanswered_t0_is_published_again_and_the_run_goes_on(spawn, ros_context):
