@@ -93,8 +93,8 @@ def pytest_configure(config: pytest.Config) -> None:
 
 # Tests over real DDS depend on discovery and scheduling on a 2-core machine; one in a few
 # hundred runs loses a start-up race (a late endpoint match). They get up to two reruns, and
-# every rerun is listed in the summary (-raR, also under xdist), so a flake is visible and a real failure still
-# fails three times in a row.
+# every rerun is listed in the summary (-raR, also under xdist), so a flake is visible and a
+# real failure still fails three times in a row.
 ROS_RERUNS = 2
 
 
