@@ -172,10 +172,11 @@ def test_live_recorder(ros_context, spawn, tmp_path):
         t, msg = published["/flexlink/joint_states"][i]
         assert wire[i] == T.serialize(make_joint_state(t, msg.name, msg.position, msg.velocity,
                                                        msg.effort), T.JOINT_STATE)
-    # log times are on the recorder's (simulation) clock, not the wall clock: within a few
-    # ticks of the stamp (the /clock and the sample are separate callbacks)
+    # log times are on the recorder's (simulation) clock, not the wall clock (1.8e9 s away):
+    # near the stamp, as near as the recorder keeps up (the /clock and the sample are separate
+    # callbacks; a loaded recorder drains a backlog's /clock first, seen 6 ticks ahead)
     lag = js["header.stamp"] - js.log_time * 1e-9
-    assert np.all(np.abs(lag) <= 0.1), lag
+    assert np.all(np.abs(lag) <= 1.0), lag
     assert 99.9 <= js.log_time.min() * 1e-9 and js.log_time.max() * 1e-9 <= 104.1
     assert js.publish_time.min() > 1e9 * 1e9  # send time: wall clock, like rosbag2
     # run metadata explains the bag
