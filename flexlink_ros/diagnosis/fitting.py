@@ -2,10 +2,13 @@
 
 The diagnosis refits the same recordings many times (the nominal model, then every candidate
 effect, then combinations), each time on the training samples only, warm-started, with a fixed
-number of Jacobians. That is a narrower job than the general grey-box fit of
-flexlink_ros.identification, so it has its own small Levenberg-Marquardt loop here; it uses the
-identification package's statistics (RMSE, NRMSE, covariance) so that the figures mean the same
-in both reports.
+number of Jacobians. :class:`Problem` holds what those refits share (recordings, signals,
+noise levels, training and held-out masks, the initial hub angles) and runs each refit through
+the output-error layer that identification uses too (flexlink_ros.identification.output_error):
+its budgeted Levenberg-Marquardt method, with the base parameters' Jacobian columns reused by
+Broyden updates when a candidate effect is added, and the autocorrelation-robust standard
+errors. The figures (RMSE, NRMSE, covariance) are identification's, so they mean the same in
+both reports.
 
 Residuals are measured minus simulated, divided by the signal's noise level, so theta (rad) and
 tip (m) combine; the simulation plays the recorded command through the closed loop from the
@@ -20,40 +23,15 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from ..errors import ParameterError, SimulationError
+from ..errors import ParameterError
+from ..identification.output_error import (FreeParameter, OutputErrorProblem, play_outputs,
+                                           quiet, solve)
+from ..identification.statistics import nrmse, rmse
 from ..params import Params
 from ..recording import Recording
-from ..simulation import simulate
 
-try:
-    from ..identification.statistics import covariance as _covariance
-    from ..identification.statistics import nrmse, rmse
-except ImportError:  # pragma: no cover
-    _covariance = None
-
-    def rmse(y, y_hat):
-        e = np.asarray(y, float) - np.asarray(y_hat, float)
-        return float(np.sqrt(np.mean(e * e)))
-
-    def nrmse(y, y_hat):
-        y = np.asarray(y, float)
-        den = float(np.linalg.norm(y - y.mean()))
-        return float("nan") if den == 0 else 100.0 * float(np.linalg.norm(y - y_hat)) / den
-
-
-@dataclass(frozen=True)
-class FreeParam:
-    """A parameter the fit may change: dotted name, typical size and bounds (SI units)."""
-
-    name: str
-    scale: float
-    lower: float
-    upper: float
-    integer: bool = False
-
-    def clip(self, value: float) -> float:
-        return min(max(value, self.lower), self.upper)
-
+#: The free-parameter type of the finder's refits (the shared one: name, scale, lower, upper).
+FreeParam = FreeParameter
 
 Apply = Callable[[Params, dict], Params]
 
@@ -64,15 +42,6 @@ def default_apply(params: Params, values: dict) -> Params:
     for k, v in values.items():
         upd[k] = int(round(v)) if k in ("sensor.encoder_counts", "effects.cogging.cycles_per_rev") else float(v)
     return params.replace(upd)
-
-
-def quiet(params: Params) -> Params:
-    """The parameters without sensor noise (the model's prediction is the noise-free output)."""
-    s = params.sensor
-    if s.noise_theta == 0 and s.noise_theta_dot == 0 and s.noise_tip == 0:
-        return params
-    return params.replace({"sensor.noise_theta": 0.0, "sensor.noise_theta_dot": 0.0,
-                           "sensor.noise_tip": 0.0})
 
 
 class Budget:
@@ -115,14 +84,7 @@ def simulate_outputs(params: Params, rec: Recording, signals: Sequence[str],
     the prediction of a quantised reading is the angle itself); tip likewise. ``theta0`` is the
     initial hub angle (default: the first reading).
     """
-    n = len(rec)
-    th0 = float(rec.theta[0]) if theta0 is None else float(theta0)
-    res = simulate(quiet(params), rec.theta_c, (n - 1) / rec.rate, theta0=th0)
-    out = {}
-    for sig in signals:
-        a = getattr(res, sig)
-        out[sig] = a[:n] if a.size >= n else np.concatenate([a, np.full(n - a.size, a[-1])])
-    return out
+    return play_outputs(params, rec, theta0, signals)
 
 
 @dataclass
@@ -257,192 +219,43 @@ class Problem:
         """
         free = list(free)
         k_model = len(free)
+        R = len(self.recordings)
         th_start = list(self.theta0 if theta0 is None else theta0)
-        if fit_theta0:
-            sd = max(self.sigma.get("theta", 1e-6), 1e-6)
-            free = free + [FreeParam(f"theta0[{i}]", sd, t - 50 * sd, t + 50 * sd)
-                           for i, t in enumerate(th_start)]
-        names = [f.name for f in free]
-        scale = np.array([f.scale for f in free], float)
-        lo = np.array([f.lower for f in free], float) / scale
-        hi = np.array([f.upper for f in free], float) / scale
-        start = {}
-        for i, t in enumerate(th_start):
-            start[f"theta0[{i}]"] = t
-        for f in free[:k_model]:
+        starts = []
+        for f in free:
             if x0 is not None and f.name in x0:
-                start[f.name] = float(x0[f.name])
+                v = float(x0[f.name])
             else:
                 try:
-                    start[f.name] = float(params.get(f.name))
+                    v = float(params.get(f.name))
                 except ParameterError:
-                    start[f.name] = f.clip(f.scale)
-        x = np.clip(np.array([start[n] for n in names]) / scale, lo, hi)
-        sims0 = self.budget.sims
-        cache: dict[tuple, tuple] = {}
-        rec_cache: dict[tuple, dict] = {}  # (model key, recording, theta0) -> outputs
-
-        def split(xv):
-            th0 = list(th_start)
-            if fit_theta0:
-                th0 = [float(v * s) for v, s in zip(xv[k_model:], scale[k_model:])]
-            return th0
-
-        def model(xv):
-            vals = {n: float(v * s) for n, v, s in zip(names[:k_model], xv[:k_model],
-                                                       scale[:k_model])}
-            return apply(params, vals)
-
-        def evaluate(xv):
-            key = tuple(np.round(xv, 15))
-            if key in cache:
-                return cache[key]
-            try:
-                p = model(xv)
-                mkey = key[:k_model]
-                th0 = split(xv)
-                outs = []
-                for i, (rec, t0) in enumerate(zip(self.recordings, th0)):
-                    rk = (mkey, i, round(t0, 15))
-                    if rk not in rec_cache:
-                        if len(rec_cache) > 256:
-                            rec_cache.clear()
-                        rec_cache[rk] = simulate_outputs(p, rec, self.signals, t0)
-                        self.budget.sims += 1
-                    outs.append(rec_cache[rk])
-                res = self.residuals(outs)
-                r = self.stacked(res)
-                ok = bool(np.all(np.isfinite(r)))
-            except (SimulationError, ParameterError, FloatingPointError, ZeroDivisionError,
-                    OverflowError):
-                p, outs, res, r, ok = None, None, None, None, False
-            if len(cache) > 64:
-                cache.clear()
-            cache[key] = (p, outs, res, r, ok)
-            return cache[key]
-
-        p, outs, res, r, ok = evaluate(x)
-        if not ok:
-            return FitResult(params, names[:k_model], (x * scale)[:k_model], x[:k_model], [], [],
-                             math.inf, 0, self.budget.sims - sims0, failed=True,
-                             message=f"{label}: the model cannot be simulated at the start values")
-        cost = 0.5 * float(r @ r)
-        lam = 1e-2
-        it = 0
-        J = None
-        known = np.array([known_columns is not None and n in known_columns for n in names])
-        Jk = None
-        if known.any():
-            Jk = np.column_stack([known_columns[n] if k else np.zeros(r.size)
-                                  for n, k in zip(names, known)])
-
-        def jacobian(xv, rv):
-            if Jk is None:
-                return self._jacobian(evaluate, xv, rv, lo, hi, jac_step)
-            Jn = Jk.copy()
-            fresh = self._jacobian(evaluate, xv, rv, lo, hi, jac_step, only=~known)
-            Jn[:, ~known] = fresh[:, ~known]
-            return Jn
-
-        if free:
-            for it in range(1, max_iter + 1):
-                J = jacobian(x, r)
-                g = J.T @ r
-                A = J.T @ J
-                d = np.diag(A).copy()
-                d[d <= 0] = 1.0
-                improved = False
-                for _ in range(6):
-                    try:
-                        step = -np.linalg.solve(A + lam * np.diag(d), g)
-                    except np.linalg.LinAlgError:
-                        lam *= 10.0
-                        continue
-                    xn = np.clip(x + step, lo, hi)
-                    pn, on, rn_, rn, okn = evaluate(xn)
-                    if okn and 0.5 * float(rn @ rn) < cost:
-                        rel = (cost - 0.5 * float(rn @ rn)) / max(cost, 1e-300)
-                        if Jk is not None:  # Broyden update of the reused columns
-                            dx = xn - x
-                            dd = float(dx @ dx)
-                            if dd > 0:
-                                Jk[:, known] += np.outer(rn - r - J @ dx, dx[known]) / dd
-                        x, p, outs, res, r = xn, pn, on, rn_, rn
-                        cost = 0.5 * float(r @ r)
-                        lam = max(lam / 3.0, 1e-7)
-                        improved = True
-                        break
-                    lam *= 4.0
-                if not improved or rel < 1e-5:
-                    J = None if improved else J  # J still belongs to x when nothing moved
-                    break
-                J = None
-            if final_jacobian and J is None:
-                J = jacobian(x, r)
+                    v = f.clip(f.scale)
+            starts.append(f.with_start(v))
+        if fit_theta0:
+            sd = max(self.sigma.get("theta", 1e-6), 1e-6)
+            starts += [FreeParameter(f"theta0[{i}]", sd, t - 50 * sd, t + 50 * sd, start=t,
+                                     unit="rad", recording=i) for i, t in enumerate(th_start)]
+        names = [f.name for f in starts]
+        problem = OutputErrorProblem(params, self.recordings, starts, signals=[self.signals] * R,
+                                     masks=self.train, sigma=self.sigma, theta0=th_start,
+                                     apply=apply, sim_mode="loop")
+        res = solve(problem, method="lm", jac_step=jac_step, max_iter=max_iter,
+                    known_columns=known_columns, final_jacobian=final_jacobian, robust=True)
+        self.budget.sims += res.n_simulations
+        if res.status == "start_failed":
+            return FitResult(params, names[:k_model], res.values[:k_model], res.u[:k_model], [], [],
+                             math.inf, 0, res.n_simulations, failed=True,
+                             message=f"{label}: {res.message}")
+        outs = [{s: sim[s] for s in self.signals} for sim in problem.simulate(res.u)]
         stderr = corr = None
-        if J is not None and J.size and _covariance is not None:
-            cov = _covariance(J, r)
-            sd = np.sqrt(np.clip(np.diag(cov.cov), 0, None)) * scale
-            # residuals of a closed loop with friction are not white (the sensor noise moves
-            # the real hub through the servo): take the autocorrelation-robust error if larger
-            hac = self._hac_stderr(J, r) * scale
-            sd = np.where(np.isfinite(hac) & (hac > sd), hac, sd)
+        if res.uncertainty is not None:
+            sd = res.uncertainty.stderr
             stderr = np.where(np.isfinite(sd), sd, np.inf)[:k_model]
-            with np.errstate(invalid="ignore", divide="ignore"):
-                c = cov.cov / np.outer(np.sqrt(np.diag(cov.cov)), np.sqrt(np.diag(cov.cov)))
-            corr = np.where(np.isfinite(c), c, np.nan)[:k_model, :k_model]
-        return FitResult(p, names[:k_model], (x * scale)[:k_model], x[:k_model], outs, res, cost,
-                         it, self.budget.sims - sims0, jacobian=J, stderr=stderr,
-                         correlation=corr, theta0=split(x))
-
-    def _hac_stderr(self, J: np.ndarray, r: np.ndarray, lags: int = 25) -> np.ndarray:
-        """Newey-West (Bartlett) standard errors of the least-squares estimate, per series.
-
-        cov = B M B with B = (J^T J)^-1 and M = sum over series and lags |l| <= L of
-        (1 - |l| / (L + 1)) sum_t g_t g_(t-l)^T, g_t = J_t r_t: the sandwich estimate that stays
-        valid when the residual is autocorrelated (in optimiser coordinates).
-        """
-        p = J.shape[1]
-        norms = np.linalg.norm(J, axis=0)
-        safe = np.where(norms > 0, norms, 1.0)
-        Jn = J / safe
-        try:
-            B = np.linalg.pinv(Jn.T @ Jn, rcond=1e-12)
-        except np.linalg.LinAlgError:
-            return np.full(p, np.nan)
-        M = np.zeros((p, p))
-        k = 0
-        for i, s in self.series:
-            n = int(self.train[i].sum())
-            G = Jn[k:k + n] * r[k:k + n, None]
-            k += n
-            M += G.T @ G
-            for lag in range(1, min(lags, n - 1) + 1):
-                w = 1.0 - lag / (lags + 1.0)
-                C = G[lag:].T @ G[:-lag]
-                M += w * (C + C.T)
-        cov = B @ M @ B
-        dof = max(r.size - p, 1)
-        cov *= r.size / dof
-        with np.errstate(invalid="ignore"):
-            return np.sqrt(np.clip(np.diag(cov), 0, None)) / safe
-
-    @staticmethod
-    def _jacobian(evaluate, x, r, lo, hi, h_rel, only=None):
-        J = np.zeros((r.size, x.size))
-        for j in range(x.size):
-            if only is not None and not only[j]:
-                continue
-            h = h_rel * max(abs(x[j]), 1.0)
-            xj = x.copy()
-            if x[j] + h <= hi[j]:
-                xj[j] = x[j] + h
-            else:
-                xj[j] = x[j] - h
-                h = -h
-            _, _, _, rj, ok = evaluate(xj)
-            J[:, j] = (rj - r) / h if ok else 0.0
-        return J
+            corr = res.uncertainty.correlation[:k_model, :k_model]
+        return FitResult(problem.model(res.u), names[:k_model], res.values[:k_model],
+                         res.u[:k_model], outs, self.residuals(outs), res.cost, res.iterations,
+                         res.n_simulations, jacobian=res.jacobian, stderr=stderr,
+                         correlation=corr, theta0=[float(t) for t in problem.split(res.u)[1]])
 
     def evaluate(self, params: Params, label: str = "",
                  theta0: Sequence[float] | None = None) -> FitResult:

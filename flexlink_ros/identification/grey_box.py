@@ -10,7 +10,10 @@ is matched to the measured one by nonlinear least squares over several recording
 * u are the optimiser's coordinates: log(value) for positive parameters (so they stay
   positive and steps are relative), value / scale for parameters that may be zero or signed.
   Bounds keep every parameter physical.
-* scipy.optimize.least_squares, trust-region reflective with bounds. Coulomb friction makes the
+* The residuals, their Jacobian and the least-squares driver are the output-error layer
+  (flexlink_ros.identification.output_error, which the diagnosis uses too), here with its
+  trust-region reflective method (scipy.optimize.least_squares) and bounds. Coulomb friction
+  makes the
   cost non-smooth (a parameter change can add or remove a stick event), so the Jacobian is
   taken by central differences of the full stick-slip simulation with steps of 0.1 % (not the
   1e-8 of a smooth problem), all perturbed simulations in one batched call
@@ -38,13 +41,13 @@ from dataclasses import dataclass, field
 from typing import Mapping, Sequence
 
 import numpy as np
-from scipy.optimize import least_squares
 
 from ..errors import IdentificationError, ParameterError, SimulationError
+from .output_error import (FreeParameter, OutputErrorProblem, initial_angle, play, solve,
+                           uncertainty)
 from ..params import EFFECT_SCHEMA, SCHEMA, Params, Spec
 from ..recording import Recording
 from ..simulation import SimResult, simulate
-from ..simulation.batch import BATCH_EFFECTS, VECTOR_FIELDS, simulate_batch
 from . import statistics as st
 from .data import check_recordings, measured, reader_warnings, window_mask
 from .residuals import ResidualAnalysis, residual_analysis
@@ -76,36 +79,12 @@ RANGE = 20.0
 THETA0_SCALE = 1e-3
 THETA0_RANGE = 0.05
 THETA0_STEP = 2e-4
-#: Below this many simulations per call a Python loop over simulate() is faster than the batch.
-BATCH_MIN_ROWS = 24
 _NOT_FREE = ("sensor.", "model.", "servo.rate", "meta.")
-_QUIET = {"sensor.noise_theta": 0.0, "sensor.noise_theta_dot": 0.0, "sensor.noise_tip": 0.0}
 
 
 # --------------------------------------------------------------------------------------------
 # Free parameters and their coordinates
 # --------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class FreeParameter:
-    """One estimated parameter: its dotted name, start, bounds and optimiser coordinate."""
-
-    name: str
-    start: float
-    lower: float
-    upper: float
-    log: bool      # optimiser coordinate u = log(value), else u = value / scale
-    scale: float   # typical size (unit of u for linear parameters)
-
-    def to_u(self, value):
-        return np.log(value) if self.log else np.asarray(value) / self.scale
-
-    def from_u(self, u):
-        return np.exp(u) if self.log else np.asarray(u) * self.scale
-
-    def dvalue_du(self, value: float) -> float:
-        return value if self.log else self.scale
-
-
 def _spec(name: str, params: Params) -> Spec:
     parts = name.split(".")
     if parts[0] == "effects":
@@ -197,21 +176,14 @@ def free_parameters(params: Params, free: Sequence[str],
         if not lo <= start <= hi:
             raise IdentificationError(f"start value of {name} ({start:g}) lies outside its bounds "
                                       f"[{lo:g}, {hi:g}]")
-        out.append(FreeParameter(name, start, lo, hi, positive, scale))
+        out.append(FreeParameter(name, scale, lo, hi, start=start,
+                                 transform="log" if positive else "linear", unit=spec.unit))
     return out
 
 
 # --------------------------------------------------------------------------------------------
 # Simulating recordings
 # --------------------------------------------------------------------------------------------
-def _quiet(params: Params) -> Params:
-    """The model's deterministic view: sensor noise off (encoder quantisation stays: it is in the loop)."""
-    s = params.sensor
-    if s.noise_theta == 0 and s.noise_theta_dot == 0 and s.noise_tip == 0:
-        return params
-    return params.replace(_QUIET)
-
-
 def _physical_updates(params: Params, updates: dict[str, float]) -> dict[str, float]:
     """Keep the breakaway (stiction or Stribeck static) torque >= the sliding friction."""
     if "stiction" in params.effects and ("effects.stiction.breakaway" in updates
@@ -251,77 +223,12 @@ def simulate_recording(params: Params, recording: Recording, *,
         the recording.
     """
     check_recordings([recording], params=params, min_duration=0.0)
-    n = len(recording) - 1
-    th0 = float(recording.theta[0]) if theta0 is None else float(theta0)
-    return simulate(_quiet(params), recording.theta_c, n / recording.rate, theta0=th0)
+    return play(params, recording, theta0)
 
 
-class _Player:
-    """Plays recordings for many (parameter vector, recording, initial angle) rows, batched where possible."""
-
-    def __init__(self, params: Params, recordings: list[Recording], names: list[str],
-                 sim_mode: str = "auto"):
-        self.params = _quiet(params)
-        self.recordings = recordings
-        self.names = names
-        self.n_simulations = 0
-        self.sim_time = 0.0
-        if sim_mode not in ("auto", "batch", "loop"):
-            raise IdentificationError(f"sim_mode must be auto, batch or loop (got {sim_mode!r})")
-        p = self.params
-        # the batch simulator starts at theta = 0: a recording starting elsewhere is played shifted,
-        # which is exact only while nothing in the model depends on the absolute angle
-        self.batch_ok = (sim_mode != "loop"
-                         and all(n in VECTOR_FIELDS for n in names)
-                         and all(e in BATCH_EFFECTS for e in p.effects)
-                         and not {"gravity", "cogging"} & set(p.effects)
-                         and p.sensor.encoder_counts == 0)
-        if sim_mode == "batch" and not self.batch_ok:
-            raise IdentificationError("sim_mode='batch' is not possible for these parameters "
-                                      "(an effect or a free field the batch simulator does not "
-                                      "vectorise, or a model that depends on the absolute angle)")
-        self.min_rows = 1 if sim_mode == "batch" else BATCH_MIN_ROWS
-
-    def _one(self, v: np.ndarray, rec: Recording, theta0: float) -> dict | None:
-        self.n_simulations += 1
-        try:
-            p = self.params.replace(_physical_updates(
-                self.params, {n: float(x) for n, x in zip(self.names, v)}))
-            res = simulate(p, rec.theta_c, (len(rec) - 1) / rec.rate, theta0=float(theta0))
-        except (SimulationError, ParameterError):
-            return None
-        return {"theta": res.theta, "tip": res.tip, "theta_dot": res.theta_dot}
-
-    def run(self, rows: list[tuple[np.ndarray, int, float]]) -> list[dict | None]:
-        """Simulated signals for each row (values, recording index, initial angle); None: failed."""
-        t0 = time.perf_counter()
-        out = None
-        if self.batch_ok and len(rows) >= self.min_rows:
-            out = self._run_batch(rows)
-        if out is None:
-            out = [self._one(v, self.recordings[i], th0) for v, i, th0 in rows]
-        self.sim_time += time.perf_counter() - t0
-        return out
-
-    def _run_batch(self, rows) -> list[dict] | None:
-        recs = [self.recordings[i] for _, i, _ in rows]
-        n_max = max(len(r) for r in recs)
-        # shorter commands are held at their last sample; the extra samples are dropped
-        cmd = np.stack([np.concatenate([r.theta_c, np.full(n_max - len(r), r.theta_c[-1])]) - th0
-                        for r, (_, _, th0) in zip(recs, rows)])
-        V = np.array([v for v, _, _ in rows], float).reshape(len(rows), len(self.names))
-        values = {n: V[:, j] for j, n in enumerate(self.names)}
-        try:
-            res = simulate_batch(self.params, cmd, (n_max - 1) / recs[0].rate, values=values)
-        except (SimulationError, ParameterError):
-            return None  # a member left the valid range: redo one by one to isolate it
-        self.n_simulations += len(rows)
-        out = []
-        for k, (r, (_, _, th0)) in enumerate(zip(recs, rows)):
-            n = len(r)
-            out.append({"theta": res.theta[k, :n] + th0, "tip": res.tip[k, :n],
-                        "theta_dot": res.theta_dot[k, :n]})
-        return out
+def _apply_physical(params: Params, values: dict[str, float]) -> Params:
+    """How estimates enter the model: the fields replaced, breakaway kept >= sliding friction."""
+    return params.replace(_physical_updates(params, values))
 
 
 # --------------------------------------------------------------------------------------------
@@ -549,58 +456,17 @@ def _fit(params, recordings, free, signals, bounds, max_nfev, t_window, noise, r
     p, R = len(free_p), len(recordings)
     sigs = [_signals_of(r, signals, params) for r in recordings]
     masks = [window_mask(r, t_window) for r in recordings]
-    ys = [{s: measured(r, s)[m] for s in sg} for r, sg, m in zip(recordings, sigs, masks)]
     all_signals = [s for s in signals if any(s in sg for sg in sigs)]
     n_by_signal = {s: int(sum(m.sum() for m, sg in zip(masks, sigs) if s in sg)) for s in all_signals}
-    n_data = sum(n_by_signal.values())
-    sizes = [int(m.sum()) * len(sg) for m, sg in zip(masks, sigs)]
-    offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(int)
-    player = _Player(params, recordings, names, sim_mode)
-    th_meas0 = np.array([float(r.theta[0]) for r in recordings])
     n_t0 = R if estimate_theta0 else 0
-    lb = np.concatenate([[f.to_u(f.lower) for f in free_p], np.full(n_t0, -THETA0_RANGE / THETA0_SCALE)])
-    ub = np.concatenate([[f.to_u(f.upper) for f in free_p], np.full(n_t0, THETA0_RANGE / THETA0_SCALE)])
-    u0 = np.concatenate([[f.to_u(f.start) for f in free_p], np.zeros(n_t0)])
+    angles = [initial_angle(i, f"initial angle of {r.name}", float(r.theta[0]), THETA0_SCALE,
+                            THETA0_RANGE) for i, r in enumerate(recordings)][:n_t0]
+    problem = OutputErrorProblem(params, recordings, free_p + angles, signals=sigs, masks=masks,
+                                 apply=_apply_physical, sim_mode=sim_mode, batch_apply=True)
+    n_data = problem.n_data
     steps = np.concatenate([np.full(p, jac_step), np.full(n_t0, THETA0_STEP / THETA0_SCALE)])
-    penalty = {s: 10.0 * max(float(np.ptp(np.concatenate([y[s] for y in ys if s in y]))), 1e-12)
-               for s in all_signals}
 
-    def split(u) -> tuple[np.ndarray, np.ndarray]:
-        v = np.array([float(f.from_u(u[j])) for j, f in enumerate(free_p)])
-        th0 = th_meas0 + THETA0_SCALE * u[p:] if n_t0 else th_meas0
-        return v, th0
-
-    def block(i: int, sim: dict | None, sigma: dict) -> np.ndarray:
-        """Weighted residuals of recording i (a large constant when its simulation failed)."""
-        parts = []
-        for s in sigs[i]:
-            y = ys[i][s]
-            if sim is None:
-                parts.append(np.full(y.size, penalty[s] / sigma[s]))
-            else:
-                parts.append((y - sim[s][masks[i]]) / sigma[s])
-        return np.concatenate(parts)
-
-    cache: dict[bytes, list] = {}
-    counters = {"nfev": 0, "njev": 0}
-
-    def sims_at(u) -> list:
-        key = np.asarray(u, float).tobytes()
-        if key not in cache:
-            if len(cache) > 64:
-                cache.clear()
-            v, th0 = split(u)
-            cache[key] = player.run([(v, i, th0[i]) for i in range(R)])
-        return cache[key]
-
-    def rms_by_signal(sims) -> dict[str, float]:
-        out = {}
-        for s in all_signals:
-            e = np.concatenate([ys[i][s] - sims[i][s][masks[i]] for i in range(R) if s in sigs[i]])
-            out[s] = max(float(np.sqrt(np.mean(e * e))), 1e-12)
-        return out
-
-    sims0 = sims_at(u0)
+    sims0 = problem.simulate(problem.u0)
     if any(x is None for x in sims0):
         i = next(i for i, x in enumerate(sims0) if x is None)
         try:
@@ -613,98 +479,48 @@ def _fit(params, recordings, free, signals, bounds, max_nfev, t_window, noise, r
             f"'{recordings[i].name}': {why}. Start closer to the data (a 90 deg step bends the "
             "tip to ~0.4 L, so a start 10-20 % too soft leaves the one-mode model's range), use "
             "a smaller step, or raise model.max_tip_fraction")
-    sigma = rms_by_signal(sims0)
+    sigma = problem.rms_by_signal(sims0)
     for s in all_signals:
         if noise and noise.get(s, 0) > 0:
             sigma[s] = float(noise[s])
 
-    def fun(u, sigma):
-        counters["nfev"] += 1
-        sims = sims_at(u)
-        return np.concatenate([block(i, sims[i], sigma) for i in range(R)])
-
-    def jac_at(u, sigma, central: bool) -> np.ndarray:
-        """d r / d u by finite differences of the full simulation (all rows in one batch)."""
-        counters["njev"] += 1
-        h = steps.copy()
-        rows, plan = [], []
-        for j in range(u.size):
-            if not (u[j] + h[j] <= ub[j] or u[j] - h[j] >= lb[j]):
-                h[j] = 0.5 * (ub[j] - lb[j])  # a very narrow bound: step inside it
-            can_up = u[j] + h[j] <= ub[j]
-            can_dn = u[j] - h[j] >= lb[j] and (central or not can_up)
-            recs_j = range(R) if j < p else [j - p]  # an initial angle moves one recording
-            sides = {}
-            for ok, sign in ((can_up, 1.0), (can_dn, -1.0)):
-                if ok:
-                    c = u.copy()
-                    c[j] += sign * h[j]
-                    v, th0 = split(c)
-                    sides[sign] = {i: len(rows) + k for k, i in enumerate(recs_j)}
-                    rows.extend((v, i, th0[i]) for i in recs_j)
-            plan.append((recs_j, sides))
-        sims = player.run(rows)
-        base = None
-        J = np.zeros((n_data, u.size))
-        for j, (recs_j, sides) in enumerate(plan):
-            for i in recs_j:
-                up = sims[sides[1.0][i]] if 1.0 in sides else None
-                dn = sims[sides[-1.0][i]] if -1.0 in sides else None
-                sl = slice(offsets[i], offsets[i + 1])
-                if up is not None and dn is not None:
-                    J[sl, j] = (block(i, up, sigma) - block(i, dn, sigma)) / (2.0 * h[j])
-                    continue
-                if base is None:
-                    base = sims_at(u)
-                if base[i] is None:
-                    continue
-                if up is not None:
-                    J[sl, j] = (block(i, up, sigma) - block(i, base[i], sigma)) / h[j]
-                elif dn is not None:
-                    J[sl, j] = (block(i, base[i], sigma) - block(i, dn, sigma)) / h[j]
-                # neither side simulates: the column stays zero and the parameter is flagged
-        return J
-
-    x = np.clip(u0, lb, ub)
+    x = problem.u0
     stages, res, J_final = 0, None, None
     for stage in range(reweight + 1):
         stages += 1
         last = stage == reweight
         # batched central differences cost little more than forward ones
-        central = jac_scheme == "central" or (jac_scheme == "auto" and (last or player.batch_ok))
+        central = jac_scheme == "central" or (jac_scheme == "auto"
+                                                and (last or problem.player.batch_ok))
         # the early stages only set the weights: a loose tolerance is enough
         tol_stage = tol if last else max(tol, 1e-3)
-        res = least_squares(fun, x, jac=lambda u, sg: jac_at(u, sg, central), bounds=(lb, ub),
-                            method="trf", x_scale="jac", loss=loss, max_nfev=max_nfev,
-                            ftol=tol_stage, xtol=tol_stage, gtol=1e-10, args=(sigma,),
-                            verbose=verbose)
-        x = res.x
-        new_sigma = rms_by_signal(sims_at(x)) if all(s is not None for s in sims_at(x)) else sigma
+        res = solve(problem, x, method="trf", sigma=sigma, jac_step=steps, central=central,
+                    max_nfev=max_nfev, ftol=tol_stage, xtol=tol_stage, loss=loss, verbose=verbose)
+        x = res.u
+        sims_x = problem.simulate(x)
+        new_sigma = problem.rms_by_signal(sims_x) if all(s is not None for s in sims_x) else sigma
         ref = all_signals[0]
         ratio_change = max(abs(math.log((new_sigma[s] / new_sigma[ref]) / (sigma[s] / sigma[ref])))
                            for s in all_signals)
         row_scale = np.concatenate([np.full(int(m.sum()), sigma[s] / new_sigma[s])
                                     for m, sg in zip(masks, sigs) for s in sg])
-        J_final = res.jac * row_scale[:, None] if central else None
+        J_final = res.jacobian * row_scale[:, None] if central else None
         sigma = new_sigma
         # only the relative weights matter for the estimate; stop when they are consistent
         if last or ratio_change < math.log(1.25):
             break
     if J_final is None:  # the last Jacobian was one-sided: take a central one at the optimum
-        J_final = jac_at(x, sigma, True)
+        J_final = problem.jacobian(x, steps, central=True, sigma=sigma)
 
     # -- statistics --------------------------------------------------------------------------
-    values_v, th0_v = split(x)
-    r_final = fun(x, sigma)
-    cov = st.covariance(J_final, r_final)
-    D = np.concatenate([[f.dvalue_du(v) for f, v in zip(free_p, values_v)], np.full(n_t0, THETA0_SCALE)])
-    cov_full = cov.cov * np.outer(D, D)
-    seg_blocks = [[(offsets[i] + k * int(masks[i].sum()), offsets[i] + (k + 1) * int(masks[i].sum()))
+    values_v, th0_v = problem.split(x)
+    r_final, _ = problem.residual(x, sigma)
+    unc = uncertainty(J_final, r_final, problem.free, problem.values(x))
+    cov, cov_full, sd_full, corr_full = unc.coordinates, unc.covariance, unc.stderr, unc.correlation
+    seg_blocks = [[(problem.offsets[i] + k * int(masks[i].sum()),
+                    problem.offsets[i] + (k + 1) * int(masks[i].sum()))
                    for k in range(len(sigs[i]))] for i in range(R)]
-    with np.errstate(invalid="ignore"):
-        sd_full = np.sqrt(np.diag(cov_full))
-    corr_full = st.correlation_matrix(cov_full)
-    t0_names = [f"initial angle of {r.name}" for r in recordings][:n_t0]
+    t0_names = [f.name for f in angles]
     all_names = names + t0_names
     all_values = np.concatenate([values_v, th0_v[:n_t0]])
     scale = np.array([0.0 if f.log else f.scale for f in free_p] + [1.0] * n_t0)
@@ -715,6 +531,7 @@ def _fit(params, recordings, free, signals, bounds, max_nfev, t_window, noise, r
     warnings = data_warnings + warnings
     if not res.success:
         warnings.append(f"least_squares did not converge: {res.message}")
+    lb, ub = problem.lower, problem.upper
     for f, u, lo, hi in zip(free_p, x, lb, ub):
         tol_b = 1e-6 * max(1.0, abs(lo), abs(hi))
         if f.lower == 0.0 and u - lo <= tol_b:
@@ -767,7 +584,7 @@ def _fit(params, recordings, free, signals, bounds, max_nfev, t_window, noise, r
         params=fitted, values=values, stderr=stderr, correlation=corr_full[:p, :p], names=names,
         fit=quality, residuals=residuals, simulated=simulated,
         cost=0.5 * float(r_final @ r_final), n_data=n_data, warnings=warnings,
-        nfev=counters["nfev"], wall_time_s=time.perf_counter() - start_time,
+        nfev=problem.nfev, wall_time_s=time.perf_counter() - start_time,
         identifiable=identifiable, start={f.name: f.start for f in free_p},
         bounds={f.name: (f.lower, f.upper) for f in free_p}, sigma=sigma, rss=rss,
         n_by_signal=n_by_signal, condition_number=cov.condition_number,
@@ -775,9 +592,10 @@ def _fit(params, recordings, free, signals, bounds, max_nfev, t_window, noise, r
         initial_angles={r.name: float(th0_v[i]) for i, r in enumerate(recordings)},
         initial_angles_stderr={r.name: float(sd_full[p + i]) if n_t0 else 0.0
                                for i, r in enumerate(recordings)},
-        jacobian=J_final, weighted_residuals=r_final, coordinate_scale=D, row_blocks=seg_blocks,
+        jacobian=J_final, weighted_residuals=r_final, coordinate_scale=unc.scale,
+        row_blocks=seg_blocks,
         recordings=recordings, masks=masks, signals=sigs, success=bool(res.success),
-        message=str(res.message), njev=counters["njev"], n_simulations=player.n_simulations,
+        message=str(res.message), njev=problem.njev, n_simulations=problem.player.n_simulations,
         stages=stages, model=model_name, t_window=t_window, free_parameters=free_p)
 
 

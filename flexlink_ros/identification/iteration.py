@@ -25,7 +25,8 @@ from ..errors import IdentificationError
 from ..params import Params
 from ..recording import Recording
 from ..simulation import playback_metrics, simulate, step
-from .grey_box import DEFAULT_FREE, _quiet, fit_grey_box
+from .output_error import quiet
+from .grey_box import DEFAULT_FREE, fit_grey_box
 from .statistics import FitQuality
 
 
@@ -223,7 +224,7 @@ def iterate(start: Params, testbed, *, free: Sequence[str] = DEFAULT_FREE,
         t0 = time.perf_counter()
         theta_c = design(model, target, tf)
         t_design = time.perf_counter() - t0
-        model_q = _quiet(model)
+        model_q = quiet(model)
         pred = playback_metrics(simulate(model_q, theta_c, duration), target, tf, window).as_dict()
         rec = testbed.play(theta_c, duration, f"round {k} slew")
         measured = recording_metrics(rec, target, tf, window)
