@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import math
 
+import numpy as np
 import pytest
 
 import fitting_pin_cases as cases
@@ -162,3 +163,63 @@ def test_the_finders_refits_give_the_estimates_they_gave_before_the_shared_layer
     figures = cases.diagnosis_fits()
     for stage in ("nominal", "gravity"):
         _check(figures[stage], PINNED["diagnosis_fits"][stage], stage)
+
+
+# -- the layer itself ---------------------------------------------------------------------------
+def _short_problem(free, sim_mode="auto", apply=None):
+    from flexlink_ros.identification.output_error import OutputErrorProblem
+    from flexlink_ros.params import testbed_params
+    from flexlink_ros.recording import Recording
+    from flexlink_ros.simulation import min_jerk, simulate, step
+    p = testbed_params()
+    recs = [Recording.from_sim(simulate(p, step(0.5, 1.5)), "step"),
+            Recording.from_sim(simulate(p, min_jerk(-0.3, 1.0, 1.5)), "move")]
+    masks = [np.arange(len(r)) > 0 for r in recs]
+    return OutputErrorProblem(p, recs, free, signals=[("theta", "tip")] * 2, masks=masks,
+                              sigma={"theta": 1e-4, "tip": 1e-4}, sim_mode=sim_mode, apply=apply)
+
+
+def test_free_parameter_coordinates_round_trip_and_initial_angles_name_no_field():
+    from flexlink_ros.identification.output_error import FreeParameter, initial_angle
+    lin = FreeParameter("actuator.coulomb", 0.02, 0.0, 0.2, start=0.03)
+    log = FreeParameter("actuator.inertia", 0.05, 0.01, 0.5, start=0.05, transform="log")
+    for f, v in ((lin, 0.037), (log, 0.071)):
+        assert float(f.from_u(f.to_u(v))) == pytest.approx(v, rel=1e-14)
+    assert lin.dvalue_du(0.03) == 0.02 and log.dvalue_du(0.07) == 0.07
+    assert lin.path == "actuator.coulomb"
+    a = initial_angle(1, "initial angle of b", 0.3, 1e-3, 0.05)
+    assert a.path is None and a.recording == 1 and float(a.to_u(0.3)) == 0.0
+    assert (a.lower, a.upper) == pytest.approx((0.25, 0.35))
+    with pytest.raises(ValueError, match="log coordinate"):
+        FreeParameter("actuator.viscous", 0.005, 0.0, 0.1, transform="log")
+
+
+def test_the_batched_jacobian_equals_the_looped_one_and_an_angle_moves_its_recording_only():
+    from flexlink_ros.identification.output_error import FreeParameter, initial_angle
+    free = [FreeParameter("actuator.inertia", 0.05, 0.01, 0.5, start=0.055, transform="log"),
+            FreeParameter("actuator.coulomb", 0.02, 0.0, 0.2, start=0.025),
+            initial_angle(1, "theta0 move", 0.0, 1e-3, 0.05)]
+    jac = {}
+    for mode in ("batch", "loop"):
+        prob = _short_problem(free, sim_mode=mode)
+        steps = np.array([1e-3, 1e-3, 0.2])
+        jac[mode] = prob.jacobian(prob.u0, steps, central=True)
+    assert np.allclose(jac["batch"], jac["loop"], rtol=1e-6, atol=1e-6 * np.abs(jac["loop"]).max())
+    first = slice(0, prob.offsets[1])
+    assert not np.any(jac["loop"][first, 2]) and np.any(jac["loop"][prob.offsets[1]:, 2])
+
+
+def test_lm_with_known_columns_simulates_only_the_new_parameter():
+    from flexlink_ros.identification.output_error import FreeParameter, solve
+    base = [FreeParameter("actuator.inertia", 0.05, 0.01, 0.5, start=0.052),
+            FreeParameter("actuator.viscous", 0.005, 0.0, 0.1, start=0.0045)]
+    fit0 = solve(_short_problem(base), method="lm", max_iter=2, final_jacobian=True)
+    known = {f.name: fit0.jacobian[:, j] for j, f in enumerate(base)}
+    free = [f.with_start(v) for f, v in zip(base, fit0.values)]
+    free.append(FreeParameter("actuator.coulomb", 0.02, 0.0, 0.2, start=0.022))
+    fresh = solve(_short_problem(free), method="lm", max_iter=2)
+    reused = solve(_short_problem(free), method="lm", max_iter=2, known_columns=known)
+    assert reused.n_simulations < fresh.n_simulations
+    assert reused.cost <= 1.05 * fresh.cost
+    assert reused.status in ("converged", "budget") and reused.message
+    assert reused.value("actuator.coulomb") == pytest.approx(0.02, rel=0.05)

@@ -24,16 +24,14 @@ from typing import Callable, Sequence
 import numpy as np
 
 from ..errors import ParameterError
-from ..identification.output_error import (FreeParameter, OutputErrorProblem, play_outputs,
-                                           quiet, solve)
+from ..identification.output_error import (Apply, FreeParameter, OutputErrorProblem,
+                                           play_outputs, quiet, solve)
 from ..identification.statistics import nrmse, rmse
 from ..params import Params
 from ..recording import Recording
 
 #: The free-parameter type of the finder's refits (the shared one: name, scale, lower, upper).
 FreeParam = FreeParameter
-
-Apply = Callable[[Params, dict], Params]
 
 
 def default_apply(params: Params, values: dict) -> Params:

@@ -11,6 +11,8 @@ simulator (Recording.from_sim). The stable API other packages build on:
   :class:`GreyBoxFit` (params, values, stderr, correlation, names, fit, residuals, simulated,
   cost, n_data, warnings, nfev, wall_time_s, aic, bic, ...)
 * :func:`simulate_recording` (params, recording) -> SimResult on the recording's grid
+* :mod:`.output_error`: the output-error layer under the grey-box fit and the diagnosis
+  (:class:`FreeParameter`, ``OutputErrorProblem``, ``solve``)
 * :func:`residual_analysis` (recording, residual, input) -> :class:`ResidualAnalysis`
 * :func:`bootstrap` (fit, n) -> :class:`Bootstrap`; :func:`iterate` (start, testbed, ...)
 
@@ -18,9 +20,10 @@ Plots (flexlink_ros.identification.plots) import matplotlib lazily; reports and 
 files are in flexlink_ros.identification.report.
 """
 from .data import check_recordings, reader_warnings, window_mask
-from .grey_box import (DEFAULT_FREE, Bootstrap, FreeParameter, GreyBoxFit, bootstrap,
-                       fit_grey_box, free_parameters, simulate_recording)
+from .grey_box import (DEFAULT_FREE, Bootstrap, GreyBoxFit, bootstrap, fit_grey_box,
+                       free_parameters, simulate_recording)
 from .iteration import IterationResult, Round, SimulatedTestbed, design_slew, iterate, recording_metrics
+from .output_error import FreeParameter
 from .residuals import ResidualAnalysis, residual_analysis
 from .second_order import SecondOrderFit, fit_second_order, step_guess
 from .statistics import FitQuality, nrmse, rmse

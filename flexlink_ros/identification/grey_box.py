@@ -186,18 +186,13 @@ def free_parameters(params: Params, free: Sequence[str],
 # --------------------------------------------------------------------------------------------
 def _physical_updates(params: Params, updates: dict[str, float]) -> dict[str, float]:
     """Keep the breakaway (stiction or Stribeck static) torque >= the sliding friction."""
-    if "stiction" in params.effects and ("effects.stiction.breakaway" in updates
-                                        or "actuator.coulomb" in updates):
-        bk = updates.get("effects.stiction.breakaway", params.effects["stiction"]["breakaway"])
-        cd = updates.get("actuator.coulomb", params.actuator.coulomb)
-        if bk < cd:
-            updates = dict(updates, **{"effects.stiction.breakaway": cd})
-    if "stribeck" in params.effects and ("effects.stribeck.static" in updates
-                                        or "actuator.coulomb" in updates):
-        fs = updates.get("effects.stribeck.static", params.effects["stribeck"]["static"])
-        cd = updates.get("actuator.coulomb", params.actuator.coulomb)
-        if fs < cd:
-            updates = dict(updates, **{"effects.stribeck.static": cd})
+    for effect, level_field in (("stiction", "breakaway"), ("stribeck", "static")):
+        name = f"effects.{effect}.{level_field}"
+        if effect in params.effects and (name in updates or "actuator.coulomb" in updates):
+            level = updates.get(name, params.effects[effect][level_field])
+            cd = updates.get("actuator.coulomb", params.actuator.coulomb)
+            if level < cd:
+                updates = dict(updates, **{name: cd})
     return updates
 
 

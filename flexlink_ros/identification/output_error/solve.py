@@ -48,14 +48,11 @@ def uncertainty(J: np.ndarray, r: np.ndarray, free: list[FreeParameter], values:
 
     Parameters
     ----------
-    J : ndarray, shape (N, n)
-        d r / d u at the estimate.
-    r : ndarray, shape (N,)
-        Weighted residuals at the estimate.
-    free : list of FreeParameter
-        The coordinates' parameters (maps u to units).
-    values : ndarray, shape (n,)
-        The estimates, in units.
+    J, r : ndarray, shapes (N, n) and (N,)
+        The Jacobian d r / d u and the weighted residuals r at the estimate.
+    free, values : list of FreeParameter, ndarray (n,)
+        The coordinates' parameters and their estimates in units (d value / d u maps the
+        covariance of u to units).
     robust_blocks : list of int, optional
         Row counts of the residual series in r, in order: then each standard error is the
         larger of the white-residual one and the Newey-West one with ``lags`` lags.
