@@ -183,6 +183,9 @@ class Problem:
             known_columns: dict[str, np.ndarray] | None = None) -> FitResult:
         """Levenberg-Marquardt on the normalised training residuals over ``free``.
 
+        The budgeted method of the output-error layer (``solve(method='lm')``) with the
+        autocorrelation-robust standard errors.
+
         Parameters
         ----------
         params : Params
@@ -230,6 +233,7 @@ class Problem:
                     v = f.clip(f.scale)
             starts.append(f.with_start(v))
         if fit_theta0:
+            # coordinate theta0 / sigma_theta (no offset): the finder's refits were tuned on it
             sd = max(self.sigma.get("theta", 1e-6), 1e-6)
             starts += [FreeParameter(f"theta0[{i}]", sd, t - 50 * sd, t + 50 * sd, start=t,
                                      unit="rad", recording=i) for i, t in enumerate(th_start)]

@@ -16,7 +16,6 @@ moves every recording; an initial hub angle moves its own recording only.
 """
 from __future__ import annotations
 
-import math
 from typing import Callable, Mapping, Sequence
 
 import numpy as np
