@@ -34,6 +34,8 @@ Apply = Callable[[Params, dict], Params]
 BATCH_MIN_ROWS = 24
 #: Simulations kept (by model values, recording and initial angle) so a point is never re-run.
 CACHE_ROWS = 512
+#: Models kept by their free values (Params.replace validates the whole file: not once per row).
+MODELS_KEPT = 32
 OUTPUTS = ("theta", "tip", "theta_dot")
 _QUIET = {"sensor.noise_theta": 0.0, "sensor.noise_theta_dot": 0.0, "sensor.noise_tip": 0.0}
 _FAILURES = (SimulationError, ParameterError, FloatingPointError, ZeroDivisionError, OverflowError)
@@ -116,6 +118,7 @@ class Player:
         self.apply = apply or replace_values
         self.n_simulations = 0
         self._cache: dict[tuple, dict | None] = {}
+        self._models: dict[bytes, Params] = {}
         p = self.params
         # the batch simulator starts at theta = 0: a recording starting elsewhere is played shifted,
         # which is exact only while nothing in the model depends on the absolute angle
@@ -131,8 +134,15 @@ class Player:
         self.min_rows = 1 if sim_mode == "batch" else BATCH_MIN_ROWS
 
     def model(self, values: Sequence[float]) -> Params:
-        """The (quiet) model at these free values."""
-        return self.apply(self.params, {n: float(x) for n, x in zip(self.names, values)})
+        """The (quiet) model at these free values (made once for all recordings of a point)."""
+        key = np.asarray(values, float).tobytes()
+        p = self._models.get(key)
+        if p is None:
+            if len(self._models) >= MODELS_KEPT:
+                self._models.clear()
+            p = self._models[key] = self.apply(self.params, {n: float(x) for n, x in
+                                                             zip(self.names, values)})
+        return p
 
     def run(self, rows: Sequence[tuple[np.ndarray, int, float]]) -> list[dict | None]:
         """Simulated outputs (theta, tip, theta_dot on the recording's grid) of each row
