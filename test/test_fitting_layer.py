@@ -180,14 +180,14 @@ def _short_problem(free, sim_mode="auto", apply=None):
 
 
 def test_free_parameter_coordinates_round_trip_and_initial_angles_name_no_field():
-    from flexlink_ros.identification.output_error import FreeParameter, initial_angle
+    from flexlink_ros.identification.output_error import FreeParameter, initial_angle_parameter
     lin = FreeParameter("actuator.coulomb", 0.02, 0.0, 0.2, start=0.03)
     log = FreeParameter("actuator.inertia", 0.05, 0.01, 0.5, start=0.05, transform="log")
     for f, v in ((lin, 0.037), (log, 0.071)):
         assert float(f.from_u(f.to_u(v))) == pytest.approx(v, rel=1e-14)
     assert lin.dvalue_du(0.03) == 0.02 and log.dvalue_du(0.07) == 0.07
     assert lin.path == "actuator.coulomb"
-    a = initial_angle(1, "initial angle of b", 0.3, 1e-3, 0.05)
+    a = initial_angle_parameter(1, "initial angle of b", 0.3, 1e-3, 0.05)
     assert a.path is None and a.recording == 1 and float(a.to_u(0.3)) == 0.0
     assert (a.lower, a.upper) == pytest.approx((0.25, 0.35))
     with pytest.raises(ValueError, match="log coordinate"):
@@ -195,10 +195,10 @@ def test_free_parameter_coordinates_round_trip_and_initial_angles_name_no_field(
 
 
 def test_the_batched_jacobian_equals_the_looped_one_and_an_angle_moves_its_recording_only():
-    from flexlink_ros.identification.output_error import FreeParameter, initial_angle
+    from flexlink_ros.identification.output_error import FreeParameter, initial_angle_parameter
     free = [FreeParameter("actuator.inertia", 0.05, 0.01, 0.5, start=0.055, transform="log"),
             FreeParameter("actuator.coulomb", 0.02, 0.0, 0.2, start=0.025),
-            initial_angle(1, "theta0 move", 0.0, 1e-3, 0.05)]
+            initial_angle_parameter(1, "theta0 move", 0.0, 1e-3, 0.05)]
     jac = {}
     for mode in ("batch", "loop"):
         prob = _short_problem(free, sim_mode=mode)

@@ -43,8 +43,8 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ..errors import IdentificationError, ParameterError, SimulationError
-from .output_error import (FreeParameter, OutputErrorProblem, initial_angle, play, solve,
-                           uncertainty)
+from .output_error import (FreeParameter, OutputErrorProblem, initial_angle_parameter, play,
+                           solve, uncertainty)
 from ..params import EFFECT_SCHEMA, SCHEMA, Params, Spec
 from ..recording import Recording
 from ..simulation import SimResult, simulate
@@ -454,8 +454,9 @@ def _fit(params, recordings, free, signals, bounds, max_nfev, t_window, noise, r
     all_signals = [s for s in signals if any(s in sg for sg in sigs)]
     n_by_signal = {s: int(sum(m.sum() for m, sg in zip(masks, sigs) if s in sg)) for s in all_signals}
     n_t0 = R if estimate_theta0 else 0
-    angles = [initial_angle(i, f"initial angle of {r.name}", float(r.theta[0]), THETA0_SCALE,
-                            THETA0_RANGE) for i, r in enumerate(recordings)][:n_t0]
+    angles = [initial_angle_parameter(i, f"initial angle of {r.name}", float(r.theta[0]),
+                                      THETA0_SCALE, THETA0_RANGE)
+              for i, r in enumerate(recordings)][:n_t0]
     problem = OutputErrorProblem(params, recordings, free_p + angles, signals=sigs, masks=masks,
                                  apply=_apply_physical, sim_mode=sim_mode, batch_apply=True)
     n_data = problem.n_data
@@ -490,7 +491,8 @@ def _fit(params, recordings, free, signals, bounds, max_nfev, t_window, noise, r
         # the early stages only set the weights: a loose tolerance is enough
         tol_stage = tol if last else max(tol, 1e-3)
         res = solve(problem, x, method="trf", sigma=sigma, jac_step=steps, central=central,
-                    max_nfev=max_nfev, ftol=tol_stage, xtol=tol_stage, loss=loss, verbose=verbose)
+                    max_nfev=max_nfev, ftol=tol_stage, xtol=tol_stage, loss=loss, verbose=verbose,
+                    covariance=False)  # taken below, on the Jacobian at the final weights
         x = res.u
         sims_x = problem.simulate(x)
         new_sigma = problem.rms_by_signal(sims_x) if all(s is not None for s in sims_x) else sigma

@@ -5,8 +5,8 @@ matches the simulated hub angle (and tip deflection) to the recorded one by boun
 least squares:
 
 * :class:`FreeParameter` (parameters.py): one estimated quantity, its bounds, start and
-  optimiser coordinate (linear or log); :func:`initial_angle` makes the nuisance initial hub
-  angle of one recording.
+  optimiser coordinate (linear or log); :func:`initial_angle_parameter` makes the nuisance
+  initial hub angle of one recording.
 * :class:`OutputErrorProblem` (problem.py): recordings, fitted samples, noise levels; the
   weighted residual and its finite-difference Jacobian, every perturbed simulation of one
   Jacobian in one batched call where the model allows it (:class:`Player`).
@@ -19,10 +19,10 @@ flexlink_ros.diagnosis.fitting (the finder's refits of candidate effects) are bu
 """
 from __future__ import annotations
 
-from .parameters import FreeParameter, coordinates, initial_angle
+from .parameters import FreeParameter, coordinates, initial_angle_parameter
 from .problem import Apply, OutputErrorProblem, Player, play, play_outputs, quiet, replace_values
 from .solve import OutputErrorResult, Uncertainty, newey_west_stderr, solve, uncertainty
 
 __all__ = ["Apply", "FreeParameter", "OutputErrorProblem", "OutputErrorResult", "Player",
-           "Uncertainty", "coordinates", "initial_angle", "newey_west_stderr", "play", "play_outputs", "quiet",
-           "replace_values", "solve", "uncertainty"]
+           "Uncertainty", "coordinates", "initial_angle_parameter", "newey_west_stderr", "play",
+           "play_outputs", "quiet", "replace_values", "solve", "uncertainty"]

@@ -95,7 +95,7 @@ class FreeParameter:
         return replace(self, start=float(value))
 
 
-def initial_angle(recording: int, label: str, centre: float, scale: float,
+def initial_angle_parameter(recording: int, label: str, centre: float, scale: float,
                   half_range: float, start: float | None = None) -> FreeParameter:
     """The initial hub angle of one recording as a nuisance parameter, rad.
 
@@ -117,4 +117,4 @@ def coordinates(free) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return u0, lo, hi
 
 
-__all__ = ["FreeParameter", "TRANSFORMS", "coordinates", "initial_angle"]
+__all__ = ["FreeParameter", "TRANSFORMS", "coordinates", "initial_angle_parameter"]

@@ -145,7 +145,8 @@ def solve(problem: OutputErrorProblem, u0: np.ndarray | None = None, *, method: 
           sigma: dict | None = None, jac_step: float | np.ndarray = 1e-3, central: bool = True,
           max_nfev: int = 40, ftol: float = 1e-6, xtol: float = 1e-6, loss: str = "linear",
           verbose: int = 0, max_iter: int = 8, known_columns: dict | None = None,
-          final_jacobian: bool = False, robust: bool = False) -> OutputErrorResult:
+          final_jacobian: bool = False, robust: bool = False,
+          covariance: bool = True) -> OutputErrorResult:
     """Minimise 1/2 |r(u)|^2 of an output-error problem within its bounds.
 
     Parameters
@@ -175,11 +176,13 @@ def solve(problem: OutputErrorProblem, u0: np.ndarray | None = None, *, method: 
         errors).
     robust : bool
         Standard errors also from the Newey-West estimate per series (the larger is kept).
+    covariance : bool
+        Compute the uncertainty (False: a caller that reweights and takes its own).
 
     Returns
     -------
     OutputErrorResult
-        With ``uncertainty`` whenever a Jacobian at the optimum is at hand.
+        With ``uncertainty`` whenever a Jacobian at the optimum is at hand (and asked for).
     """
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)} (got {method!r})")
@@ -207,7 +210,7 @@ def solve(problem: OutputErrorProblem, u0: np.ndarray | None = None, *, method: 
             r = np.zeros(0)
     values = problem.values(u)
     unc = None
-    if J is not None and J.size:
+    if covariance and J is not None and J.size:
         unc = uncertainty(J, r, problem.free, values,
                           robust_blocks=problem.row_blocks if robust else None)
     return OutputErrorResult(problem.free, np.asarray(u, float), values, cost, r, J, success,
