@@ -238,9 +238,13 @@ class Problem:
             starts += [FreeParameter(f"theta0[{i}]", sd, t - 50 * sd, t + 50 * sd, start=t,
                                      unit="rad", recording=i) for i, t in enumerate(th_start)]
         names = [f.name for f in starts]
+        # the objective is this problem's own training residual (stacked), whatever it filters
         problem = OutputErrorProblem(params, self.recordings, starts, signals=[self.signals] * R,
                                      masks=self.train, sigma=self.sigma, theta0=th_start,
-                                     apply=apply, sim_mode="loop")
+                                     apply=apply, sim_mode="loop",
+                                     residual_of=lambda sims, _sigma: self.stacked(
+                                         self.residuals([{s: o[s] for s in self.signals}
+                                                         for o in sims])))
         res = solve(problem, method="lm", jac_step=jac_step, max_iter=max_iter,
                     known_columns=known_columns, final_jacobian=final_jacobian, robust=True)
         self.budget.sims += res.n_simulations

@@ -30,6 +30,10 @@ from .parameters import FreeParameter, coordinates
 #: (params, {dotted name: value}) -> Params: how free values enter the model.
 Apply = Callable[[Params, dict], Params]
 
+#: (outputs of every recording, sigma) -> weighted residual vector in the layout of
+#: :class:`OutputErrorProblem` (recording after recording, signal after signal, fitted samples).
+ResidualOf = Callable[[list, Mapping[str, float]], np.ndarray]
+
 #: Below this many simulations per call a Python loop over simulate() is faster than the batch.
 BATCH_MIN_ROWS = 24
 #: Simulations kept (by model values, recording and initial angle) so a point is never re-run.
@@ -218,14 +222,23 @@ class OutputErrorProblem:
         How the model values enter the model (default: field replacement).
     sim_mode : {'auto', 'batch', 'loop'}
         See :class:`Player`.
+    batch_apply : bool
+        Allow the batch simulator although ``apply`` is custom (it then takes the fields as
+        they are).
+    residual_of : ResidualOf, optional
+        The caller's own residual (e.g. the diagnosis' filtered one), in the same layout;
+        default: (measured - simulated)[mask] / sigma. A recording that fails to simulate then
+        makes the residual NaN and not ok (for the 'lm' method, which rejects such a step).
     """
 
     def __init__(self, params: Params, recordings: Sequence[Recording],
                  free: Sequence[FreeParameter], *, signals: Sequence[Sequence[str]],
                  masks: Sequence[np.ndarray], sigma: Mapping[str, float] | None = None,
                  theta0: Sequence[float] | None = None, apply: Apply | None = None,
-                 sim_mode: str = "auto", batch_apply: bool = False):
+                 sim_mode: str = "auto", batch_apply: bool = False,
+                 residual_of: ResidualOf | None = None):
         self.params = params
+        self.residual_of = residual_of
         self.recordings = list(recordings)
         self.free = list(free)
         self.signals = [tuple(s) for s in signals]
@@ -299,8 +312,11 @@ class OutputErrorProblem:
         self.nfev += 1
         sg = self.sigma if sigma is None else sigma
         sims = self.simulate(u)
+        ok = all(s is not None for s in sims)
+        if self.residual_of is not None:
+            return (self.residual_of(sims, sg) if ok else np.full(self.n_data, np.nan)), ok
         r = np.concatenate([self.block(i, s, sg) for i, s in enumerate(sims)]) if sims else np.zeros(0)
-        return r, all(s is not None for s in sims)
+        return r, ok
 
     def rms_by_signal(self, sims: list[dict]) -> dict[str, float]:
         """Unweighted residual RMS per signal over the fitted samples (floor 1e-12)."""
@@ -369,22 +385,39 @@ class OutputErrorProblem:
             if item is None:
                 continue
             recs_j, sides = item
+            plus, minus, div = {}, {}, {}   # per recording: the two outputs differenced, divisor
             for i in recs_j:
                 up = sims[sides[1.0][i]] if 1.0 in sides else None
                 dn = sims[sides[-1.0][i]] if -1.0 in sides else None
-                sl = slice(self.offsets[i], self.offsets[i + 1])
                 if up is not None and dn is not None:
-                    J[sl, j] = (self.block(i, up, sg) - self.block(i, dn, sg)) / (2.0 * h[j])
+                    plus[i], minus[i], div[i] = up, dn, 2.0 * h[j]
                     continue
                 if base is None:
                     base = self.simulate(u)
                 if base[i] is None:
                     continue
                 if up is not None:
-                    J[sl, j] = (self.block(i, up, sg) - self.block(i, base[i], sg)) / h[j]
+                    plus[i], minus[i], div[i] = up, base[i], h[j]
                 elif dn is not None:
-                    J[sl, j] = (self.block(i, base[i], sg) - self.block(i, dn, sg)) / h[j]
+                    plus[i], minus[i], div[i] = base[i], dn, h[j]
                 # neither side simulates: the column stays zero
+            if not plus:
+                continue
+            if self.residual_of is None:
+                for i in plus:
+                    sl = slice(self.offsets[i], self.offsets[i + 1])
+                    J[sl, j] = (self.block(i, plus[i], sg) - self.block(i, minus[i], sg)) / div[i]
+                continue
+            if base is None:
+                base = self.simulate(u)
+            a = [plus.get(i, b) for i, b in enumerate(base)]
+            b = [minus.get(i, b) for i, b in enumerate(base)]
+            if any(x is None for x in a + b):
+                continue
+            d = self.residual_of(a, sg) - self.residual_of(b, sg)
+            for i in plus:
+                sl = slice(self.offsets[i], self.offsets[i + 1])
+                J[sl, j] = d[sl] / div[i]
         return J
 
     def relative_steps(self, u, step: float) -> np.ndarray:
@@ -396,5 +429,5 @@ def _span(y: np.ndarray) -> float:
     return float(np.ptp(y)) if y.size else 0.0
 
 
-__all__ = ["Apply", "BATCH_MIN_ROWS", "OutputErrorProblem", "Player", "play", "play_outputs", "quiet",
-           "replace_values"]
+__all__ = ["Apply", "BATCH_MIN_ROWS", "OutputErrorProblem", "Player", "ResidualOf", "play",
+           "play_outputs", "quiet", "replace_values"]
