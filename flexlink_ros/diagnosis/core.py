@@ -36,12 +36,12 @@ from ..recording import Recording
 from ..simulation import simulate
 from . import candidates as C
 from .data import (DiagnosisError, check_inputs, encoder_lattice, fold_masks, noise_levels,
-                   rate_is_difference, signals_of)
+                   rate_is_difference, rest_groups, signals_of)
 from .fitting import Budget, FitResult, FreeParam, Problem, fit_quality, jacobian_columns
 from .localisation import (Window, cogging_orders, locate, mode_resonances,
                            regressor_correlations, shared_regime, spectral_peaks, whiteness)
 from .null import (N_NULL, ALPHA, ProbeEffect, loop_noise, replicate, screening_null,
-                   structure_test)
+                   structure_test, whitening_filters)
 from .report import CandidateResult, DiagnosisReport
 
 #: A candidate must lower BIC by more than this on the training samples ("very strong"
@@ -73,14 +73,16 @@ class Stage:
 # -- likelihoods ---------------------------------------------------------------------------
 
 def _loglik(problem: Problem, residuals: list[dict], which: str) -> float:
-    """Concentrated Gaussian log-likelihood of the samples ``which`` ('train', 'held'), SI units."""
-    masks = problem.train if which == "train" else problem.held
+    """Concentrated Gaussian log-likelihood of the samples ``which`` ('train', 'held'), SI units.
+
+    Of the residual as the problem normalises it (whitened by the null's filters when set: the
+    likelihood of the coloured residual the loop noise leaves), scaled back by the noise level.
+    """
     total = 0.0
-    for i, s in problem.series:
-        e = residuals[i][s][masks[i]]
-        n = e.size
+    for (i, s), (rss, n) in problem.rss(residuals, which).items():
         if n:
-            total += -0.5 * n * (math.log(2 * math.pi * max(float(e @ e) / n, 1e-300)) + 1.0)
+            ms = rss / n * problem.sigma[s] ** 2
+            total += -0.5 * n * (math.log(2 * math.pi * max(ms, 1e-300)) + 1.0)
     return total
 
 
@@ -299,7 +301,8 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
              min_share: float = MIN_SHARE,
              screen_top: int = 3, max_iter: int = 8, candidate_iter: int = 5,
              n_bootstrap: int = 5, n_null: int = N_NULL, alpha: float = ALPHA,
-             null_seed: int = 20261218, output_params: str | None = None,
+             null_seed: int = 20261218, rest_offsets: bool = True, whiten: bool = True,
+             output_params: str | None = None,
              progress: Callable[[str], None] | None = None) -> DiagnosisReport:
     """Find the physics the nominal model leaves out of the recordings.
 
@@ -336,6 +339,16 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
         Family-wise false-alarm rate of one selection round and of the structure test.
     null_seed : int
         Seed of the null replicas' sensor noise.
+    rest_offsets : bool
+        Give each rest run of the hub a free offset in every likelihood (data.rest_groups):
+        where a hub that friction holds stops is decided by the noise in the loop as much as
+        by the physics, and a model whose effect takes other values at the few rest angles
+        (a cogging order) would otherwise be paid for by that noise. False: the residual as
+        it is.
+    whiten : bool
+        Whiten every likelihood by the colour of the refitted nominal's null (an AR filter per
+        series, null.whitening_filters; needs n_null >= 3): the loop noise rings the flexible
+        mode, which a precise tip sensor sees far above its own noise. False: white residuals.
     n_bootstrap : int
         Replicates of the parametric bootstrap of the found effects' parameters (0: none). The
         sensor noise also drives the real hub through the servo, which the white-residual
@@ -365,6 +378,8 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
     sigma = noise_levels(recordings, signals, lattice, nominal)
     train, held = fold_masks(recordings, block_s, heldout_bags)
     problem = Problem(recordings, signals, sigma, train, held, budget)
+    if rest_offsets and "theta" in signals:
+        problem.rest = rest_groups(recordings, sigma["theta"], (train, held))
 
     # 0. the nominal model as given
     budget.say(f"nominal model on {len(recordings)} recording(s), signals {', '.join(signals)}")
@@ -385,6 +400,23 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
     if fit0.failed:
         raise DiagnosisError(fit0.message)
     problem.theta0 = list(fit0.theta0)
+    if whiten and n_null >= 3:
+        # the likelihood of every later model: that of the residual coloured the way the
+        # refitted nominal's own noise in the loop colours it (null.whitening_filters)
+        budget.say(f"colour of the null ({n_null} replicas of the refitted nominal)")
+        ns0 = replicate(problem, fit0.params, fit0.theta0, fit0.outputs,
+                        loop_noise(problem, fit0.params), n_null, seed=null_seed - 1)
+        problem.whiten = whitening_filters(problem, ns0) or None
+        if problem.whiten is not None:
+            refit0 = problem.fit(fit0.params, free0, apply=C.apply_values,
+                                 max_iter=max(2, max_iter // 2), final_jacobian=True,
+                                 label="nominal (whitened)", theta0=fit0.theta0)
+            if not refit0.failed:
+                fit0 = refit0
+                problem.theta0 = list(fit0.theta0)
+            else:
+                fit0 = problem.evaluate(fit0.params, theta0=fit0.theta0)
+                problem.whiten = None
     base = _score(problem, Stage(fit0.params, free0, fit0, []))
     stages = [base]
     results: list[CandidateResult] = []
@@ -495,6 +527,9 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
     # 4. the selected model (and the refitted nominal) on all samples, with standard errors
     everything = [m | h for m, h in zip(train, held)]
     full = Problem(recordings, signals, sigma, everything, [np.zeros_like(m) for m in held], budget)
+    if problem.rest is not None:
+        full.rest = rest_groups(recordings, sigma["theta"], (everything,))
+    full.whiten = problem.whiten
     budget.say("final fit of the selected model on all samples")
     final_fit = full.fit(current.params, current.free, apply=C.apply_values,
                          max_iter=max(2, max_iter // 2), final_jacobian=True, label="final",
@@ -664,6 +699,7 @@ def _bootstrap(full: Problem, current: Stage, final_fit: FitResult, names: list[
                 r.tip = None
             reps.append(r)
         prob = Problem(reps, full.signals, full.sigma, full.train, full.held, budget)
+        prob.rest, prob.whiten = full.rest, full.whiten
         prob.theta0 = list(final_fit.theta0)
         f = prob.fit(params, free, apply=C.apply_values, x0=x0, max_iter=2, fit_theta0=False,
                      label="bootstrap")

@@ -167,19 +167,47 @@ def encoder_lattice(thetas: Sequence[np.ndarray], max_counts: int = 2 ** 20) -> 
     return best if best is not None and best.fraction_on >= 0.99 else None
 
 
+#: Window of the local noise estimate, s (50 samples at the testbed's 50 Hz).
+NOISE_WINDOW_S = 1.0
+
+
+def local_difference_noise(series: Sequence[np.ndarray], rate: float,
+                           window_s: float = NOISE_WINDOW_S) -> float:
+    """Noise standard deviation of one sensor: the median of difference_noise over windows.
+
+    Every recording is cut into windows of ``window_s``; each window's difference estimate is
+    the sensor noise plus whatever fast signal the window holds. A lightly damped mode near
+    the Nyquist rate is not suppressed by the differences (a 15 Hz mode at 50 Hz is amplified
+    about 4 x by the third difference, as much as the noise) and rings for seconds after a
+    step, so it inflates every estimate taken over a whole recording that holds it; the median
+    over windows takes the level most of the data show, the sensor's. Series shorter than two
+    windows give their whole-series estimate.
+    """
+    w = max(8, int(round(window_s * rate)))
+    est = []
+    for y in series:
+        y = np.asarray(y, float)
+        if y.size < 2 * w:
+            est.append(difference_noise(y))
+            continue
+        est += [difference_noise(y[a:a + w]) for a in range(0, y.size - w + 1, w)]
+    return float(np.median(est)) if est else 0.0
+
+
 def noise_levels(recordings: Sequence[Recording], signals: Sequence[str],
                  lattice: Lattice | None = None, declared: Params | None = None
                  ) -> dict[str, float]:
     """One noise standard deviation per signal, pooled over the recordings.
 
-    The model-free difference estimate, floored by the quantisation noise resolution/sqrt(12)
-    when the angle sits on a lattice (at rest a quantised angle is constant and its differences
-    vanish) and by a tiny absolute floor so that noise-free data stay usable.
+    The model-free difference estimate (local_difference_noise: the median over 1 s windows
+    of every recording), floored by the quantisation noise resolution/sqrt(12) when the angle
+    sits on a lattice (at rest a quantised angle is constant and its differences vanish) and
+    by a tiny absolute floor so that noise-free data stay usable.
     """
     out = {}
     for sig in signals:
-        est = [difference_noise(getattr(r, sig)) for r in recordings]
-        sigma = float(np.sqrt(np.mean(np.square(est))))
+        sigma = local_difference_noise([getattr(r, sig) for r in recordings],
+                                       recordings[0].rate)
         floor = 1e-9
         if sig == "theta":
             res = 0.0
@@ -247,3 +275,72 @@ def rate_is_difference(recordings: Sequence[Recording], rel_tol: float = 1e-9) -
             return False
         any_motion |= bool(np.any(d != 0))
     return any_motion
+
+
+# -- where the hub rests ----------------------------------------------------------------------
+
+#: A rest run: the measured angle changes by less than 3 sigma sqrt 2 between REST_HALF_S
+#: before and after each sample, for at least REST_MIN_S.
+REST_HALF_S = 0.1
+REST_MIN_S = 0.3
+
+
+def rest_runs(theta: np.ndarray, sigma_theta: float, rate: float) -> np.ndarray:
+    """Label each sample with its rest run of the hub (-1 while it moves).
+
+    A sample is still when the measured angle changes by less than 3 sigma sqrt 2 between
+    REST_HALF_S before and after it; a run of still samples at least REST_MIN_S long is a rest.
+    """
+    th = np.asarray(theta, float)
+    n, h = th.size, max(1, int(round(REST_HALF_S * rate)))
+    still = np.zeros(n, bool)
+    if n > 2 * h:
+        still[h:n - h] = np.abs(th[2 * h:] - th[:-2 * h]) < 3.0 * math.sqrt(2.0) * sigma_theta
+        still[:h], still[n - h:] = still[h], still[n - h - 1]
+    labels, k, run, min_n = np.full(n, -1, int), 0, 0, max(2, int(round(REST_MIN_S * rate)))
+    while k < n:
+        if not still[k]:
+            k += 1
+            continue
+        j = k
+        while j < n and still[j]:
+            j += 1
+        if j - k >= min_n:
+            labels[k:j] = run
+            run += 1
+        k = j
+    return labels
+
+
+def rest_groups(recordings: Sequence[Recording], sigma_theta: float,
+                masks: Sequence[Sequence[np.ndarray]]) -> list[list[np.ndarray]]:
+    """Per recording, the sample indices of each rest run within each mask (train, held).
+
+    Where a hub that friction holds comes to rest is decided by the sensor noise in the loop
+    as much as by the physics (the servo acts on noisy readings while it stops); no noise-free
+    model predicts it. Each rest run therefore gets one free offset per mask: the likelihood
+    of every model (and of the null's replicas) is that of the hub residual with each run's
+    mean removed, on the training and on the held-out samples separately (no leak between
+    them). Sample 0 (the initial angle) is in no group.
+    """
+    out = []
+    for i, rec in enumerate(recordings):
+        lab = rest_runs(rec.theta, sigma_theta, rec.rate)
+        groups = []
+        for ms in masks:
+            m = np.asarray(ms[i], bool).copy()
+            m[0] = False
+            for r in np.unique(lab[lab >= 0]):
+                g = np.flatnonzero((lab == r) & m)
+                if g.size >= 2:
+                    groups.append(g)
+        out.append(groups)
+    return out
+
+
+def without_rest_offsets(residual: np.ndarray, groups: Sequence[np.ndarray]) -> np.ndarray:
+    """The hub residual with each rest group's mean removed (rest_groups)."""
+    r = np.array(residual, float, copy=True)
+    for g in groups:
+        r[g] -= r[g].mean()
+    return r

@@ -165,6 +165,12 @@ class Problem:
         self.series = [(i, s) for i in range(len(self.recordings)) for s in self.signals]
         # initial hub angles: nuisance parameters, refitted with every model
         self.theta0 = [initial_angle(r, self.sigma.get("theta", 0.0)) for r in self.recordings]
+        # per recording, the hub's rest runs whose offsets are free (data.rest_groups); None:
+        # the hub residual as it is
+        self.rest: list[list[np.ndarray]] | None = None
+        # per series (recording, signal), the FIR that whitens the residual the fitted model's
+        # own noise in the loop leaves (null.whitening_filters); None: the residual is white
+        self.whiten: dict[tuple, np.ndarray] | None = None
 
     # -- outputs and residuals ------------------------------------------------------------
     def outputs(self, params: Params, theta0: Sequence[float] | None = None) -> list[dict]:
@@ -176,27 +182,41 @@ class Problem:
         return outs
 
     def residuals(self, outputs: list[dict]) -> list[dict]:
-        return [{s: getattr(rec, s) - out[s] for s in self.signals}
-                for rec, out in zip(self.recordings, outputs)]
+        return [self.without_rest_offsets(i, {s: getattr(rec, s) - out[s] for s in self.signals})
+                for i, (rec, out) in enumerate(zip(self.recordings, outputs))]
+
+    def without_rest_offsets(self, i: int, residual: dict) -> dict:
+        """Recording i's residual with the hub's rest offsets removed (when self.rest is set)."""
+        if self.rest is None or "theta" not in residual or not self.rest[i]:
+            return residual
+        from .data import without_rest_offsets
+        return {**residual, "theta": without_rest_offsets(residual["theta"], self.rest[i])}
 
     def stacked(self, residuals: list[dict], which: str = "train") -> np.ndarray:
         """Normalised residuals of the masked samples, one vector (series after series)."""
         masks = self.train if which == "train" else self.held if which == "held" else None
         parts = []
         for i, s in self.series:
-            r = residuals[i][s]
+            r = self.normalised(i, s, residuals[i][s])
             m = masks[i] if masks is not None else _all_but_first(r.size)
-            parts.append(r[m] / self.sigma[s])
+            parts.append(r[m])
         return np.concatenate(parts) if parts else np.zeros(0)
+
+    def normalised(self, i: int, s: str, r: np.ndarray) -> np.ndarray:
+        """A whole residual series in noise units, whitened when self.whiten has its filter."""
+        z = np.asarray(r, float) / self.sigma[s]
+        if self.whiten is not None and (i, s) in self.whiten:
+            z = np.convolve(z, self.whiten[(i, s)])[:z.size]
+        return z
 
     def rss(self, residuals: list[dict], which: str = "train") -> dict[tuple, tuple[float, int]]:
         """(RSS of the normalised residual, number of samples) per series (recording, signal)."""
         masks = self.train if which == "train" else self.held if which == "held" else None
         out = {}
         for i, s in self.series:
-            r = residuals[i][s]
+            r = self.normalised(i, s, residuals[i][s])
             m = masks[i] if masks is not None else _all_but_first(r.size)
-            z = r[m] / self.sigma[s]
+            z = r[m]
             out[(i, s)] = (float(z @ z), int(m.sum()))
         return out
 

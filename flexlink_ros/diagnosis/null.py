@@ -132,11 +132,62 @@ def replicate(problem: Problem, params: Params, theta0: Sequence[float],
                 rng = np.random.default_rng(seed + 7919 * k + 104729 * i)
                 meas = {"theta": res.theta_meas + noise.theta * rng.standard_normal(len(res.t)),
                         "tip": res.tip_meas + noise.tip * rng.standard_normal(len(res.t))}
-            rep.append({s: meas[s][:len(rec)] - outputs[i][s] for s in problem.signals})
+            rep.append(problem.without_rest_offsets(
+                i, {s: meas[s][:len(rec)] - outputs[i][s] for s in problem.signals}))
         if rep is not None:
             out.append(rep)
     problem.budget.sims += sims
     return NullSample(out, noise, sims, failed)
+
+
+# -- the null's colour: whitening filters ----------------------------------------------------
+
+#: Order of the autoregression fitted to the null's residual (per series): at 50 Hz, room for
+#: the flexible mode the loop noise rings and for the slow drift of a stopping hub.
+WHITEN_ORDER = 8
+
+
+def whitening_filters(problem: Problem, null: NullSample, order: int = WHITEN_ORDER
+                      ) -> dict[tuple, np.ndarray]:
+    """Per series, the FIR a(q) that whitens what the fitted model's noise in the loop leaves.
+
+    The rate noise enters the torque through Kd every period and rings the flexible mode; with
+    a precise tip sensor that response, not the sensor noise, fills the tip residual of even
+    the true model, and a white-noise likelihood lets any candidate whose effect has power near
+    the first mode fit it (the null's best screened gains then grow with it). Here the
+    replicas' residuals (noise units, sample 0 dropped) give pooled Yule-Walker AR(order)
+    coefficients; a(q) = (1 - sum a_k q^-k) / sqrt(innovation variance) turns a residual into
+    the null's innovations at unit variance, so that the Gaussian likelihood of the whitened
+    residual is the (conditional) likelihood of the coloured null, and the "noise level" of
+    every effect-size rule is the null's. Series without replicas keep no filter.
+    """
+    from scipy.linalg import solve_toeplitz
+    out = {}
+    if len(null) < 3:
+        return out
+    for i, s in problem.series:
+        acov = np.zeros(order + 1)
+        count = 0
+        for rep in null.residuals:
+            z = np.asarray(rep[i][s], float)[1:] / problem.sigma[s]
+            z = z - z.mean()
+            n = z.size
+            if n <= 4 * order:
+                continue
+            acov += np.array([float(z[k:] @ z[:n - k]) / n for k in range(order + 1)])
+            count += 1
+        if count < 3 or not acov[0] > 0:
+            continue
+        acov /= count
+        try:
+            a = solve_toeplitz(acov[:-1], acov[1:])
+        except (np.linalg.LinAlgError, ValueError):
+            continue
+        var = float(acov[0] - a @ acov[1:])
+        if not (np.all(np.isfinite(a)) and var > 0):
+            continue
+        out[(i, s)] = np.concatenate(([1.0], -a)) / math.sqrt(var)
+    return out
 
 
 # -- structure statistics --------------------------------------------------------------------
