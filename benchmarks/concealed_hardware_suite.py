@@ -323,22 +323,27 @@ def _run_all(cases, workers, scheduler, duration, n_null, candidates=None,
         futures = client.map(run_case, cases, duration=duration, n_null=n_null,
                              candidates=candidates, pure=False)
         return client.gather(futures)
-    if workers == 1:
-        return [run_case(c, duration, n_null, candidates) for c in cases]
+    def finished(done, r):
+        print(f"[{done}/{len(cases)}] {r['label']}: {r['verdict']} {r['named']} "
+              f"({'right' if r['right'] else 'WRONG'}, {r['wall_time_s']:.0f} s)",
+              file=sys.stderr, flush=True)
+        if progress_file:
+            with open(progress_file, "a") as fh:
+                fh.write(json.dumps(r, default=float) + "\n")
+
     rows = [None] * len(cases)
+    if workers == 1:
+        for i, c in enumerate(cases):
+            rows[i] = run_case(c, duration, n_null, candidates)
+            finished(i + 1, rows[i])
+        return rows
     with ProcessPoolExecutor(max_workers=workers) as pool:
         futures = {pool.submit(run_case, c, duration, n_null, candidates): i
                    for i, c in enumerate(cases)}
         for done, fut in enumerate(as_completed(futures), 1):
             i = futures[fut]
             rows[i] = fut.result()
-            r = rows[i]
-            print(f"[{done}/{len(cases)}] {r['label']}: {r['verdict']} {r['named']} "
-                  f"({'right' if r['right'] else 'WRONG'}, {r['wall_time_s']:.0f} s)",
-                  file=sys.stderr, flush=True)
-            if progress_file:
-                with open(progress_file, "a") as fh:
-                    fh.write(json.dumps(r, default=float) + "\n")
+            finished(done, rows[i])
     return rows
 
 

@@ -36,34 +36,10 @@ import concealed_hardware_suite as suite  # noqa: E402
 from flexlink_ros.diagnosis import candidates as C  # noqa: E402
 from flexlink_ros.diagnosis import core as K  # noqa: E402
 from flexlink_ros.diagnosis.data import (check_inputs, encoder_lattice, fold_masks,  # noqa: E402
-                                         noise_levels, signals_of)
+                                         noise_levels, rest_runs, signals_of)
 from flexlink_ros.diagnosis.fitting import Budget, Problem  # noqa: E402
 from flexlink_ros.model.flexible import FlexibleLinkModel  # noqa: E402
 from flexlink_ros.params import testbed_params  # noqa: E402
-
-
-def rest_runs(theta: np.ndarray, sigma_theta: float, rate: float) -> np.ndarray:
-    """Label each sample with its rest run of the hub (-1 while it moves): the measured angle
-    changes by less than 3 sigma sqrt 2 between 0.1 s before and after, for at least 0.3 s."""
-    th = np.asarray(theta, float)
-    n, h = th.size, max(1, int(round(0.1 * rate)))
-    still = np.zeros(n, bool)
-    if n > 2 * h:
-        still[h:n - h] = np.abs(th[2 * h:] - th[:-2 * h]) < 3.0 * math.sqrt(2.0) * sigma_theta
-        still[:h], still[n - h:] = still[h], still[n - h - 1]
-    labels, k, run, min_n = np.full(n, -1, int), 0, 0, max(2, int(round(0.3 * rate)))
-    while k < n:
-        if not still[k]:
-            k += 1
-            continue
-        j = k
-        while j < n and still[j]:
-            j += 1
-        if j - k >= min_n:
-            labels[k:j] = run
-            run += 1
-        k = j
-    return labels
 
 
 def stacked_rest_groups(problem: Problem) -> list[np.ndarray]:
