@@ -150,7 +150,10 @@ def _context(problem: Problem, stage: Stage, lattice, light: bool = False) -> C.
     if p.model.type == "flexible" and "cogging" not in p.effects:
         m = FlexibleLinkModel.from_params(p)
         orders = cogging_orders(recs, res, problem.train, problem.sigma["theta"], m.J,
-                                p.servo.kp, p.servo.kd, p.actuator.viscous, top=8)
+                                p.servo.kp, p.servo.kd, p.actuator.viscous, top=8,
+                                prepare=lambda i, x: problem.normalised(
+                                    i, "theta", problem.without_rest_offsets(
+                                        i, {"theta": x})["theta"]))
     return C.Context(peak_tau=max(peak_tau, 1e-6), kp=p.servo.kp, theta_span=span,
                      first_mode=first, residual_peaks=peaks, lattice=lattice,
                      cogging_orders=orders, mode_resonances=resonances)

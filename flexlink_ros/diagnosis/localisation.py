@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 from scipy import signal as sps
@@ -359,7 +359,8 @@ def closed_loop_filter(J: float, kp: float, kd: float, bv: float, rate: float):
 
 def cogging_orders(recordings: Sequence[Recording], residuals: Sequence[dict],
                    masks: Sequence[np.ndarray], sigma_theta: float, J: float, kp: float,
-                   kd: float, bv: float, max_order: int = 72, top: int = 3
+                   kd: float, bv: float, max_order: int = 72, top: int = 3,
+                   prepare: Callable[[int, np.ndarray], np.ndarray] | None = None
                    ) -> list[tuple[int, float, float]]:
     """Screen position-periodic torques: which cycles_per_rev explains the hub residual best.
 
@@ -367,9 +368,17 @@ def cogging_orders(recordings: Sequence[Recording], residuals: Sequence[dict],
     passed through the rigid closed loop (a linear filter) and the residual is regressed on the
     two responses. Returns [(n, amplitude N m, phase rad)] of the best orders whose fit is
     significant (F-test at 99.9 %, Bonferroni over the orders tried), best first.
+
+    ``prepare(i, series)``, when given, maps recording i's whole hub series (residual and each
+    response alike, rad) to the units of the diagnosis' likelihood (its rest offsets removed,
+    normalised, whitened: fitting.Problem); default: divided by sigma_theta.
     """
     b, a = closed_loop_filter(J, kp, kd, bv, recordings[0].rate)
-    r_all = np.concatenate([res["theta"][m] for res, m in zip(residuals, masks)]) / sigma_theta
+    if prepare is None:
+        def prepare(i, x):
+            return np.asarray(x, float) / sigma_theta
+    r_all = np.concatenate([prepare(i, res["theta"])[m]
+                            for i, (res, m) in enumerate(zip(residuals, masks))])
     n_tot = r_all.size
     if n_tot < 50:
         return []
@@ -377,12 +386,12 @@ def cogging_orders(recordings: Sequence[Recording], residuals: Sequence[dict],
     scored = []
     for n in range(1, max_order + 1):
         cols = []
-        for rec, m in zip(recordings, masks):
+        for i, (rec, m) in enumerate(zip(recordings, masks)):
             th = np.asarray(rec.theta, float)
-            ys = sps.lfilter(b, a, -np.sin(n * th))
-            yc = sps.lfilter(b, a, -np.cos(n * th))
+            ys = prepare(i, sps.lfilter(b, a, -np.sin(n * th)))
+            yc = prepare(i, sps.lfilter(b, a, -np.cos(n * th)))
             cols.append(np.column_stack([ys, yc])[m])
-        X = np.vstack(cols) / sigma_theta
+        X = np.vstack(cols)
         if not np.all(np.isfinite(X)) or np.linalg.norm(X) == 0:
             continue
         coef, *_ = np.linalg.lstsq(X, r_all, rcond=None)
