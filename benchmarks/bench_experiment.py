@@ -18,7 +18,11 @@ step's peak torque; tip: ``--budget``), the arms add a fourth recording to the s
   torque, tip and travel limits,
 * ``designed``: `flexlink_ros.experiment.design_experiment` from the nominal model after the
   standard three (``prior``: their commands), the library effects at the magnitudes those
-  leave undecided (`undetected_hypotheses`); nothing of a case is seen,
+  leave undecided (`undetected_hypotheses`), each a family over its shapes and a magnitude
+  prior around that (`magnitude_prior`), the criterion the expected share of the effects the
+  finder names (``detection``); nothing of a case is seen,
+* ``designed_softmin``: the same hypotheses as points (one shape, one magnitude), the
+  soft-min discrimination criterion,
 * ``designed_fixed``: the same from the library's fixed default magnitudes, scored alone,
 * ``sequential``: the loop of the main job: the standard three diagnosed, the experiment
   designed from that diagnosis' report (its improved model and undecided candidates, its
@@ -58,7 +62,8 @@ from flexlink_ros.params import testbed_params  # noqa: E402
 DEG = math.pi / 180
 RATE = 50.0
 KINDS = ("stiction", "backlash", "input_delay", "gravity", "cogging", "second_mode")
-ARMS = ("standard", "prbs", "chirp", "designed", "designed_fixed", "sequential")
+ARMS = ("standard", "prbs", "chirp", "designed", "designed_softmin", "designed_fixed",
+        "sequential")
 #: The arms of a plain run (sequential designs once per case: opt in with --arms)
 DEFAULT_ARMS = ("standard", "prbs", "chirp", "designed")
 TARGETS = {"designed_right_where_standard_weak_min": 0.80, "standard_weak_max": 0.20,
@@ -229,9 +234,16 @@ def main(argv=None) -> int:
                     help="limits of the added recordings: the 90 deg step's peak torque and "
                     "the design model's tip range 0.1 L (model, default) or the step's peak "
                     "torque and peak tip (step: as far as the standard recordings go)")
-    ap.add_argument("--shapes", choices=("points", "families"), default="points",
+    ap.add_argument("--shapes", choices=("points", "families"), default="families",
                     help="the designed arm's hypotheses: one shape per effect (points) or the "
-                    "Stribeck widths and cogging periods as families (default %(default)s)")
+                    "Stribeck widths, second-mode frequencies and cogging periods as families "
+                    "(default %(default)s)")
+    ap.add_argument("--criterion", choices=("detection", "discrimination"),
+                    default="detection", help="the designed arm's criterion (default "
+                    "%(default)s; designed_softmin is always discrimination on points)")
+    ap.add_argument("--magnitudes", choices=("prior", "point"), default="prior",
+                    help="the designed arm's magnitudes: a prior around the undecided ones "
+                    "(magnitude_prior) or those alone (default %(default)s)")
     ap.add_argument("--calibrate", action="store_true",
                     help="the standard arm alone on every band of CALIBRATION_BANDS: which "
                     "magnitudes it misses (how CASE_BANDS are chosen)")
@@ -251,7 +263,7 @@ def main(argv=None) -> int:
     if args.calibrate:
         return calibrate(seeds, [k for k in kinds if k in CALIBRATION_BANDS], args)
     from flexlink_ros.experiment import (ExperimentProblem, default_hypotheses, design_experiment,
-                                         undetected_hypotheses)
+                                         magnitude_prior, undetected_hypotheses)
     from flexlink_ros.simulation import simulate, step
     duration, n_null = 6.0, args.n_null
     problem = ExperimentProblem()
@@ -276,15 +288,25 @@ def main(argv=None) -> int:
                               families=args.shapes == "families")
     prior = [cmd for _, cmd in manoeuvres(duration)]
     # the designed arm: after the standard three (their commands are known before any
-    # recording), the library effects at the largest magnitudes those leave undecided
+    # recording), the library effects at the largest magnitudes those leave undecided, as
+    # families over their shapes and a magnitude prior around those (a Bayesian design)
     t0 = time.perf_counter()
     hyps_u, undetected = undetected_hypotheses(hyps, noise, problem, prior)
-    design = design_experiment(hyps_u, noise, problem, slew=slew, prior=prior)
+    if args.magnitudes == "prior":
+        hyps_u = magnitude_prior(hyps_u)
+    design = design_experiment(hyps_u, noise, replace(problem, criterion=args.criterion),
+                               slew=slew, prior=prior)
     design_time_s = time.perf_counter() - t0
     from flexlink_ros.experiment import chirp, prbs
     commands = {"designed": design.theta_c,
                 "prbs": prbs(design.extra["prbs_amplitude_rad"], duration, RATE, problem.seed),
                 "chirp": chirp(design.extra["chirp_amplitude_rad"], duration, RATE)}
+    softmin = None
+    if "designed_softmin" in arms:   # the earlier design: points, soft-min discrimination
+        pts = default_hypotheses(P, None)
+        pts_u, _ = undetected_hypotheses(pts, noise, problem, prior)
+        softmin = design_experiment(pts_u, noise, problem, slew=slew, prior=prior)
+        commands["designed_softmin"] = softmin.theta_c
     fixed = None
     if "designed_fixed" in arms:   # the library-default magnitudes, the command scored alone
         fixed = design_experiment(hyps, noise, problem, slew=slew)
@@ -309,7 +331,11 @@ def main(argv=None) -> int:
                      if weak_rows and "designed" in arms else None)
     figures = {"cases": len(rows), "right_fraction": frac, "right_by_kind": by_kind,
                "standard_weak_kinds": weak, "designed_right_where_standard_weak": designed_weak,
-               "design": {"criterion": design.score.criterion,
+               "design": {"criterion_name": args.criterion, "magnitudes": args.magnitudes,
+                          "criterion": design.score.criterion,
+                          "detection_probability": design.score.detection,
+                          "primitives": design.extra.get("primitives"),
+                          "detection_level": design.extra.get("detection_level"),
                           "min_distance": design.score.min_distance,
                           "worst_pair": list(design.score.worst_pair),
                           "distances": design.score.distances,
@@ -329,6 +355,11 @@ def main(argv=None) -> int:
                "diagnose_wall_s": time.perf_counter() - t1,
                "load_average_1_5_15_min": {"start": list(load_start),
                                            "end": list(os.getloadavg())}}
+    if softmin is not None:
+        figures["design_softmin"] = {"criterion": softmin.score.criterion,
+                                     "worst_pair": list(softmin.score.worst_pair),
+                                     "start": softmin.extra["start"],
+                                     "time_s": softmin.design_time_s}
     if fixed is not None:
         figures["design_fixed"] = {"criterion": fixed.score.criterion,
                                    "min_distance": fixed.score.min_distance,

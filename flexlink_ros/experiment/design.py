@@ -68,8 +68,15 @@ SIGNALS = ("theta", "tip")
 #: A torque-saturation hypothesis with its limit above (1 - this) x the torque budget cannot be
 #: told from the base within the budget (ExperimentDesign sets it aside).
 SATURATION_MARGIN = 0.02
-#: The design criteria: tell hypotheses apart, or pin down weakly identified parameters.
-CRITERIA = ("discrimination", "d-optimal")
+#: The design criteria: tell hypotheses apart, make the finder accept each effect against the
+#: base (expected detection), or pin down weakly identified parameters.
+CRITERIA = ("discrimination", "detection", "d-optimal")
+#: Detection criterion: the finder's effective acceptance level, in units of the theoretical
+#: level of :func:`undetected_level`. The finder's null replicas, held-out check and share
+#: rule ask for more than the BIC alone: on the hardware-grade plant the standard three name a
+#: 0.1 to 0.2 ms delay (D about 4 x that level by the model) in 2 of 3 seeds and a 0.2 to
+#: 0.3 mN m cogging ripple (D about 1.5 to 2.5 x) in 3 of 3 (docs/experiment.md).
+DETECTION_FACTOR = 3.0
 
 
 @dataclass
@@ -97,6 +104,10 @@ class ExperimentProblem:
     fd_step: float = 0.25            # rad/s, central-difference step on u (large: the
     #                                  criterion jumps where the hub starts or stops sticking)
     criterion: str = "discrimination"   # one of CRITERIA
+    #: detection: the acceptance level in units of undetected_level (DETECTION_FACTOR)
+    detection_factor: float = DETECTION_FACTOR
+    #: also start the search from the structured commands of primitive_commands
+    primitives: bool = True
     parameters: tuple[str, ...] = ()    # d-optimal: dotted names of the parameters to pin down
 
     def check(self) -> None:
@@ -122,6 +133,8 @@ class ExperimentProblem:
             bad("max_iterations", self.max_iterations, "must be an integer >= 0")
         if not (isinstance(self.starts, int) and self.starts >= 1):
             bad("starts", self.starts, "must be an integer >= 1")
+        if not (math.isfinite(self.detection_factor) and self.detection_factor > 0):
+            bad("detection_factor", self.detection_factor, "must be > 0")
         if self.criterion not in CRITERIA:
             bad("criterion", self.criterion, f"must be one of {', '.join(CRITERIA)}")
         if self.criterion == "d-optimal" and not self.parameters:
@@ -144,6 +157,8 @@ class CommandScore:
     feasible: bool
     #: d-optimal: predicted relative standard error of each parameter, sqrt(diag F^-1)
     stderr: dict[str, float] = field(default_factory=dict)
+    #: detection: each effect's predicted probability of being named (mean over its members)
+    detection: dict[str, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         d = {"name": self.name, "criterion": self.criterion,
@@ -153,6 +168,8 @@ class CommandScore:
              "feasible": self.feasible}
         if self.stderr:
             d["predicted_relative_stderr"] = dict(self.stderr)
+        if self.detection:
+            d["detection_probability"] = dict(self.detection)
         return d
 
     def line(self) -> str:
@@ -162,6 +179,9 @@ class CommandScore:
             return (f"log det F {self.criterion:.3f}, predicted relative stderr "
                     + ", ".join(f"{k} {100 * v:.3g} %" for k, v in self.stderr.items())
                     + f" (worst {worst})")
+        if self.detection:
+            return (f"expected detection {self.criterion:.3f} ("
+                    + ", ".join(f"{k} {v:.2f}" for k, v in self.detection.items()) + ")")
         return (f"criterion {self.criterion:.3f}, min D {self.min_distance:.3g} "
                 f"({self.worst_pair[0]} vs {self.worst_pair[1]})")
 
@@ -267,6 +287,61 @@ def chirp(amplitude: float, duration: float, rate: float, f0: float = 0.1,
     return amplitude * env * np.sin(ph)
 
 
+def _faded(t: np.ndarray, length: float, fade: float = 0.5) -> np.ndarray:
+    return np.clip(np.minimum(t, length - t) / fade, 0.0, 1.0)
+
+
+def _primitive(kind: str, length: float, rate: float, travel: float) -> np.ndarray:
+    """One structured segment of ``length`` s from rest at 0 (samples at ``rate``)."""
+    t = np.arange(int(round(length * rate)) + 1) / rate
+    if kind == "reverse_move":        # to -travel: the side and sign the standard moves miss
+        s = np.clip(t / min(2.0, length / 2), 0.0, 1.0)
+        return -travel * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+    if kind == "hf_sine":             # 15 Hz: near the higher modes, far above the first
+        return travel * _faded(t, length) * np.sin(2 * math.pi * 15.0 * t)
+    if kind == "hf_chirp":            # 5 to 25 Hz (the servo's Nyquist rate)
+        ph = 2 * math.pi * (5.0 * t + 0.5 * 20.0 / length * t ** 2)
+        return travel * _faded(t, length) * np.sin(ph)
+    if kind == "slow_triangle":       # constant rates, reversing through zero rate
+        return travel * _faded(t, length, 0.3) * (2 / math.pi) * np.arcsin(
+            np.sin(2 * math.pi * t / length))
+    if kind == "stairs":              # rest-to-rest moves: a breakaway at every start
+        out, pos, k, move = np.zeros(t.size), 0.0, 0, length / 12
+        for t0 in np.arange(0.2, length - 2 * move, 2 * move):
+            target = travel * (1 if k % 2 == 0 else -1) / 4
+            s = np.clip((t - t0) / move, 0.0, 1.0)
+            out += (target - pos) * (10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5)
+            pos, k = target, k + 1
+        return out
+    raise ExperimentError(f"unknown primitive {kind!r}")
+
+
+#: Structured commands the search also starts from: single kinds over the whole duration and
+#: two kinds one after the other (first half, second half), so one recording can hold the
+#: high-frequency content a higher mode or a delay needs and the large slow reversal that
+#: breakaway, tilt and cogging need.
+PRIMITIVES = (("reverse_move",), ("hf_sine",), ("hf_chirp",), ("slow_triangle",), ("stairs",),
+              ("hf_chirp", "reverse_move"), ("hf_sine", "reverse_move"),
+              ("hf_chirp", "stairs"), ("stairs", "reverse_move"))
+
+
+def primitive_commands(duration: float, rate: float, travel: float) -> dict[str, np.ndarray]:
+    """The structured commands of :data:`PRIMITIVES` (before scaling into the limits), each
+    from rest at 0, within +-travel, ``duration`` s at ``rate``."""
+    n = int(round(duration * rate)) + 1
+    out = {}
+    for parts in PRIMITIVES:
+        if len(parts) == 1:
+            out[parts[0]] = _fit_length(_primitive(parts[0], duration, rate, travel), n)
+            continue
+        half = 0.5 * duration
+        a = _primitive(parts[0], half, rate, travel)
+        b = _primitive(parts[1], duration - half, rate, travel)
+        c = np.concatenate([a, a[-1] + b[1:]])
+        out["+".join(parts)] = np.clip(_fit_length(c, n), -travel, travel)
+    return out
+
+
 # -- the design ----------------------------------------------------------------------------
 
 class ExperimentDesign:
@@ -322,7 +397,10 @@ class ExperimentDesign:
                 raise ExperimentError("nothing to tell apart within the limits: "
                                       + "; ".join(f"{k}: {v}" for k, v in self.untestable.items()))
             self.hyps = hypotheses = kept
-        self.pairs = [(i, j) for i in range(len(hypotheses)) for j in range(i + 1, len(hypotheses))]
+        self.detection = problem.criterion == "detection"
+        # detection: only base vs each effect (is it accepted?), not effect vs effect
+        self.pairs = [(0, j) for j in range(1, len(hypotheses))] if self.detection else \
+            [(i, j) for i in range(len(hypotheses)) for j in range(i + 1, len(hypotheses))]
         # a hypothesis with alternatives is a family (one effect, shapes it may have): every
         # member is simulated and a pair's D is the mean over its members' pairs
         self.flat, self.family = [], []
@@ -338,6 +416,9 @@ class ExperimentDesign:
         # jointly, as the diagnosis of every recording sees it
         self.prior = [_fit_length(np.asarray(c, dtype=float), self.n + 1) for c in prior or ()]
         self._prior_out = None
+        #: detection: D at which the finder accepts an effect on all the recordings
+        self.detection_level = problem.detection_factor * undetected_level(
+            (len(self.prior) + 1) * (self.n + 1) * len(SIGNALS))
 
     def _default_torque_limit(self) -> float:
         cmd = step(math.pi / 2, self.problem.duration, self.rate)
@@ -507,6 +588,41 @@ class ExperimentDesign:
             D[:, p] = acc / len(members)
         return D
 
+    def _detection(self, Y, S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Expected detection (M,), D per pair (M, pairs), detection probability per pair.
+
+        Each effect member k (a shape or a magnitude of the prior; its family f) is accepted
+        with probability P_k = Phi((D_k - L) / (2 sqrt(D_k))), D_k its joint distance to the
+        base, L = ``detection_level``: the finder's statistic is D_k + 2 sqrt(D_k) z with z
+        standard normal (the noise's projection on the difference). The criterion is the
+        mean over families of the mean P over their members: the expected share of the
+        effects the recordings let the finder name (a Bayesian design over the magnitude
+        and shape prior the members stand for).
+        """
+        from scipy.special import ndtr
+        M = Y.shape[1]
+        if self.prior:
+            Yp, Sp = self._prior_outputs()
+            Y = np.concatenate([np.repeat(Yp[:, None, :], M, axis=1), Y], axis=2)
+            S = None if S is None or Sp is None else \
+                np.concatenate([np.repeat(Sp[None], M, axis=0), S], axis=1)
+        Q = None if S is None else [np.linalg.qr(S[m])[0] for m in range(M)]
+        D = np.zeros((M, len(self.pairs)))
+        P = np.zeros((M, len(self.pairs)))
+        L = self.detection_level
+        for p, members in enumerate(self._flat_pairs):
+            base_members = sorted({i for i, _ in members})
+            i0 = base_members[0]
+            ks = sorted({j for _, j in members})
+            for j in ks:
+                d = Y[j] - Y[i0]
+                if Q is not None:
+                    d = np.stack([d[m] - Q[m] @ (Q[m].T @ d[m]) for m in range(M)])
+                Dk = np.sum(d * d, axis=1)
+                D[:, p] += Dk / len(ks)
+                P[:, p] += ndtr((Dk - L) / (2 * np.sqrt(np.maximum(Dk, 1e-12)))) / len(ks)
+        return P.mean(axis=1), D, P
+
     def _softmin(self, D: np.ndarray) -> np.ndarray:
         T = self.problem.softmin
         L = np.log(np.maximum(D, 1e-12))
@@ -570,8 +686,11 @@ class ExperimentDesign:
             crit, D, tau_pk, tip_pk = self._information(cmds)
         else:
             Y, S, tau_pk, tip_pk = self._simulate(cmds)
-            D = self._distances(Y, S)
-            crit = self._softmin(D)
+            if self.detection:
+                crit, D, self._last_p = self._detection(Y, S)
+            else:
+                D = self._distances(Y, S)
+                crit = self._softmin(D)
         obj = -crit + self.problem.penalty * self._violation(cmds, tau_pk, tip_pk)
         return crit, obj, D, tau_pk, tip_pk
 
@@ -596,13 +715,18 @@ class ExperimentDesign:
             return CommandScore(name, float(crit[0]), float(ev[0]), (worst, ""), {},
                                 float(tau[0]), float(tip[0]), th, feasible, stderr=se)
         d = D[0]
-        k = int(np.argmin(d))
+        # the worst pair: the least detectable effect (detection), else the closest pair
+        k = int(np.argmin(self._last_p[0])) if self.detection else int(np.argmin(d))
         i, j = self.pairs[k]
         names = [h.name for h in self.hyps]
-        return CommandScore(name, float(crit[0]), float(d[k]), (names[i], names[j]),
-                            {f"{names[a]}|{names[b]}": float(d[p])
-                             for p, (a, b) in enumerate(self.pairs)},
-                            float(tau[0]), float(tip[0]), th, feasible)
+        sc = CommandScore(name, float(crit[0]), float(d[k]), (names[i], names[j]),
+                          {f"{names[a]}|{names[b]}": float(d[p])
+                           for p, (a, b) in enumerate(self.pairs)},
+                          float(tau[0]), float(tip[0]), th, feasible)
+        if self.detection:
+            sc.detection = {names[b]: float(self._last_p[0][p])
+                            for p, (_, b) in enumerate(self.pairs)}
+        return sc
 
     def feasible_scale(self, make, lo: float = 0.0, hi: float = 1.0, iters: int = 7) -> float:
         """Largest factor s in (lo, hi] (bisection) with make(s) meeting every constraint."""
@@ -669,7 +793,17 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
                   "chirp": chirp(a_chirp, problem.duration, des.rate)}
     comps += [des.score(name, c) for name, c in extra_cmds.items()]
     cmds = {**standard_commands(problem.duration, des.rate, slew), **extra_cmds}
-    feasible = [c for c in comps if c.feasible] or comps
+    starts = list(comps)
+    prim_scores = {}
+    if problem.primitives:   # structured starts, each scaled into the limits
+        for name, c in primitive_commands(problem.duration, des.rate, problem.travel).items():
+            sc = des.feasible_scale(lambda s, c=c: s * c)
+            if sc <= 0:
+                continue
+            cmds[name] = sc * c
+            starts.append(des.score(name, cmds[name]))
+            prim_scores[name] = starts[-1].criterion
+    feasible = [c for c in starts if c.feasible] or starts
     ranked = sorted(feasible, key=lambda c: c.criterion, reverse=True)
     big = 1e6
     h = problem.fd_step
@@ -733,6 +867,9 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
                             design_time_s=time.perf_counter() - start,
                             extra={"prbs_amplitude_rad": a_prbs, "chirp_amplitude_rad": a_chirp,
                                    "start": start_name, "criterion_name": problem.criterion,
+                                   "primitives": prim_scores,
+                                   "detection_level": des.detection_level
+                                   if des.detection else None,
                                    "starts": [r[2] for r in sorted(runs, key=lambda r: r[2])],
                                    "untestable": dict(des.untestable),
                                    "prior_recordings": len(des.prior),
@@ -816,3 +953,33 @@ def undetected_hypotheses(hypotheses: list[Hypothesis], noise: dict[str, float] 
         out.append(Hypothesis(h.name, hs.params, h.effect, hs.values, hs.alternatives))
         rows[h.name] = {"scale": sc, "prior_distance": D, "values": hs.values}
     return out, {"level": level, "simulations": evals, "hypotheses": rows}
+
+
+#: Magnitude prior of :func:`magnitude_prior`: factors on the undecided magnitudes, spread
+#: log-evenly over a factor of two (the width of the benchmark's bands; about where the data
+#: stop deciding, below and above).
+PRIOR_SCALES = (0.6, 0.85, 1.2)
+
+
+def magnitude_prior(hypotheses: list[Hypothesis], scales: tuple[float, ...] = PRIOR_SCALES
+                    ) -> list[Hypothesis]:
+    """Each effect hypothesis as a family over a magnitude prior (a Bayesian design).
+
+    Every member (shape) of an effect that has one magnitude (:func:`scaled_effect_values`)
+    is repeated at each factor of ``scales`` on its magnitude; the design then scores the
+    expectation over the members (the mean D, or the mean detection probability), not one
+    point hypothesis. The base and effects without one magnitude are kept as given.
+    """
+    base = hypotheses[0]
+    out = [base]
+    for h in hypotheses[1:]:
+        members = [h] + list(h.alternatives)
+        if h.effect is None or scaled_effect_values(base.params, h.effect, h.values, 1.0) is None:
+            out.append(h)
+            continue
+        fam = [_variant(base.params, h.effect,
+                        scaled_effect_values(base.params, h.effect, m.values, sc))
+               for sc in scales for m in members]
+        first, *alts = fam
+        out.append(Hypothesis(h.name, first.params, h.effect, first.values, alts))
+    return out

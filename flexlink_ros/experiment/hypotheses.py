@@ -115,8 +115,10 @@ def _variant(base: Params, effect: str, values: dict) -> Hypothesis:
 
 
 #: Shapes an effect may have besides its default (families=True): the Stribeck candidate's
-#: probed widths, cogging over a log-spaced range of periods per revolution in quadrature.
+#: probed widths, a second mode below and above the default 75 rad/s, cogging over a
+#: log-spaced range of periods per revolution in quadrature.
 SHAPES = {"stribeck": [{"effects.stribeck.velocity": v} for v in (0.01, 0.25)],
+          "second_mode": [{"effects.second_mode.frequency": f} for f in (55.0, 100.0)],
           "cogging": [{"effects.cogging.cycles_per_rev": n, "effects.cogging.phase": ph}
                       for n in (6, 12, 24, 36) for ph in (0.0, 0.5 * math.pi)
                       if (n, ph) != (36, 0.0)]}
