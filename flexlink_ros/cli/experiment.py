@@ -41,8 +41,11 @@ def register(sub) -> None:
                    help="without --report: library effects to tell apart (default: all with "
                    "a default magnitude)")
     p.add_argument("--criterion", default="discrimination",
-                   choices=("discrimination", "d-optimal"),
-                   help="discrimination: tell the hypotheses apart (default); d-optimal: "
+                   choices=("discrimination", "detection", "d-optimal"),
+                   help="discrimination: tell the hypotheses apart (default); detection: "
+                   "maximise the expected share of the effects the finder would name against "
+                   "the base model, each effect over a magnitude prior (0.6 to 1.2 x its "
+                   "magnitude); d-optimal: "
                    "maximise log det of the Fisher information of --parameters (or the weakly "
                    "identified ones of --identification) under the sensor noise")
     p.add_argument("--parameters", default=None, metavar="A,B",
@@ -83,7 +86,8 @@ def _problem(args):
             raise ExperimentError(f"--identification {args.identification}: every parameter is "
                                   "identified to 10 % or better; name --parameters to pin down")
     if args.criterion == "d-optimal" and getattr(args, "after_standard", False):
-        raise ExperimentError("--after-standard: only with --criterion discrimination")
+        raise ExperimentError("--after-standard: only with --criterion discrimination or "
+                              "detection")
     if args.criterion == "d-optimal" and not parameters:
         raise ExperimentError("--criterion d-optimal needs --parameters or --identification")
     prob = ExperimentProblem(duration=args.duration, intervals=args.intervals,
@@ -118,6 +122,9 @@ def run(args) -> int:
         prior = list(standard_commands(problem.duration, params.servo.rate, slew).values())
         if not args.report:
             hyps, undecided = undetected_hypotheses(hyps, noise, problem, prior)
+    if problem.criterion == "detection":
+        from ..experiment import magnitude_prior
+        hyps = magnitude_prior(hyps)
     result = design_experiment(hyps, noise, problem, slew=slew, prior=prior)
     print(result.summary())
     if undecided:
@@ -135,8 +142,8 @@ def run(args) -> int:
                           ("--intervals", args.intervals),
                           ("--max-iterations", args.max_iterations),
                           ("--effects", args.effects), ("--json", args.json))
-        + (("--criterion", args.criterion), ("--parameters", ",".join(problem.parameters)))
-        * (args.criterion == "d-optimal")
+        + (("--criterion", args.criterion),) * (args.criterion != "discrimination")
+        + (("--parameters", ",".join(problem.parameters)),) * (args.criterion == "d-optimal")
         if v is not None for x in (flag, f"{v:g}" if isinstance(v, float) else str(v))]
         + ["--after-standard"] * bool(args.after_standard))
     write_json(args.json, d)
