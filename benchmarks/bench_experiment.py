@@ -241,6 +241,9 @@ def main(argv=None) -> int:
     ap.add_argument("--criterion", choices=("detection", "discrimination"),
                     default="detection", help="the designed arm's criterion (default "
                     "%(default)s; designed_softmin is always discrimination on points)")
+    ap.add_argument("--loop-noise", type=int, default=0, metavar="K",
+                    help="the designed arm's sensor-noise draws through the loop per command "
+                    "(ExperimentProblem.loop_noise_draws; default %(default)s: noise-free)")
     ap.add_argument("--magnitudes", choices=("prior", "point"), default="prior",
                     help="the designed arm's magnitudes: a prior around the undecided ones "
                     "(magnitude_prior) or those alone (default %(default)s)")
@@ -294,7 +297,9 @@ def main(argv=None) -> int:
     hyps_u, undetected = undetected_hypotheses(hyps, noise, problem, prior)
     if args.magnitudes == "prior":
         hyps_u = magnitude_prior(hyps_u)
-    design = design_experiment(hyps_u, noise, replace(problem, criterion=args.criterion),
+    design = design_experiment(hyps_u, {**noise, "theta_dot": NOISE["sensor.noise_theta_dot"]},
+                               replace(problem, criterion=args.criterion,
+                                       loop_noise_draws=args.loop_noise),
                                slew=slew, prior=prior)
     design_time_s = time.perf_counter() - t0
     from flexlink_ros.experiment import chirp, prbs
@@ -332,6 +337,7 @@ def main(argv=None) -> int:
     figures = {"cases": len(rows), "right_fraction": frac, "right_by_kind": by_kind,
                "standard_weak_kinds": weak, "designed_right_where_standard_weak": designed_weak,
                "design": {"criterion_name": args.criterion, "magnitudes": args.magnitudes,
+                          "loop_noise_draws": args.loop_noise,
                           "criterion": design.score.criterion,
                           "detection_probability": design.score.detection,
                           "primitives": design.extra.get("primitives"),

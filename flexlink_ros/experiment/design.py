@@ -108,6 +108,8 @@ class ExperimentProblem:
     detection_factor: float = DETECTION_FACTOR
     #: also start the search from the structured commands of primitive_commands
     primitives: bool = True
+    #: sensor-noise draws played through the loop per command (0: noise-free loop)
+    loop_noise_draws: int = 0
     parameters: tuple[str, ...] = ()    # d-optimal: dotted names of the parameters to pin down
 
     def check(self) -> None:
@@ -133,6 +135,8 @@ class ExperimentProblem:
             bad("max_iterations", self.max_iterations, "must be an integer >= 0")
         if not (isinstance(self.starts, int) and self.starts >= 1):
             bad("starts", self.starts, "must be an integer >= 1")
+        if not (isinstance(self.loop_noise_draws, int) and 0 <= self.loop_noise_draws <= 64):
+            bad("loop_noise_draws", self.loop_noise_draws, "must be an integer from 0 to 64")
         if not (math.isfinite(self.detection_factor) and self.detection_factor > 0):
             bad("detection_factor", self.detection_factor, "must be > 0")
         if self.criterion not in CRITERIA:
@@ -302,6 +306,9 @@ def _primitive(kind: str, length: float, rate: float, travel: float) -> np.ndarr
     if kind == "hf_chirp":            # 5 to 25 Hz (the servo's Nyquist rate)
         ph = 2 * math.pi * (5.0 * t + 0.5 * 20.0 / length * t ** 2)
         return travel * _faded(t, length) * np.sin(ph)
+    if kind == "lf_chirp":            # 0.1 to 5 Hz: across the first mode, many reversals
+        ph = 2 * math.pi * (0.1 * t + 0.5 * 4.9 / length * t ** 2)
+        return travel * _faded(t, length) * np.sin(ph)
     if kind == "slow_triangle":       # constant rates, reversing through zero rate
         return travel * _faded(t, length, 0.3) * (2 / math.pi) * np.arcsin(
             np.sin(2 * math.pi * t / length))
@@ -320,23 +327,34 @@ def _primitive(kind: str, length: float, rate: float, travel: float) -> np.ndarr
 #: two kinds one after the other (first half, second half), so one recording can hold the
 #: high-frequency content a higher mode or a delay needs and the large slow reversal that
 #: breakaway, tilt and cogging need.
-PRIMITIVES = (("reverse_move",), ("hf_sine",), ("hf_chirp",), ("slow_triangle",), ("stairs",),
-              ("hf_chirp", "reverse_move"), ("hf_sine", "reverse_move"),
-              ("hf_chirp", "stairs"), ("stairs", "reverse_move"))
+PRIMITIVES = (("reverse_move",), ("hf_sine",), ("hf_chirp",), ("lf_chirp",), ("slow_triangle",),
+              ("stairs",), ("hf_chirp", "reverse_move"), ("hf_sine", "reverse_move"),
+              ("hf_chirp", "stairs"), ("hf_chirp", "lf_chirp"), ("stairs", "reverse_move"))
 
 
-def primitive_commands(duration: float, rate: float, travel: float) -> dict[str, np.ndarray]:
-    """The structured commands of :data:`PRIMITIVES` (before scaling into the limits), each
-    from rest at 0, within +-travel, ``duration`` s at ``rate``."""
+def primitive_commands(duration: float, rate: float, travel: float, fit=None
+                       ) -> dict[str, np.ndarray]:
+    """The structured commands of :data:`PRIMITIVES`, each from rest at 0, within +-travel,
+    ``duration`` s at ``rate``.
+
+    ``fit``, optional: a function of a command (``duration`` long) returning the factor that
+    brings it within the limits; each half of a two-part command is then scaled by it on its
+    own (a 25 Hz chirp and a 1 Hz move differ in the amplitude the tip bound allows) before
+    the halves are joined. Without it the commands are at full travel, to be scaled whole.
+    """
     n = int(round(duration * rate)) + 1
+
+    def part(kind, length):
+        c = _primitive(kind, length, rate, travel)
+        return c * fit(_fit_length(c, n)) if fit is not None else c
     out = {}
     for parts in PRIMITIVES:
         if len(parts) == 1:
             out[parts[0]] = _fit_length(_primitive(parts[0], duration, rate, travel), n)
             continue
         half = 0.5 * duration
-        a = _primitive(parts[0], half, rate, travel)
-        b = _primitive(parts[1], duration - half, rate, travel)
+        a = part(parts[0], half)
+        b = part(parts[1], duration - half)
         c = np.concatenate([a, a[-1] + b[1:]])
         out["+".join(parts)] = np.clip(_fit_length(c, n), -travel, travel)
     return out
@@ -373,6 +391,8 @@ class ExperimentDesign:
         if any(not (math.isfinite(v) and v > 0) for v in sig.values()):
             raise ExperimentError(f"noise levels must be > 0: {sig}")
         self.noise = sig
+        #: rate sensor noise in the loop (loop_noise_draws): the report's, else 10 x theta's
+        self.rate_noise = float(noise.get("theta_dot") or 10.0 * sig["theta"])
         self.tip_limit = problem.tip_limit or 0.1 * self.base.link.length
         self.evaluations = 0
         self.torque_limit = problem.torque_limit or self._default_torque_limit()
@@ -477,7 +497,34 @@ class ExperimentDesign:
         self._mbase, self._together, self._alone = mbase, together, alone
 
     def _simulate(self, cmds: np.ndarray):
-        """Per hypothesis: outputs (M, n_out) weighted by 1/sigma, peaks; nuisance S on base."""
+        """Per hypothesis: outputs (M, n_out) weighted by 1/sigma, peaks; nuisance S on base.
+
+        With ``problem.loop_noise_draws`` K > 0 the sensor noise is in the loop: the PD law
+        tau = Kp (theta_c - theta - n_theta) - Kd (theta_dot + n_rate) is that of the command
+        theta_c - n_theta - (Kd / Kp) n_rate, so each command is played K times with such a
+        perturbation (fixed draws: common random numbers for every command) and the outputs
+        and sensitivities are the means over the draws: the part of an effect's signature
+        that a noise-free candidate can fit (a sticking decided by the noise averages out).
+        """
+        K = self.problem.loop_noise_draws
+        if K <= 0:
+            return self._simulate_clean(cmds)
+        M, n = cmds.shape
+        if not hasattr(self, "_loop_noise"):
+            rng = np.random.default_rng(self.problem.seed + 7919)
+            kp, kd = self.base.servo.kp, self.base.servo.kd
+            e = -(rng.normal(0, self.noise["theta"], (K, n))
+                  + kd / kp * rng.normal(0, self.rate_noise, (K, n)))
+            e[:, 0] = 0.0
+            self._loop_noise = e
+        noisy = (cmds[None] + self._loop_noise[:, None]).reshape(K * M, n)
+        Y, S, tau_pk, tip_pk = self._simulate_clean(noisy)
+        Y = Y.reshape(Y.shape[0], K, M, -1).mean(axis=1)
+        S = None if S is None else S.reshape(K, M, *S.shape[1:]).mean(axis=0)
+        return Y, S, tau_pk.reshape(K, M).max(axis=0), tip_pk.reshape(K, M).max(axis=0)
+
+    def _simulate_clean(self, cmds: np.ndarray):
+        """_simulate without loop noise."""
         if not hasattr(self, "_mbase"):
             self._plan()
         M = cmds.shape[0]
@@ -796,7 +843,10 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
     starts = list(comps)
     prim_scores = {}
     if problem.primitives:   # structured starts, each scaled into the limits
-        for name, c in primitive_commands(problem.duration, des.rate, problem.travel).items():
+        def fit(c):
+            return des.feasible_scale(lambda s: s * c)
+        for name, c in primitive_commands(problem.duration, des.rate, problem.travel,
+                                          fit=fit).items():
             sc = des.feasible_scale(lambda s, c=c: s * c)
             if sc <= 0:
                 continue
