@@ -22,7 +22,7 @@ step's peak torque; tip: ``--budget``), the arms add a fourth recording to the s
   prior around that (`magnitude_prior`), the criterion the expected share of the effects the
   finder names (``detection``); nothing of a case is seen,
 * ``designed_softmin``: the same hypotheses as points (one shape, one magnitude), the
-  soft-min discrimination criterion,
+  soft-min discrimination criterion, the same structured starts,
 * ``designed_fixed``: the same from the library's fixed default magnitudes, scored alone,
 * ``sequential``: the loop of the main job: the standard three diagnosed, the experiment
   designed from that diagnosis' report (its improved model and undecided candidates, its
@@ -310,7 +310,8 @@ def main(argv=None) -> int:
     if "designed_softmin" in arms:   # the earlier design: points, soft-min discrimination
         pts = default_hypotheses(P, None)
         pts_u, _ = undetected_hypotheses(pts, noise, problem, prior)
-        softmin = design_experiment(pts_u, noise, problem, slew=slew, prior=prior)
+        softmin = design_experiment(pts_u, noise, replace(problem, primitives=True),
+                                    slew=slew, prior=prior)
         commands["designed_softmin"] = softmin.theta_c
     fixed = None
     if "designed_fixed" in arms:   # the library-default magnitudes, the command scored alone

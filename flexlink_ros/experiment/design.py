@@ -20,6 +20,12 @@ scales each effect to the magnitude whose prior D equals the finder's detection 
 (:func:`undetected_level`): the largest those recordings cannot yet rule out. A hypothesis
 with alternatives (a family of shapes) scores the mean D over its members.
 
+Detection criterion (``criterion="detection"``): for each effect member k (a shape and a
+magnitude of the prior, :func:`magnitude_prior`) the probability that the finder accepts it,
+P_k = Phi((D_k - L) / (2 sqrt(D_k))), D_k its distance to the base and L the finder's level
+(``detection_factor`` x :func:`undetected_level`); the criterion is the mean over effects of
+the mean P_k over their members, the expected share of the effects the finder would name.
+
 D-optimal criterion (``criterion="d-optimal"``, for parameters a fit left weakly identified):
 log det F, F = J^T J the Fisher information of the logarithms of ``parameters`` under the same
 Gaussian noise (J: noise-weighted output sensitivities of the base model), after the nuisance
@@ -39,9 +45,10 @@ the hub starts or stops sticking), so they are central finite differences with a
 sensitivities in one :func:`flexlink_ros.simulation.batch.simulate_batch` call; the others
 (input delay, backlash, second mode) one batch each, which falls back to one simulation per
 member.
-Start: the best feasible comparison command (standard manoeuvres, PRBS, chirp); the design
-is that command plus the piecewise-linear correction from_rates(u), u = 0 at the start, so the
-search can only improve on the best comparison. Optimiser: projected steepest descent on the
+Start: the best feasible comparison command (standard manoeuvres, PRBS, chirp) or, with
+``primitives`` (by default for the detection criterion), the structured commands of
+:func:`primitive_commands`; the design is that command plus the piecewise-linear correction
+from_rates(u), u = 0 at the start, so the search can only improve on its best start. Optimiser: projected steepest descent on the
 penalised objective; each iteration tries three step lengths along the gradient and the 2N difference points themselves (one batch) and takes
 the best; it stops when none improves.
 """
@@ -106,8 +113,10 @@ class ExperimentProblem:
     criterion: str = "discrimination"   # one of CRITERIA
     #: detection: the acceptance level in units of undetected_level (DETECTION_FACTOR)
     detection_factor: float = DETECTION_FACTOR
-    #: also start the search from the structured commands of primitive_commands
-    primitives: bool = True
+    #: also start the search from the structured commands of primitive_commands (None: for
+    #: the detection criterion only; the descent is local, so a better start need not end
+    #: better, and the discrimination designs keep their starts and their time)
+    primitives: bool | None = None
     #: sensor-noise draws played through the loop per command (0: noise-free loop)
     loop_noise_draws: int = 0
     parameters: tuple[str, ...] = ()    # d-optimal: dotted names of the parameters to pin down
@@ -842,7 +851,9 @@ def design_experiment(hypotheses: list[Hypothesis], noise: dict[str, float] | No
     cmds = {**standard_commands(problem.duration, des.rate, slew), **extra_cmds}
     starts = list(comps)
     prim_scores = {}
-    if problem.primitives:   # structured starts, each scaled into the limits
+    use_primitives = problem.primitives if problem.primitives is not None else \
+        problem.criterion == "detection"
+    if use_primitives:   # structured starts, each scaled into the limits
         def fit(c):
             return des.feasible_scale(lambda s: s * c)
         for name, c in primitive_commands(problem.duration, des.rate, problem.travel,
