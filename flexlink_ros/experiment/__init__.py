@@ -11,9 +11,9 @@ detection criterion, the command that maximises the expected share of the effect
 would name against the base, over a magnitude and shape prior (:func:`magnitude_prior`).
 """
 from .design import (CRITERIA, DEFAULT_NOISE, NUISANCE, CommandScore, ExperimentDesign,
-                     ExperimentProblem, ExperimentResult, chirp, design_experiment, magnitude_prior, prbs,
-                     primitive_commands, standard_commands, undetected_hypotheses,
-                     undetected_level)
+                     ExperimentProblem, ExperimentResult, chirp, design_experiment,
+                     magnitude_prior, prbs, primitive_commands, standard_commands,
+                     undetected_hypotheses, undetected_level)
 from .hypotheses import (ExperimentError, Hypothesis, default_effect_values, default_hypotheses,
                          hypotheses_from_report, scaled_effect_values)
 from .sources import load_hypotheses, load_slew, parse_effects, read_json, weak_parameters

@@ -48,9 +48,10 @@ member.
 Start: the best feasible comparison command (standard manoeuvres, PRBS, chirp) or, with
 ``primitives`` (by default for the detection criterion), the structured commands of
 :func:`primitive_commands`; the design is that command plus the piecewise-linear correction
-from_rates(u), u = 0 at the start, so the search can only improve on its best start. Optimiser: projected steepest descent on the
-penalised objective; each iteration tries three step lengths along the gradient and the 2N difference points themselves (one batch) and takes
-the best; it stops when none improves.
+from_rates(u), u = 0 at the start, so the search can only improve on its best start.
+Optimiser: projected steepest descent on the penalised objective; each iteration tries three
+step lengths along the gradient and the 2N difference points themselves (one batch) and
+takes the best; it stops when none improves.
 """
 from __future__ import annotations
 
