@@ -124,3 +124,25 @@ def test_cli_detection_after_standard(tmp_path, capsys):
     assert len(hyp["gravity"]["alternatives"]) == len(PRIOR_SCALES) - 1
     assert "--criterion detection" in d["command"] and "--parameters" not in d["command"]
     assert "expected detection" in capsys.readouterr().out
+
+
+def test_loop_noise_is_the_mean_over_noisy_commands():
+    from flexlink_ros.simulation.batch import simulate_batch
+    hyps = default_hypotheses(testbed_params(), ["stiction"])
+    cmd = chirp(0.2, DURATION, 50.0)
+    prob = ExperimentProblem(duration=DURATION, loop_noise_draws=3, nuisance=False)
+    des = ExperimentDesign(hyps, {**NOISE, "theta_dot": 3e-3}, prob)
+    Y, S, tau, _ = des._simulate(cmd[None])
+    e = des._loop_noise
+    assert e.shape == (3, cmd.size) and np.all(e[:, 0] == 0.0)
+    # the PD law's noise as a command perturbation: sigma^2 = s_theta^2 + (Kd/Kp s_rate)^2
+    kp, kd = hyps[0].params.servo.kp, hyps[0].params.servo.kd
+    sd = math.hypot(NOISE["theta"], kd / kp * 3e-3)
+    assert np.std(e[:, 1:]) == pytest.approx(sd, rel=0.1)
+    r = simulate_batch(hyps[1].params, cmd[None] + e, DURATION)
+    want = np.mean(r.theta, axis=0) / NOISE["theta"]
+    assert Y[1, 0, :cmd.size] == pytest.approx(want, rel=1e-9, abs=1e-9)
+    # the peaks: over every hypothesis and draw
+    assert tau[0] >= float(np.max(np.abs(r.tau))) * (1 - 1e-12)
+    with pytest.raises(ExperimentError, match="loop_noise_draws"):
+        ExperimentProblem(loop_noise_draws=-1).check()
