@@ -16,7 +16,7 @@ a request while a solve is running is answered "busy".
 
 ``~/design_experiment`` (std_srvs/Trigger) runs :func:`flexlink_ros.experiment.design_experiment`
 with the ``experiment_*`` parameters (the model: ``params_file``; the hypotheses: a diagnosis
-report or the library; the criterion: discrimination or d-optimal), shifted to start at the
+report or the library; the criterion: discrimination, detection or d-optimal), shifted to start at the
 servo's last setpoint like a slew, and publishes, writes and answers it the same way (the
 answer: the criterion of the design and of the comparison commands). A design that misses
 its limits is not published (success=false and the reason).
@@ -129,9 +129,10 @@ EXPERIMENT_PARAMETERS = {
         description="without a report: library effects to tell apart, comma-separated ('' = "
         "all with a default magnitude)", type=ParameterType.PARAMETER_STRING)),
     "experiment_criterion": ("discrimination", ParameterDescriptor(
-        description="discrimination (tell the hypotheses apart) | d-optimal (log det of the "
+        description="discrimination (tell the hypotheses apart) | detection (the expected "
+        "share of effects the finder names, over a magnitude prior) | d-optimal (log det of the "
         "Fisher information of experiment_parameters)", type=ParameterType.PARAMETER_STRING,
-        additional_constraints="one of discrimination, d-optimal")),
+        additional_constraints="one of discrimination, detection, d-optimal")),
     "experiment_parameters": ("", ParameterDescriptor(
         description="d-optimal: dotted parameter names to pin down, comma-separated ('' = the "
         "weakly identified ones of experiment_identification)",
