@@ -304,7 +304,7 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
              min_share: float = MIN_SHARE,
              screen_top: int = 3, max_iter: int = 8, candidate_iter: int = 5,
              n_bootstrap: int = 5, n_null: int = N_NULL, alpha: float = ALPHA,
-             null_seed: int = 20261218, rest_offsets: bool = True, whiten: bool = True,
+             null_seed: int = 20261218, rest_offsets: bool = False, whiten: bool = False,
              output_params: str | None = None,
              progress: Callable[[str], None] | None = None) -> DiagnosisReport:
     """Find the physics the nominal model leaves out of the recordings.

@@ -145,10 +145,17 @@ def replicate(problem: Problem, params: Params, theta0: Sequence[float],
 #: Order of the autoregression fitted to the null's residual (per series): at 50 Hz, room for
 #: the flexible mode the loop noise rings and for the slow drift of a stopping hub.
 WHITEN_ORDER = 8
+#: Signals whose likelihood is whitened. The tip's colour under noise in the loop is the first
+#: mode rung by the rate noise through Kd, which every flexible candidate model shares; the
+#: hub's colour at low frequencies is decided by the friction the candidates change (a hub
+#: that sticks rests at an offset, a frictionless one wanders), so a filter taken from the
+#: refitted nominal would hide what friction leaves (on the reference plant's Coulomb cases
+#: the whitened hub names a false gravity beside Coulomb friction).
+WHITENED_SIGNALS = ("tip",)
 
 
-def whitening_filters(problem: Problem, null: NullSample, order: int = WHITEN_ORDER
-                      ) -> dict[tuple, np.ndarray]:
+def whitening_filters(problem: Problem, null: NullSample, order: int = WHITEN_ORDER,
+                      signals: Sequence[str] = WHITENED_SIGNALS) -> dict[tuple, np.ndarray]:
     """Per series, the FIR a(q) that whitens what the fitted model's noise in the loop leaves.
 
     The rate noise enters the torque through Kd every period and rings the flexible mode; with
@@ -166,6 +173,8 @@ def whitening_filters(problem: Problem, null: NullSample, order: int = WHITEN_OR
     if len(null) < 3:
         return out
     for i, s in problem.series:
+        if s not in signals:
+            continue
         acov = np.zeros(order + 1)
         count = 0
         for rep in null.residuals:
