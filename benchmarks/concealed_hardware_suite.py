@@ -238,7 +238,7 @@ def make_recordings(case: dict, duration: float = DURATION):
 
 
 def run_case(case: dict, duration: float = DURATION, n_null: int | None = None,
-             candidates: tuple | None = None) -> dict:
+             candidates: tuple | None = None, options: dict | None = None) -> dict:
     """Diagnose one case; returns the truth, the finding and the parameter errors."""
     import hashlib
     from flexlink_ros.diagnosis import diagnose
@@ -249,6 +249,7 @@ def run_case(case: dict, duration: float = DURATION, n_null: int | None = None,
     recs = make_recordings(case, duration)
     nominal = _params(testbed_params(), case["nominal"])
     kw = {} if n_null is None else {"n_null": n_null}
+    kw.update(options or {})
     if candidates is not None:
         kw["candidates"] = list(candidates)
     rep = diagnose(nominal, recs, **kw)
@@ -311,7 +312,7 @@ def summarise(rows: list[dict]) -> dict:
 
 
 def _run_all(cases, workers, scheduler, duration, n_null, candidates=None,
-             progress_file=None):
+             progress_file=None, options=None):
     if scheduler:
         try:
             from dask.distributed import Client
@@ -321,7 +322,7 @@ def _run_all(cases, workers, scheduler, duration, n_null, candidates=None,
             raise SystemExit(2)
         client = Client(scheduler)
         futures = client.map(run_case, cases, duration=duration, n_null=n_null,
-                             candidates=candidates, pure=False)
+                             candidates=candidates, options=options, pure=False)
         return client.gather(futures)
     def finished(done, r):
         print(f"[{done}/{len(cases)}] {r['label']}: {r['verdict']} {r['named']} "
@@ -334,11 +335,11 @@ def _run_all(cases, workers, scheduler, duration, n_null, candidates=None,
     rows = [None] * len(cases)
     if workers == 1:
         for i, c in enumerate(cases):
-            rows[i] = run_case(c, duration, n_null, candidates)
+            rows[i] = run_case(c, duration, n_null, candidates, options)
             finished(i + 1, rows[i])
         return rows
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        futures = {pool.submit(run_case, c, duration, n_null, candidates): i
+        futures = {pool.submit(run_case, c, duration, n_null, candidates, options): i
                    for i, c in enumerate(cases)}
         for done, fut in enumerate(as_completed(futures), 1):
             i = futures[fut]
@@ -363,7 +364,18 @@ def main(argv=None) -> int:
                     help="append each finished case's row here (JSON lines) as it completes")
     ap.add_argument("--from-rows", metavar="FILE",
                     help="print the summary JSON of rows saved with --rows, run nothing")
+    ap.add_argument("--option", action="append", default=[], metavar="NAME=0|1",
+                    help="a boolean option of diagnose() (local_noise, rest_offsets, whiten); "
+                    "may be repeated")
     args = ap.parse_args(argv)
+    options = {}
+    for item in args.option:
+        name, _, value = item.partition("=")
+        if name not in ("local_noise", "rest_offsets", "whiten") or value not in ("0", "1"):
+            print(f"error: --option {item!r}: expected local_noise, rest_offsets or whiten "
+                  "=0 or =1", file=sys.stderr)
+            return 2
+        options[name] = value == "1"
     try:
         seeds = [int(s) for s in args.seeds.split(",") if s.strip()]
     except ValueError:
@@ -394,10 +406,10 @@ def main(argv=None) -> int:
         cases = [c for c in cases if args.only in c["label"]]
     t0 = time.perf_counter()
     rows = _run_all(cases, min(args.workers, max(len(cases), 1)), args.scheduler, duration,
-                    n_null, candidates, args.rows)
+                    n_null, candidates, args.rows, options)
     out = {"benchmark": "concealed_hardware_suite", "plant": "flexlink_ros.hardware",
            "nominal": "reference testbed (config/testbed.yaml), partly mistuned",
-           "seeds": seeds, "smoke": args.smoke, "workers": args.workers,
+           "seeds": seeds, "smoke": args.smoke, "workers": args.workers, "options": options,
            "scheduler": args.scheduler, **summarise(rows),
            "wall_time_s": time.perf_counter() - t0, "rows": rows}
     text = json.dumps(out, default=float)

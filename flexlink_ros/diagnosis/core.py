@@ -304,7 +304,8 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
              min_share: float = MIN_SHARE,
              screen_top: int = 3, max_iter: int = 8, candidate_iter: int = 5,
              n_bootstrap: int = 5, n_null: int = N_NULL, alpha: float = ALPHA,
-             null_seed: int = 20261218, rest_offsets: bool = False, whiten: bool = False,
+             null_seed: int = 20261218, local_noise: bool = False, rest_offsets: bool = False,
+             whiten: bool = False,
              output_params: str | None = None,
              progress: Callable[[str], None] | None = None) -> DiagnosisReport:
     """Find the physics the nominal model leaves out of the recordings.
@@ -342,6 +343,10 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
         Family-wise false-alarm rate of one selection round and of the structure test.
     null_seed : int
         Seed of the null replicas' sensor noise.
+    local_noise : bool
+        Estimate the noise levels as the median over 1 s windows (data.local_difference_noise)
+        instead of over whole recordings: a lightly damped mode near the Nyquist rate that
+        rings for seconds after a step does not pass for sensor noise.
     rest_offsets : bool
         Give each rest run of the hub a free offset in every likelihood (data.rest_groups):
         where a hub that friction holds stops is decided by the noise in the loop as much as
@@ -378,7 +383,7 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
     budget = Budget(progress)
     signals = signals_of(recordings)
     lattice = encoder_lattice([r.theta for r in recordings])
-    sigma = noise_levels(recordings, signals, lattice, nominal)
+    sigma = noise_levels(recordings, signals, lattice, nominal, local=local_noise)
     train, held = fold_masks(recordings, block_s, heldout_bags)
     problem = Problem(recordings, signals, sigma, train, held, budget)
     if rest_offsets and "theta" in signals:

@@ -195,19 +195,24 @@ def local_difference_noise(series: Sequence[np.ndarray], rate: float,
 
 
 def noise_levels(recordings: Sequence[Recording], signals: Sequence[str],
-                 lattice: Lattice | None = None, declared: Params | None = None
-                 ) -> dict[str, float]:
+                 lattice: Lattice | None = None, declared: Params | None = None,
+                 local: bool = False) -> dict[str, float]:
     """One noise standard deviation per signal, pooled over the recordings.
 
-    The model-free difference estimate (local_difference_noise: the median over 1 s windows
-    of every recording), floored by the quantisation noise resolution/sqrt(12) when the angle
-    sits on a lattice (at rest a quantised angle is constant and its differences vanish) and
-    by a tiny absolute floor so that noise-free data stay usable.
+    The model-free difference estimate (the RMS over the recordings of each one's
+    difference_noise; ``local``: local_difference_noise, the median over 1 s windows), floored
+    by the quantisation noise resolution/sqrt(12) when the angle sits on a lattice (at rest a
+    quantised angle is constant and its differences vanish) and by a tiny absolute floor so
+    that noise-free data stay usable.
     """
     out = {}
     for sig in signals:
-        sigma = local_difference_noise([getattr(r, sig) for r in recordings],
-                                       recordings[0].rate)
+        if local:
+            sigma = local_difference_noise([getattr(r, sig) for r in recordings],
+                                           recordings[0].rate)
+        else:
+            est = [difference_noise(getattr(r, sig)) for r in recordings]
+            sigma = float(np.sqrt(np.mean(np.square(est))))
         floor = 1e-9
         if sig == "theta":
             res = 0.0

@@ -145,13 +145,8 @@ def replicate(problem: Problem, params: Params, theta0: Sequence[float],
 #: Order of the autoregression fitted to the null's residual (per series): at 50 Hz, room for
 #: the flexible mode the loop noise rings and for the slow drift of a stopping hub.
 WHITEN_ORDER = 8
-#: Signals whose likelihood is whitened. The tip's colour under noise in the loop is the first
-#: mode rung by the rate noise through Kd, which every flexible candidate model shares; the
-#: hub's colour at low frequencies is decided by the friction the candidates change (a hub
-#: that sticks rests at an offset, a frictionless one wanders), so a filter taken from the
-#: refitted nominal would hide what friction leaves (on the reference plant's Coulomb cases
-#: the whitened hub names a false gravity beside Coulomb friction).
-WHITENED_SIGNALS = ("tip",)
+#: Signals whose likelihood is whitened (both: the configuration measured on the hardware suite).
+WHITENED_SIGNALS = ("theta", "tip")
 
 
 def whitening_filters(problem: Problem, null: NullSample, order: int = WHITEN_ORDER,
