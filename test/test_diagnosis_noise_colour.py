@@ -11,7 +11,7 @@ import pytest
 from flexlink_ros.diagnosis.data import (difference_noise, local_difference_noise, rest_groups,
                                          rest_runs, without_rest_offsets)
 from flexlink_ros.diagnosis.fitting import Problem
-from flexlink_ros.diagnosis.null import NullSample, LoopNoise, whitening_filters
+from flexlink_ros.diagnosis.null import LoopNoise, NullSample, whitening_filters
 
 RATE = 50.0
 
@@ -96,3 +96,22 @@ def test_whitening_filters_turn_the_nulls_coloured_residual_into_unit_innovation
     assert abs(rho1) < 0.15
     raw = coloured()[10:] / sd
     assert float(raw[1:] @ raw[:-1]) / float(raw @ raw) > 0.5
+
+
+def test_the_likelihood_options_run_the_whole_diagnosis_and_still_name_coulomb_friction():
+    from flexlink_ros.diagnosis import diagnose
+    from flexlink_ros.params import testbed_params
+    from flexlink_ros.recording import Recording
+    from flexlink_ros.simulation import min_jerk, simulate, step
+    P = testbed_params()
+    noise = {"sensor.noise_theta": 2e-4, "sensor.noise_theta_dot": 2e-3, "sensor.noise_tip": 3e-4}
+    recs = []
+    for i, (name, cmd) in enumerate([("step90", step(math.pi / 2, 5.0)),
+                                     ("minjerk90", min_jerk(math.pi / 2, 2.0, 5.0))]):
+        res = simulate(P.replace({**noise, "sensor.seed": 500 + i}), cmd)
+        recs.append(Recording.from_sim(res, name=name))
+    rep = diagnose(P.replace({"actuator.coulomb": 0.0}), recs, candidates=["coulomb_friction"],
+                   n_null=6, n_bootstrap=0, local_noise=True, rest_offsets=True, whiten=True)
+    assert [f["effect"] for f in rep.findings] == ["coulomb_friction"]
+    cd = rep.findings[0]["parameters"]["actuator.coulomb"]
+    assert cd == pytest.approx(P.actuator.coulomb, rel=0.1)
