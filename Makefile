@@ -8,8 +8,9 @@ OUT    ?= out/demo
 PYTEST_ARGS ?=
 TESTS ?= test
 # Most tests wait on processes and DDS, so two workers halve the suite on 2 cores; each worker
-# has its own ROS domain ids (test/conftest.py). XDIST= runs in one process.
-XDIST ?= -n 2
+# has its own ROS domain ids (test/conftest.py) and takes whole files (a file's tests run in
+# order, in one process). XDIST= runs in one process.
+XDIST ?= -n 2 --dist loadfile
 
 # Always go through the ros-jazzy-* metapackages: bare ros-* names resolve to
 # non-Jazzy releases. setuptools/wheel let the package reinstall without

@@ -61,7 +61,6 @@ DOMAIN_ID_MAX = 101  # highest domain id whose ports are safe on Linux
 # Highest id FLEXLINK_TEST_DOMAINS may name: ROS 2 accepts up to 232 (RTPS ports below 65536);
 # above 101 the ports lie in Linux's ephemeral range, so such ids are used only when named.
 DOMAIN_ID_NAMED_MAX = 232
-_DOMAIN_SPAN = DOMAIN_ID_MAX - DOMAIN_ID_MIN + 1  # 101: prime, so any stride cycles
 
 # Variables that would let DDS discovery leave loopback.
 _NETWORK_VARS = ('ROS_STATIC_PEERS', 'ROS_DISCOVERY_SERVER')
@@ -124,34 +123,38 @@ _CALL_FAILED = pytest.StashKey[bool]()
 # --------------------------------------------------------------------------- #
 
 class _DomainIds:
-    """Hands out ROS domain ids 1..101, each at most once per 101 tests.
+    """Hands out ROS domain ids from a list (1..101, or FLEXLINK_TEST_DOMAINS), in turn.
 
-    Without xdist the start is derived from the pid, so two pytest sessions
-    running at once are unlikely to overlap. Under xdist all workers share a
-    start and worker w of n takes w, w+n, w+2n, ... so concurrent workers never
-    collide (until one of them has used 101/n ids).
+    Without xdist the start is derived from the pid, so two pytest sessions running at once
+    are unlikely to overlap. Under xdist worker w of n owns every n-th id of the list
+    (w, w+n, w+2n, ...) and takes another's only when all of its own are busy, so two workers
+    do not use the same id at once (a graph inside a network namespace, test_multihost's, is
+    invisible to domain_in_use).
     """
 
     def __init__(self) -> None:
         worker = os.environ.get('PYTEST_XDIST_WORKER', '')  # 'gw3'
         run_uid = os.environ.get('PYTEST_XDIST_TESTRUNUID')
         if worker[2:].isdigit() and run_uid:
-            self._offset = int(worker[2:])
-            self._stride = max(1, int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1')))
+            self._worker = int(worker[2:])
+            self._workers = max(1, int(os.environ.get('PYTEST_XDIST_WORKER_COUNT', '1')))
             base = zlib.crc32(run_uid.encode())
         else:
-            self._offset, self._stride = 0, 1
+            self._worker, self._workers = 0, 1
             base = os.getpid()
-        self._base = base % _DOMAIN_SPAN
+        self._base = base
         self._counter = itertools.count()
-        self.first = self._id(0)
-        next(self._counter)  # the session default; tests get the next ones
 
-    def _id(self, k: int) -> int:
-        return DOMAIN_ID_MIN + (self._base + self._offset + self._stride * k) % _DOMAIN_SPAN
+    def share(self, ids: list[int]) -> list[int]:
+        """This worker's part of ``ids`` (all of them when fewer ids than workers)."""
+        mine = ids[self._worker::self._workers]
+        return mine or ids
 
-    def next(self) -> int:
-        return self._id(next(self._counter))
+    def candidates(self, ids: list[int]) -> list[int]:
+        """This worker's ids from the next one in turn, then (all of those busy) the rest."""
+        mine = self.share(ids)
+        k = (self._base + next(self._counter)) % len(mine)
+        return mine[k:] + mine[:k] + [d for d in ids if d not in mine]
 
 
 _DOMAINS = _DomainIds()
@@ -197,16 +200,11 @@ def domain_in_use(domain_id: int) -> bool:
 
 
 def free_domain(allowed: set[int] | None = None) -> int:
-    """The next handed-out domain id that is allowed and has no participant on it.
-
-    With ``allowed`` the handed-out sequence indexes the sorted allowed ids, so a named
-    range (ids above 101 too) is used in turn.
-    """
-    ids = sorted(allowed) if allowed is not None else None
-    for _ in range(_DOMAIN_SPAN):
-        domain_id = _DOMAINS.next()
-        if ids is not None:
-            domain_id = ids[(domain_id - DOMAIN_ID_MIN) % len(ids)]
+    """The next handed-out domain id that is allowed (default 1..101) and has no participant
+    on it: one of this xdist worker's own ids unless every one of those is busy."""
+    ids = sorted(allowed) if allowed is not None else list(range(DOMAIN_ID_MIN,
+                                                                 DOMAIN_ID_MAX + 1))
+    for domain_id in _DOMAINS.candidates(ids):
         if not domain_in_use(domain_id):
             return domain_id
     raise RuntimeError(f'no free ROS domain id (every allowed id has DDS participants; '

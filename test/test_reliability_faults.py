@@ -73,9 +73,9 @@ def test_player_restarted_mid_trajectory_continues_without_a_jump(spawn, ros_con
     col, plant, servo, player = start_loop(spawn, traj, "command", 500,
                                            "-p", "lockstep_timeout:=0.3")
     kill(player)
+    col.spin(0.8)   # what the dead player sent is taken first (a loaded collector lags)
     n_before = len(col.raw["command"])
     n_efforts = len(col.raw["effort_command"])
-    col.spin(0.8)
     again = spawn(node_cmd("player", "-p", f"trajectory_file:={traj}", "-p", "autostart:=true"))
     assert col.spin_until(lambda: len(col.raw["command"]) > n_before + 200, 60), \
         spawn.output(again)
@@ -113,8 +113,8 @@ def test_player_restarted_in_real_time_continues_without_a_jump(spawn, ros_conte
                             "-p", "autostart:=true"))
     assert col.spin_until(lambda: len(col.raw["command"]) > 150, 60), spawn.output(player)
     kill(player)
+    col.spin(0.5)   # what the dead player sent is taken first (a loaded collector lags)
     n_before = len(col.raw["command"])
-    col.spin(0.5)
     again = spawn(node_cmd("player", *rt, "-p", f"trajectory_file:={traj}",
                            "-p", "autostart:=true"))
     assert col.spin_until(lambda: len(col.raw["command"]) > n_before + 50, 60), \
