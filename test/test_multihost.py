@@ -98,6 +98,7 @@ rclpy.try_shutdown()
 """
 
 _BASELINE: dict = {}   # the single-host run, made once per session
+LINK_SETTLE_S = 3.0    # a new link rests this long before a test starts nodes on it
 
 
 # --------------------------------------------------------------------------------------------
@@ -118,6 +119,11 @@ def link():
         pair.remove()
         err = getattr(exc, "stderr", "") or str(exc)
         pytest.skip(f"cannot create network namespaces here: {err.strip()}")
+    # Nodes started within a second or two of the namespaces' creation lost the discovery
+    # across the link in most runs of the link-cut test (machine A never saw machine B; the
+    # neighbour tables were already resolved, so it is not ARP; the cause is not understood).
+    # Two hosts whose cable has been in for a while are never in that state.
+    time.sleep(LINK_SETTLE_S)
     try:
         yield pair
     finally:
@@ -402,10 +408,6 @@ def test_realtime_loop_holds_50hz_across_the_link(link, spawn, ros_env, tmp_path
     assert abs(js[-1].position[0] - target) <= band + math.radians(1.0), js[-1].position[0]
 
 
-@pytest.mark.xfail(reason="known: in most runs on the 2-core test machine machine A never "
-                   "discovers machine B's servo across the namespace link (also on the code "
-                   "before the start-up gate; the other static-peers tests pass); not "
-                   "understood yet", strict=False)
 def test_link_cut_trips_the_watchdog_and_the_lockstep_resumes(link, spawn, ros_env, tmp_path):
     params = testbed_params()
     duration = 20.0
