@@ -20,8 +20,8 @@ from typing import Any, Mapping
 import yaml
 
 from .errors import ParameterError
-
-REQUIRED = object()
+from . import effects as _effects
+from .schema import REQUIRED, Spec
 
 
 class _Loader(yaml.SafeLoader):
@@ -36,18 +36,6 @@ _Loader.add_implicit_resolver(
                     |[-+]?\.(?:inf|Inf|INF)
                     |\.(?:nan|NaN|NAN))$""", re.X),
     list("-+0123456789."))
-
-
-@dataclass(frozen=True)
-class Spec:
-    """How one field is checked: its kind, default and admissible range."""
-
-    kind: str  # 'float', 'int', 'bool', 'str'
-    default: Any = REQUIRED
-    check: str = ""  # 'positive', 'nonneg', 'fraction', or '' for any finite value
-    choices: tuple = ()
-    unit: str = ""
-    doc: str = ""
 
 
 # Section -> field -> Spec. The single place where the schema lives.
@@ -156,44 +144,9 @@ HARDWARE_SCHEMA: dict[str, Spec] = {
     "ripple_cycles": Spec("int", 6, check="positive", doc="ripple periods per motor turn"),
 }
 
-# Hardware effects the nominal model may lack. Present in `effects:` means switched on.
-EFFECT_SCHEMA: dict[str, dict[str, Spec]] = {
-    "stiction": {"breakaway": Spec("float", check="nonneg", unit="N m",
-                                   doc="static friction level, >= actuator.coulomb")},
-    "stribeck": {"static": Spec("float", check="nonneg", unit="N m",
-                                doc="static (breakaway) level fs, >= actuator.coulomb"),
-                 "velocity": Spec("float", check="positive", unit="rad/s",
-                                  doc="Stribeck velocity vs: sliding friction "
-                                  "cd + (fs - cd) exp(-(w/vs)^2)")},
-    "torque_saturation": {"limit": Spec("float", check="positive", unit="N m")},
-    "input_delay": {"delay": Spec("float", check="nonneg", unit="s",
-                                  doc="transport delay of the torque command")},
-    "gravity": {"tilt": Spec("float", unit="rad", doc="axis tilt from vertical"),
-                "g": Spec("float", 9.81, check="positive", unit="m/s^2")},
-    "cogging": {"amplitude": Spec("float", check="nonneg", unit="N m"),
-                "cycles_per_rev": Spec("int", check="positive"),
-                "phase": Spec("float", 0.0, unit="rad")},
-    "backlash": {"width": Spec("float", check="nonneg", unit="rad",
-                               doc="total dead band between motor and hub"),
-                 "motor_fraction": Spec("float", 0.5, check="positive", unit="1",
-                                        doc="share of actuator.inertia on the motor side of the "
-                                        "gap, 0 < f < 1"),
-                 "mesh_frequency": Spec("float", 0.0, check="nonneg", unit="rad/s",
-                                        doc="locked-mesh frequency sqrt(k / (motor_fraction Jm)) "
-                                        "of a compliant mesh (motor ringing, hub held); 0 = rigid"),
-                 "mesh_damping": Spec("float", 0.1, check="nonneg", unit="1",
-                                      doc="damping ratio of the locked mesh, "
-                                      "c = 2 zeta sqrt(k motor_fraction Jm)")},
-    "second_mode": {"frequency": Spec("float", check="positive", unit="rad/s",
-                                      doc="clamped frequency of the extra mode"),
-                    "damping": Spec("float", 0.01, check="nonneg", unit="1"),
-                    "coupling": Spec("float", check="nonneg", unit="1",
-                                     doc="its share of the first mode's hub coupling"),
-                    "tip_gain": Spec("float", 1.0, unit="1",
-                                     doc="its tip deflection per unit q2 over phi(L) (either "
-                                     "sign: a higher mode's tip can move against its hub "
-                                     "coupling)")},
-}
+# Hardware effects the nominal model may lack. Present in `effects:` means switched on. Each
+# effect's fields and cross-field checks live in its module of flexlink_ros/effects/.
+EFFECT_SCHEMA: dict[str, dict[str, Spec]] = _effects.schema()
 
 OPTIONAL_SECTIONS = ("second_order", "sensor", "effects", "meta", "model")
 
@@ -440,18 +393,7 @@ def params_from_dict(raw: Any, source: str = "<dict>") -> Params:
             raise ParameterError(f"unknown effect; known: {', '.join(EFFECT_SCHEMA)}", file=file,
                                  field=f"effects.{name}")
         effects[name] = _validate_section(body, EFFECT_SCHEMA[name], f"effects.{name}", file)
-    if "stiction" in effects and effects["stiction"]["breakaway"] < sections["actuator"]["coulomb"]:
-        raise ParameterError("breakaway torque must be >= actuator.coulomb", file=file,
-                             field="effects.stiction.breakaway",
-                             value=effects["stiction"]["breakaway"])
-    if "stribeck" in effects:
-        if effects["stribeck"]["static"] < sections["actuator"]["coulomb"]:
-            raise ParameterError("static friction must be >= actuator.coulomb", file=file,
-                                 field="effects.stribeck.static",
-                                 value=effects["stribeck"]["static"])
-        if "stiction" in effects:
-            raise ParameterError("give either effects.stiction or effects.stribeck (both set a "
-                                 "breakaway level)", file=file, field="effects.stribeck")
+    _effects.validate(effects, sections, file)
     hardware = None
     if raw.get("hardware") is not None or sections["model"]["type"] == "hardware":
         hardware = _validate_section(raw.get("hardware"), HARDWARE_SCHEMA, "hardware", file)

@@ -23,19 +23,21 @@ from scipy.linalg import expm
 from ..errors import ParameterError, SimulationError
 from ..model.flexible import LinkIntegrals, link_integrals
 from ..params import LinkParams, Params
+from .. import effects as _effects
 from . import kernel as _kernel
 from .closed_loop import command_samples, simulate
 from .plant import Coefficients, STUCK, make_dynamics
 
-BATCH_EFFECTS = ("stiction", "torque_saturation", "gravity", "cogging")
+#: Effects the vectorised batch runs (each effect module says, flexlink_ros/effects/*.py).
+BATCH_EFFECTS = _effects.batch_effects()
 # Fields that may vary across the batch without leaving the vectorised path.
 VECTOR_FIELDS = tuple(f"link.{f}" for f in ("length", "width", "thickness", "youngs_modulus",
                                              "density", "hub_radius", "tip_mass",
                                              "structural_damping", "stiffness_scale")) + (
     "actuator.inertia", "actuator.viscous", "actuator.coulomb", "servo.kp", "servo.kd",
-    "second_order.wn", "second_order.zeta", "effects.stiction.breakaway",
-    "effects.torque_saturation.limit", "effects.gravity.tilt", "effects.gravity.g",
-    "effects.cogging.amplitude", "effects.cogging.phase")
+    "second_order.wn", "second_order.zeta") + _effects.batch_fields()
+#: Integer fields, rounded when a member's values are written (the member-by-member path).
+_INT_FIELDS = ("sensor.encoder_counts", "model.substeps") + _effects.int_fields()
 
 
 @dataclass
@@ -168,7 +170,7 @@ def _fallback(params, cmd, duration, values, B) -> BatchResult:
     for i in range(B):
         upd = dict(quiet)
         upd.update({k: (v[i] if v.size > 1 else v[0]).item() for k, v in values.items()})
-        for k in ("sensor.encoder_counts", "model.substeps", "effects.cogging.cycles_per_rev"):
+        for k in _INT_FIELDS:
             if k in upd:
                 upd[k] = int(round(upd[k]))
         runs.append(simulate(params.replace(upd), cmd[i], duration))
@@ -210,24 +212,17 @@ def _coefficients(params: Params, values: dict, B: int) -> tuple[Coefficients, L
     cq = 2.0 * link.structural_damping * np.sqrt(I.Kqq * I.Mqq)
     Kc = I.Kc if params.model.centrifugal_stiffening else np.zeros(B)
     eff = params.effects
-    gp = np.zeros(B)
-    if "gravity" in eff:
-        gp = _value(params, values, "effects.gravity.g", B) * np.sin(
-            _value(params, values, "effects.gravity.tilt", B))
-    cog_a, cog_ph = np.zeros(B), np.zeros(B)
-    cog_n = np.ones(B)
-    if "cogging" in eff:
-        cog_a = _value(params, values, "effects.cogging.amplitude", B)
-        cog_ph = _value(params, values, "effects.cogging.phase", B)
-        cog_n = np.full(B, float(eff["cogging"]["cycles_per_rev"]))
     cd = _value(params, values, "actuator.coulomb", B)
+    bodies = {name: {f: _value(params, values, f"effects.{name}.{f}", B) for f in body}
+              for name, body in eff.items()}
+    n = _effects.plant_numbers(bodies, cd, np.sin)  # flexlink_ros/effects/*.py
     c = Coefficients(Jm + I.J_beam, I.Mtq, I.Mqq, I.Kqq, Kc, cq,
-                     _value(params, values, "actuator.viscous", B), cd, I.S0, I.Sphi, gp,
-                     cog_a, cog_n, cog_ph, params.model.form == "lagrangian")
-    breakaway = np.maximum(cd, _value(params, values, "effects.stiction.breakaway", B)
-                           if "stiction" in eff else cd)
-    limit = (_value(params, values, "effects.torque_saturation.limit", B)
-             if "torque_saturation" in eff else np.full(B, np.inf))
+                     _value(params, values, "actuator.viscous", B), cd, I.S0, I.Sphi,
+                     n.get("gp", np.zeros(B)), n.get("cog_a", np.zeros(B)),
+                     n.get("cog_n", np.ones(B)), n.get("cog_ph", np.zeros(B)),
+                     params.model.form == "lagrangian")
+    breakaway = np.maximum(cd, n.get("breakaway", cd))
+    limit = n.get("torque_limit", np.full(B, np.inf))
     extra = {"breakaway": breakaway, "limit": limit, "tip_limit":
              params.model.max_tip_fraction * link.length}
     return c, I, extra

@@ -23,9 +23,11 @@ import time
 
 import numpy as np
 
+from .. import effects as _effects
+
 #: Effects the kernel implements; any other effect in ``params.effects`` takes the reference.
-KERNEL_EFFECTS = frozenset({"stiction", "torque_saturation", "gravity", "cogging", "input_delay",
-                            "stribeck", "backlash", "second_mode"})
+#: Each effect module declares its kernel functions and slots (flexlink_ros/effects/*.py).
+KERNEL_EFFECTS = _effects.kernel_effects()
 
 # Slots of the coefficient vector (one row per batch member). ST_EX, ST_V: Stribeck excess
 # fs - cd and velocity; DIFF: rate by backward difference of the measured angle; XT: the
@@ -57,9 +59,10 @@ def covers(params, torque_disturbance=None) -> bool:
         return False
     if not set(params.effects) <= KERNEL_EFFECTS:
         return False
-    backlash = params.effects.get("backlash") or {}
-    if float(backlash.get("mesh_frequency", 0.0) or 0.0) > 0.0:
-        return False  # a compliant mesh: the reference's two-body contact, not in the kernel
+    for name, body in params.effects.items():  # e.g. a compliant mesh (effects/backlash.py)
+        skips = _effects.EFFECTS[name].kernel_skips
+        if skips is not None and skips(body) is not None:
+            return False
     return available()
 
 

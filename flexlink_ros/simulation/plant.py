@@ -30,13 +30,24 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from .. import effects as _effects
+from ..effects import PLANT_NUMBERS
 from ..errors import ParameterError, SimulationError
 from ..model.flexible import FlexibleLinkModel
 from ..params import Params
 
 STUCK = 0
 
-_EXTENDED = ("backlash", "second_mode")  # effects that need _ExtendedPlant
+#: Effects that add states: integrated by _ExtendedPlant (flexlink_ros/effects/*.py, extended).
+EXTENDED = tuple(name for name, e in _effects.EFFECTS.items() if e.extended)
+
+
+def _check_compatible(effects, source) -> None:
+    """ParameterError when two present effects are declared incompatible in the plant."""
+    for name, e in _effects.EFFECTS.items():
+        if name in effects and any(o in effects for o in e.incompatible):
+            raise ParameterError("is not supported together with " + " or ".join(
+                f"effects.{o}" for o in e.incompatible), file=source, field=f"effects.{name}")
 
 
 @dataclass(frozen=True)
@@ -64,16 +75,13 @@ class Plant:
         self.model = m = FlexibleLinkModel.from_params(params)
         eff = params.effects
         self.h_max = params.servo.period / params.model.substeps
-        self.torque_limit = eff["torque_saturation"]["limit"] if "torque_saturation" in eff else math.inf
-        self.delay = eff["input_delay"]["delay"] if "input_delay" in eff else 0.0
-        self.breakaway = max(m.cd, eff["stiction"]["breakaway"] if "stiction" in eff else 0.0,
-                             eff["stribeck"]["static"] if "stribeck" in eff else 0.0)
-        if "stribeck" in eff and any(e in eff for e in _EXTENDED):
-            raise ParameterError("is not supported together with effects.backlash or "
-                                 "effects.second_mode", file=params.source,
-                                 field="effects.stribeck")
+        _check_compatible(eff, params.source)
+        numbers = _effects.plant_numbers(eff, m.cd, math.sin)  # flexlink_ros/effects/*.py
+        self.torque_limit = numbers.get("torque_limit", PLANT_NUMBERS["torque_limit"])
+        self.delay = numbers.get("delay", PLANT_NUMBERS["delay"])
+        self.breakaway = max(m.cd, numbers.get("breakaway", PLANT_NUMBERS["breakaway"]))
         self.tip_limit = params.model.max_tip_fraction * params.link.length
-        self.coefficients = Coefficients.from_model(m, eff)
+        self.coefficients = Coefficients.from_model(m, eff, numbers)
         (self._acc_slide, self._acc_stuck, self._rk4_slide, self._rk4_stuck) = make_dynamics(
             self.coefficients, math.sin, math.cos)
         self.t = 0.0
@@ -91,7 +99,7 @@ class Plant:
         self.theta_motor, self.theta_motor_dot = self.theta, self.theta_dot
         self.contact = 0
         self.contact_events = 0
-        self._ext = _ExtendedPlant(self, params) if any(e in eff for e in _EXTENDED) else None
+        self._ext = _ExtendedPlant(self, params) if any(e in eff for e in EXTENDED) else None
 
     # -- public ---------------------------------------------------------------------------
     @property
@@ -303,17 +311,15 @@ class Coefficients:
     st_velocity: float = 1.0  # Stribeck velocity vs, rad/s
 
     @classmethod
-    def from_model(cls, m: FlexibleLinkModel, effects) -> "Coefficients":
-        gp = 0.0
-        if "gravity" in effects:
-            gp = effects["gravity"]["g"] * math.sin(effects["gravity"]["tilt"])
-        cog = effects.get("cogging", {"amplitude": 0.0, "cycles_per_rev": 1, "phase": 0.0})
-        st = effects.get("stribeck")
-        st_excess = max(st["static"] - m.cd, 0.0) if st else 0.0
+    def from_model(cls, m: FlexibleLinkModel, effects, numbers=None) -> "Coefficients":
+        """The coefficients of model m with the effects' plant numbers
+        (``effects.plant_numbers``; computed from ``effects`` when not given)."""
+        if numbers is None:
+            numbers = _effects.plant_numbers(effects, m.cd, math.sin)
+        n = {**PLANT_NUMBERS, **numbers}
         return cls(m.J, m.Mtq, m.Mqq, m.Kqq, m.Kc, m.cq, m.bv, m.cd, m.integrals.S0,
-                   m.integrals.Sphi, gp, cog["amplitude"], float(cog["cycles_per_rev"]),
-                   cog["phase"], m.form == "lagrangian", st_excess,
-                   st["velocity"] if st else 1.0)
+                   m.integrals.Sphi, n["gp"], n["cog_a"], n["cog_n"], n["cog_ph"],
+                   m.form == "lagrangian", n["st_excess"], n["st_velocity"])
 
     def subset(self, idx) -> "Coefficients":
         """The coefficients of the batch members idx (arrays only)."""
