@@ -107,7 +107,7 @@ EFFECT = Effect(
     name="backlash", doc=__doc__, setting="effects.backlash", schema=SCHEMA, extended=True,
     plant_terms=("_ExtendedPlant", "_ExtendedPlant._transition", "_ExtendedPlant.guards",
                  "_ExtendedPlant.deriv_compliant", "_ExtendedPlant._make_compliant"),
-    kernel_terms=("ext_rk4", "ext_guards", "ext_transition", "ext_step"),
+    kernel_terms=("ext_deriv", "ext_acc_gap", "ext_rk4", "ext_guards", "ext_transition"),
     kernel_slots=("GAP", "JR", "JH", "JE"), kernel_skips=kernel_skips,
     batch_reason="it adds states (motor - hub angle, motor rate) that the vectorised batch "
     "step does not have; simulate_batch runs one simulate per member (the compiled kernel "

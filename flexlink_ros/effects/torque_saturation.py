@@ -47,4 +47,4 @@ EFFECT = Effect(
     name="torque_saturation", doc=__doc__, setting="effects.torque_saturation", schema=SCHEMA,
     coefficients=coefficients, plant_terms=("Plant.advance",), kernel_terms=("advance",),
     kernel_slots=("LIMIT",), batch_fields=("effects.torque_saturation.limit",),
-    candidate=candidate, example={"effects.torque_saturation.limit": 0.3})
+    candidate=candidate, example={"effects.torque_saturation.limit": 0.1})
