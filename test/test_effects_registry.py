@@ -123,10 +123,19 @@ def missing(e: Effect) -> list[str]:
             out.append("a candidate(), or not_a_candidate: why the finder does not try it")
     elif e.name not in E.LIBRARY_ORDER:
         out.append("its place in LIBRARY_ORDER (the finder's order)")
-    section = _docs_section()
-    if f"`flexlink_ros/effects/{e.name}.py`" not in section or f"`{e.name}`" not in section:
+    rows = [line for line in _docs_section().splitlines() if line.startswith(f"| `{e.name}` |")]
+    if not rows or f"`flexlink_ros/effects/{e.name}.py`" not in rows[0]:
         out.append(f"its row (`{e.name}`, `flexlink_ros/effects/{e.name}.py`) in docs/model.md, "
                    f"'{SECTION[3:]}'")
+    elif e.in_schema:  # the row's batch and kernel columns say what the module declares
+        cols = [c.strip() for c in rows[0].strip("|").split("|")]
+        if len(cols) != 7:
+            out.append("a docs row of 7 columns")
+        else:
+            if cols[4] != ("vectorised" if e.vectorised else "member by member"):
+                out.append(f"docs/model.md's batch column for {e.name} agrees with the module")
+            if cols[5].startswith("no") == e.in_kernel:
+                out.append(f"docs/model.md's kernel column for {e.name} agrees with the module")
     return out
 
 

@@ -68,9 +68,10 @@ def plant_numbers(effects: Mapping[str, Mapping], cd, sin) -> dict:
     their PLANT_NUMBERS default at the caller. Two effects setting one number combine by
     the larger (only the breakaway level: stiction and Stribeck exclude each other)."""
     out: dict = {}
-    for name, e in EFFECTS.items():
-        if name in effects and e.coefficients is not None:
-            for k, v in e.coefficients(effects[name], cd, sin).items():
+    for name in effects:  # (a simulation builds a plant per parameter set: keep this short)
+        coefficients = EFFECTS[name].coefficients
+        if coefficients is not None:
+            for k, v in coefficients(effects[name], cd, sin).items():
                 out[k] = v if k not in out else max(out[k], v)
     return out
 

@@ -9,7 +9,9 @@ servo. Results agree with :func:`simulate` to round-off (the tests check 1e-9 ra
 The batch is deterministic: sensor noise is not drawn (identification compares noise-free
 model output with noisy data). Encoder quantisation, being part of the loop, is simulated.
 Effects that are not vectorised (input delay and any effect outside BATCH_EFFECTS) make the
-batch fall back to one :func:`simulate` call per member, which is correct but slower.
+batch fall back to one :func:`simulate` call per member, which is correct but slower. Each
+effect's module (``flexlink_ros/effects/``) says which it is (``batch_fields`` or
+``batch_reason``) and gives its coefficients for the vectorised step.
 """
 from __future__ import annotations
 

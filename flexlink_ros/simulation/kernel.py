@@ -11,8 +11,9 @@ every event kind and every covered effect.
 Adding an effect to the kernel is a local change: give its parameters slots in the coefficient
 vector (:func:`pack_coefficients`), add its term where the reference has it (friction in
 ``acc_slide``, external torques in ``_forces`` / ``ext_external``, torque limits or delays in
-``advance``, all in ``_kernel_jit``), list it in
-:data:`KERNEL_EFFECTS` and add its case to the agreement test. An effect not listed there
+``advance``, all in ``_kernel_jit``), declare those functions and slots in its effect module
+(``kernel_terms``, ``kernel_slots`` in ``flexlink_ros/effects/<name>.py``: :data:`KERNEL_EFFECTS`
+is built from them) and add its case to the agreement test. An effect that declares none
 never runs in the kernel: :func:`covers` says no and the callers take the reference path.
 """
 from __future__ import annotations

@@ -14,7 +14,10 @@ friction is integrated as a hybrid system, not with sign() or tanh:
 Hardware effects from ``effects:`` are part of the plant: stiction (breakaway > cd), Stribeck
 friction (below), amplifier torque saturation, input (transport) delay, a tilted axis
 (gravity), cogging, and (on their own hybrid integrator, at the end of this file, because
-they add states) backlash between motor and hub and a second flexible mode.
+they add states) backlash between motor and hub and a second flexible mode. Each effect's
+module in ``flexlink_ros/effects/`` documents it, gives the numbers the plant takes from its
+section (``effects.plant_numbers``) and names the functions here that integrate its term
+(``plant_terms``); the terms stay inline in the RK4 closures, which a call per term would slow.
 
 Stribeck friction (``effects.stribeck``, static level fs >= cd, Stribeck velocity vs): while
 sliding the friction torque falls from fs at rest to cd with speed,
@@ -42,12 +45,16 @@ STUCK = 0
 EXTENDED = tuple(name for name, e in _effects.EFFECTS.items() if e.extended)
 
 
+_INCOMPATIBLE = tuple((name, e.incompatible) for name, e in _effects.EFFECTS.items()
+                      if e.incompatible)
+
+
 def _check_compatible(effects, source) -> None:
     """ParameterError when two present effects are declared incompatible in the plant."""
-    for name, e in _effects.EFFECTS.items():
-        if name in effects and any(o in effects for o in e.incompatible):
+    for name, others in _INCOMPATIBLE:
+        if name in effects and any(o in effects for o in others):
             raise ParameterError("is not supported together with " + " or ".join(
-                f"effects.{o}" for o in e.incompatible), file=source, field=f"effects.{name}")
+                f"effects.{o}" for o in others), file=source, field=f"effects.{name}")
 
 
 @dataclass(frozen=True)
