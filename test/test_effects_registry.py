@@ -4,7 +4,8 @@ For each effect of the schema (``effects:``) its module must give: the schema, v
 that names the field, the plant numbers or states of the reference plant and where the plant
 integrates its term, the compiled kernel's functions and slots (or why the kernel does not
 have it), whether the batch simulator vectorises it (or why not), its candidate (or why it has
-none), a docstring with its equation, and a row in docs/model.md. :func:`missing` lists what an
+none), its default hypothesis for experiment design (or why none), a docstring with its
+equation, and a row in docs/model.md. :func:`missing` lists what an
 effect lacks; the tests fail with that list. The pinned figures (``PINNED``) were printed by
 ``test/effects_pin_cases.py`` on the code from before the move (see that file): the move
 changed no simulation.
@@ -111,6 +112,8 @@ def missing(e: Effect) -> list[str]:
             for f in e.batch_fields:
                 if f.split(".")[-1] not in e.schema or not f.startswith(f"effects.{e.name}."):
                     out.append(f"batch field {f} is one of its own fields")
+        if e.hypothesis is None and not e.hypothesis_reason:
+            out.append("a hypothesis() for experiment design, or hypothesis_reason: why none")
         for other in e.incompatible:
             if other not in E.EFFECTS:
                 out.append(f"incompatible names an unknown effect {other}")
@@ -197,6 +200,26 @@ def test_each_effect_acts_in_the_plant_and_takes_the_declared_paths(name):
     if kernel.available():
         skips = e.kernel_skips(p.effects[name]) if e.kernel_skips else None
         assert kernel.covers(p) == (e.in_kernel and skips is None)
+
+
+@pytest.mark.parametrize("name", [n for n, e in E.ALL.items() if e.hypothesis])
+def test_each_default_hypothesis_switches_its_effect_on(name):
+    from flexlink_ros.experiment.hypotheses import default_hypotheses, scaled_effect_values
+    e = E.ALL[name]
+    base = BASE.replace({"actuator.coulomb": 0.0}) if name == "coulomb_friction" else BASE
+    values = e.hypothesis(base)
+    assert values, f"{name}: no default hypothesis on the testbed model"
+    p = C.apply_values(base, values)
+    assert p != base and (name not in E.EFFECTS or name in p.effects)
+    assert e.hypothesis(p) is None, f"{name}: a hypothesis for a model that has it already"
+    if e.hypothesis_magnitude:
+        assert e.hypothesis_magnitude in values
+    if e.hypothesis_magnitude or e.excess_of:
+        assert scaled_effect_values(base, name, values, 2.0) != values
+    for shape in e.hypothesis_shapes:
+        assert set(shape) <= set(values), f"{name}: a shape sets fields its default lacks"
+    hyps = default_hypotheses(base, effects=[name], families=True)
+    assert hyps[1].effect == name and len(hyps[1].alternatives) == len(e.hypothesis_shapes)
 
 
 @pytest.mark.parametrize("name", list(E.EFFECTS))

@@ -11,7 +11,8 @@ the one list of them; from it are built:
   ``simulation/batch.py``, ``batch.BATCH_EFFECTS`` / ``VECTOR_FIELDS`` and
   ``kernel.KERNEL_EFFECTS`` (:func:`batch_effects`, :func:`batch_fields`,
   :func:`kernel_effects`),
-* ``diagnosis.candidates.library()`` (:func:`candidates`, in :data:`LIBRARY_ORDER`).
+* ``diagnosis.candidates.library()`` (:func:`candidates`, in :data:`LIBRARY_ORDER`),
+* experiment design's default hypotheses (:func:`default_hypotheses`, ``hypothesis_shapes``).
 
 To add an effect: write its module (copy the nearest one), add it to :data:`EFFECTS` (and its
 candidate's place to :data:`LIBRARY_ORDER`), add its row to docs/model.md's effect table;
@@ -47,8 +48,8 @@ LIBRARY_ORDER = ("coulomb_friction", "stiction", "stribeck", "backlash", "torque
 ALL: dict[str, Effect] = {**EFFECTS, **MODEL_OPTIONS}
 
 __all__ = ["ALL", "EFFECTS", "Effect", "LIBRARY_ORDER", "MODEL_OPTIONS", "PLANT_NUMBERS",
-           "batch_effects", "batch_fields", "candidates", "int_fields", "kernel_effects",
-           "plant_numbers", "schema", "validate"]
+           "batch_effects", "batch_fields", "candidates", "default_hypotheses", "int_fields",
+           "kernel_effects", "plant_numbers", "schema", "validate"]
 
 
 def schema() -> dict:
@@ -100,3 +101,15 @@ def int_fields() -> tuple[str, ...]:
 def candidates() -> list:
     """The candidates of every effect that has one, in LIBRARY_ORDER."""
     return [ALL[name].candidate() for name in LIBRARY_ORDER]
+
+
+def default_hypotheses(params) -> dict[str, dict]:
+    """Effect name -> dotted values of its default (small) magnitude, for every effect with a
+    hypothesis that applies to params (LIBRARY_ORDER)."""
+    out = {}
+    for name in LIBRARY_ORDER:
+        make = ALL[name].hypothesis
+        values = make(params) if make is not None else None
+        if values is not None:
+            out[name] = values
+    return out

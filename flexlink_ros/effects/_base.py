@@ -7,7 +7,8 @@ integrators carry its term, whether the batch is vectorised for it, its candidat
 missing-physics finder and, as its module docstring, its documentation (equation, units).
 :mod:`flexlink_ros.effects` collects the modules into the registry from which
 ``params.EFFECT_SCHEMA``, the plant's coefficients and ``candidates.library()`` are built;
-``test/test_effects_registry.py`` checks that every effect is complete.
+``test/test_effects_registry.py`` checks that every effect is complete. Experiment design
+takes its default hypothesis from here too.
 
 Only :mod:`math` and :mod:`flexlink_ros.schema` are imported here and at the top of an effect
 module: :mod:`flexlink_ros.params` imports the registry, so the candidate (which needs the
@@ -86,6 +87,17 @@ class Effect:
         Builds its candidate of the missing-physics finder.
     not_a_candidate : str
         Why it has no candidate (when ``candidate`` is None).
+    hypothesis : callable(params) -> dict or None, optional
+        Experiment design (``experiment.hypotheses.default_effect_values``): dotted values of
+        its default magnitude, small against the sensor noise, for a model that lacks it;
+        None when it does not apply to that model.
+    hypothesis_magnitude : str
+        The dotted field the design scales (a field in ``excess_of`` scales its excess over
+        cd instead); "" when it has no one magnitude.
+    hypothesis_shapes : tuple of dict
+        Other shapes the design may give it besides the default (a family).
+    hypothesis_reason : str
+        Why it has no default hypothesis (when ``hypothesis`` is None).
     example : mapping
         Dotted values that switch it on at a visible size (the completeness test simulates
         them).
@@ -109,6 +121,10 @@ class Effect:
     batch_reason: str = ""
     candidate: Callable[[], Any] | None = None
     not_a_candidate: str = ""
+    hypothesis: Callable[[Any], dict | None] | None = None
+    hypothesis_magnitude: str = ""
+    hypothesis_shapes: tuple = ()
+    hypothesis_reason: str = ""
     example: Mapping[str, Any] = field(default_factory=dict)
 
     @property

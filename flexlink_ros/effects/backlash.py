@@ -103,6 +103,13 @@ def candidate():
                      magnitude="effects.backlash.width")
 
 
+def hypothesis(p) -> dict | None:
+    """A rigid dead band of 0.03 deg (not beside Stribeck friction: the plant lacks that)."""
+    if "backlash" in p.effects or "stribeck" in p.effects:
+        return None
+    return {"effects.backlash.width": 0.03 * (math.pi / 180.0)}
+
+
 EFFECT = Effect(
     name="backlash", doc=__doc__, setting="effects.backlash", schema=SCHEMA, extended=True,
     plant_terms=("_ExtendedPlant", "_ExtendedPlant._transition", "_ExtendedPlant.guards",
@@ -112,4 +119,5 @@ EFFECT = Effect(
     batch_reason="it adds states (motor - hub angle, motor rate) that the vectorised batch "
     "step does not have; simulate_batch runs one simulate per member (the compiled kernel "
     "when it is there)",
-    candidate=candidate, example={"effects.backlash.width": 0.01})
+    candidate=candidate, example={"effects.backlash.width": 0.01},
+    hypothesis=hypothesis, hypothesis_magnitude="effects.backlash.width")

@@ -9,6 +9,8 @@ sliding hub's equation and the torque that holds a stuck hub.
 """
 from __future__ import annotations
 
+import math
+
 from ..schema import Spec
 from ._base import Effect
 
@@ -27,8 +29,6 @@ def candidate():
     """Applies only when the regressor screening (ctx.cogging_orders) found a
     position-periodic pattern; the order is fixed from it, amplitude and phase are free, and
     the probes come in quadrature (phase 0 and pi/2) for up to six orders."""
-    import math
-
     from ..diagnosis.candidates import Candidate, absent
     from ..diagnosis.fitting import FreeParam
 
@@ -69,10 +69,22 @@ def candidate():
                      magnitude="effects.cogging.amplitude", quadrature="effects.cogging.phase")
 
 
+def hypothesis(p) -> dict | None:
+    """A ripple of 0.5 mN m at 36 cycles per revolution."""
+    if "cogging" in p.effects:
+        return None
+    return {"effects.cogging.amplitude": 5e-4, "effects.cogging.cycles_per_rev": 36,
+            "effects.cogging.phase": 0.0}
+
+
 EFFECT = Effect(
     name="cogging", doc=__doc__, setting="effects.cogging", schema=SCHEMA,
     coefficients=coefficients, plant_terms=("make_dynamics", "_ExtendedPlant._external"),
     kernel_terms=("_forces", "acc_slide_g", "acc_stuck", "ext_external"),
     kernel_slots=("COG_A", "COG_N", "COG_PH"),
     batch_fields=("effects.cogging.amplitude", "effects.cogging.phase"), candidate=candidate,
-    example={"effects.cogging.amplitude": 0.005, "effects.cogging.cycles_per_rev": 12})
+    example={"effects.cogging.amplitude": 0.005, "effects.cogging.cycles_per_rev": 12},
+    hypothesis=hypothesis, hypothesis_magnitude="effects.cogging.amplitude",
+    hypothesis_shapes=tuple({"effects.cogging.cycles_per_rev": n, "effects.cogging.phase": ph}
+                            for n in (6, 12, 24, 36) for ph in (0.0, 0.5 * math.pi)
+                            if (n, ph) != (36, 0.0)))

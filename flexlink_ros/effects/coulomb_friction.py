@@ -7,6 +7,8 @@ nominal model with cd = 0.
 """
 from __future__ import annotations
 
+import math
+
 from ._base import Effect
 
 
@@ -35,5 +37,13 @@ def candidate():
                      magnitude="actuator.coulomb")
 
 
+def hypothesis(p) -> dict | None:
+    """A Coulomb level of 0.3 deg of servo stiffness, for a model without friction."""
+    if p.actuator.coulomb != 0.0:
+        return None
+    return {"actuator.coulomb": p.servo.kp * 0.3 * (math.pi / 180.0)}
+
+
 EFFECT = Effect(name="coulomb_friction", doc=__doc__, setting="actuator.coulomb",
-                plant_terms=("make_dynamics", "Plant._step"), candidate=candidate)
+                plant_terms=("make_dynamics", "Plant._step"), candidate=candidate,
+    hypothesis=hypothesis, hypothesis_magnitude="actuator.coulomb")

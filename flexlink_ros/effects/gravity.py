@@ -42,9 +42,15 @@ def candidate():
                      magnitude="effects.gravity.tilt", signed=True)
 
 
+def hypothesis(p) -> dict | None:
+    """A tilt of 1 mrad."""
+    return None if "gravity" in p.effects else {"effects.gravity.tilt": 1e-3}
+
+
 EFFECT = Effect(
     name="gravity", doc=__doc__, setting="effects.gravity", schema=SCHEMA,
     coefficients=coefficients, plant_terms=("make_dynamics", "_ExtendedPlant._external"),
     kernel_terms=("_forces", "acc_slide_g", "acc_stuck", "ext_external"), kernel_slots=("GP",),
     batch_fields=("effects.gravity.tilt", "effects.gravity.g"), candidate=candidate,
-    example={"effects.gravity.tilt": 0.05})
+    example={"effects.gravity.tilt": 0.05},
+    hypothesis=hypothesis, hypothesis_magnitude="effects.gravity.tilt")

@@ -36,10 +36,16 @@ def candidate():
                      magnitude="effects.input_delay.delay")
 
 
+def hypothesis(p) -> dict | None:
+    """A 1 ms delay."""
+    return None if "input_delay" in p.effects else {"effects.input_delay.delay": 1e-3}
+
+
 EFFECT = Effect(
     name="input_delay", doc=__doc__, setting="effects.input_delay", schema=SCHEMA,
     coefficients=coefficients, plant_terms=("Plant.advance",), kernel_terms=("advance",),
     kernel_slots=("DELAY",),
     batch_reason="the command queue is not in the vectorised batch step; simulate_batch runs "
     "one simulate per member (the compiled kernel when it is there)",
-    candidate=candidate, example={"effects.input_delay.delay": 0.01})
+    candidate=candidate, example={"effects.input_delay.delay": 0.01},
+    hypothesis=hypothesis, hypothesis_magnitude="effects.input_delay.delay")

@@ -114,6 +114,14 @@ def candidate():
                      magnitude="effects.second_mode.tip_gain", signed=True)
 
 
+def hypothesis(p) -> dict | None:
+    """A mode at 75 rad/s with coupling 0.08 and 1 % damping (not beside Stribeck friction)."""
+    if "second_mode" in p.effects or "stribeck" in p.effects:
+        return None
+    return {"effects.second_mode.frequency": 75.0, "effects.second_mode.coupling": 0.08,
+            "effects.second_mode.damping": 0.01}
+
+
 EFFECT = Effect(
     name="second_mode", doc=__doc__, setting="effects.second_mode", schema=SCHEMA,
     extended=True,
@@ -125,4 +133,7 @@ EFFECT = Effect(
     "simulate_batch runs one simulate per member (the compiled kernel when it is there)",
     candidate=candidate,
     example={"effects.second_mode.frequency": 80.0, "effects.second_mode.coupling": 0.15,
-             "effects.second_mode.tip_gain": -0.4})
+             "effects.second_mode.tip_gain": -0.4},
+    hypothesis=hypothesis,
+    hypothesis_magnitude="effects.second_mode.coupling",
+    hypothesis_shapes=tuple({"effects.second_mode.frequency": f} for f in (55.0, 100.0)))

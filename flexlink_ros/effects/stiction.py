@@ -55,6 +55,15 @@ def candidate():
                      magnitude="effects.stiction.excess")
 
 
+def hypothesis(p) -> dict | None:
+    """A breakaway 10 % above the sliding level (none without Coulomb friction, or with a
+    static level in the model already)."""
+    cd = p.actuator.coulomb
+    if cd == 0.0 or "stiction" in p.effects or "stribeck" in p.effects:
+        return None
+    return {"effects.stiction.breakaway": 1.1 * cd}
+
+
 EFFECT = Effect(
     name="stiction", doc=__doc__, setting="effects.stiction", schema=SCHEMA, validate=validate,
     excess_of="breakaway", coefficients=coefficients,
@@ -62,5 +71,6 @@ EFFECT = Effect(
                  "_ExtendedPlant._transition"),
     kernel_terms=("hybrid_step", "locate_breakaway", "ext_guards", "ext_transition"),
     kernel_slots=("BRK",), batch_fields=("effects.stiction.breakaway",), candidate=candidate,
-    example={"effects.stiction.breakaway": 0.04})
+    example={"effects.stiction.breakaway": 0.04},
+    hypothesis=hypothesis)
 

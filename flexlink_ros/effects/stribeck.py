@@ -70,6 +70,14 @@ def candidate():
                      magnitude="effects.stribeck.excess")
 
 
+def hypothesis(p) -> dict | None:
+    """Stiction's breakaway, 10 % above cd, fading to cd over the candidate's 0.05 rad/s."""
+    cd = p.actuator.coulomb
+    if cd == 0.0 or "stiction" in p.effects or "stribeck" in p.effects:
+        return None
+    return {"effects.stribeck.static": 1.1 * cd, "effects.stribeck.velocity": 0.05}
+
+
 EFFECT = Effect(
     name="stribeck", doc=__doc__, setting="effects.stribeck", schema=SCHEMA, validate=validate,
     excess_of="static", coefficients=coefficients, incompatible=("backlash", "second_mode"),
@@ -78,4 +86,6 @@ EFFECT = Effect(
     batch_reason="the friction law is not in the vectorised batch step (batch._BatchState); "
     "simulate_batch runs one simulate per member (the compiled kernel when it is there)",
     candidate=candidate,
-    example={"effects.stribeck.static": 0.04, "effects.stribeck.velocity": 0.05})
+    example={"effects.stribeck.static": 0.04, "effects.stribeck.velocity": 0.05},
+    hypothesis=hypothesis,
+    hypothesis_shapes=tuple({"effects.stribeck.velocity": v} for v in (0.01, 0.25)))

@@ -43,8 +43,12 @@ def candidate():
                      "at the start of fast moves, where the servo asks for the most torque")
 
 
+
+
+
 EFFECT = Effect(
     name="torque_saturation", doc=__doc__, setting="effects.torque_saturation", schema=SCHEMA,
     coefficients=coefficients, plant_terms=("Plant.advance",), kernel_terms=("advance",),
     kernel_slots=("LIMIT",), batch_fields=("effects.torque_saturation.limit",),
-    candidate=candidate, example={"effects.torque_saturation.limit": 0.1})
+    candidate=candidate, example={"effects.torque_saturation.limit": 0.1},
+    hypothesis_reason="a limit has no small magnitude: it acts only on commands above it")

@@ -19,6 +19,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+from .. import effects as _effects
 from ..diagnosis.candidates import CANDIDATE_NAMES, apply_values
 from ..errors import FlexlinkError, ParameterError
 from ..params import Params, params_from_dict
@@ -58,32 +59,9 @@ def _plain_base(params: Params) -> Params:
 
 
 def default_effect_values(params: Params) -> dict[str, dict]:
-    """Effect name -> dotted values of its default (small) magnitude, for effects params lacks."""
-    cd = params.actuator.coulomb
-    out: dict[str, dict] = {}
-    # Stribeck friction (reference plant only) excludes stiction, backlash and a second mode
-    stribeck = "stribeck" in params.effects
-    if cd == 0.0:
-        out["coulomb_friction"] = {"actuator.coulomb": params.servo.kp * 0.3 * DEG}
-    elif "stiction" not in params.effects and not stribeck:
-        out["stiction"] = {"effects.stiction.breakaway": 1.1 * cd}
-        # the same breakaway fading to the sliding level over the candidate's 0.05 rad/s
-        out["stribeck"] = {"effects.stribeck.static": 1.1 * cd,
-                           "effects.stribeck.velocity": 0.05}
-    if "backlash" not in params.effects and not stribeck:
-        out["backlash"] = {"effects.backlash.width": 0.03 * DEG}
-    if "input_delay" not in params.effects:
-        out["input_delay"] = {"effects.input_delay.delay": 1e-3}
-    if "second_mode" not in params.effects and not stribeck:
-        out["second_mode"] = {"effects.second_mode.frequency": 75.0,
-                              "effects.second_mode.coupling": 0.08,
-                              "effects.second_mode.damping": 0.01}
-    if "gravity" not in params.effects:
-        out["gravity"] = {"effects.gravity.tilt": 1e-3}
-    if "cogging" not in params.effects:
-        out["cogging"] = {"effects.cogging.amplitude": 5e-4, "effects.cogging.cycles_per_rev": 36,
-                          "effects.cogging.phase": 0.0}
-    return out
+    """Effect name -> dotted values of its default (small) magnitude, for effects params lacks
+    (each effect's ``hypothesis`` in flexlink_ros/effects/)."""
+    return _effects.default_hypotheses(params)
 
 
 def scaled_effect_values(params: Params, effect: str, values: dict, scale: float) -> dict | None:
@@ -91,16 +69,14 @@ def scaled_effect_values(params: Params, effect: str, values: dict, scale: float
     the sliding level ``params.actuator.coulomb``; a second mode: its coupling); None when the
     effect has no one magnitude (structure changes, a saturation limit)."""
     out = dict(values)
-    if effect in ("stiction", "stribeck"):
+    e = _effects.ALL.get(effect)
+    if e is not None and e.excess_of:
         cd = params.actuator.coulomb
-        key = f"effects.{effect}." + ("breakaway" if effect == "stiction" else "static")
+        key = f"effects.{effect}.{e.excess_of}"
         out[key] = cd + scale * (values[key] - cd)
         return out
-    key = {"coulomb_friction": "actuator.coulomb", "backlash": "effects.backlash.width",
-           "input_delay": "effects.input_delay.delay", "gravity": "effects.gravity.tilt",
-           "second_mode": "effects.second_mode.coupling",
-           "cogging": "effects.cogging.amplitude"}.get(effect)
-    if key is None or key not in values:
+    key = e.hypothesis_magnitude if e is not None else ""
+    if not key or key not in values:
         return None
     out[key] = scale * values[key]
     return out
@@ -114,14 +90,11 @@ def _variant(base: Params, effect: str, values: dict) -> Hypothesis:
     return Hypothesis(effect, p, effect, dict(values))
 
 
-#: Shapes an effect may have besides its default (families=True): the Stribeck candidate's
-#: probed widths, a second mode below and above the default 75 rad/s, cogging over a
-#: log-spaced range of periods per revolution in quadrature.
-SHAPES = {"stribeck": [{"effects.stribeck.velocity": v} for v in (0.01, 0.25)],
-          "second_mode": [{"effects.second_mode.frequency": f} for f in (55.0, 100.0)],
-          "cogging": [{"effects.cogging.cycles_per_rev": n, "effects.cogging.phase": ph}
-                      for n in (6, 12, 24, 36) for ph in (0.0, 0.5 * math.pi)
-                      if (n, ph) != (36, 0.0)]}
+#: Shapes an effect may have besides its default (families=True; each effect's
+#: ``hypothesis_shapes``): the Stribeck candidate's probed widths, a second mode below and above
+#: the default 75 rad/s, cogging over a log-spaced range of periods per revolution in quadrature.
+SHAPES = {name: [dict(s) for s in _effects.ALL[name].hypothesis_shapes]
+          for name in _effects.LIBRARY_ORDER if _effects.ALL[name].hypothesis_shapes}
 
 
 def default_hypotheses(params: Params, effects: list[str] | None = None,
