@@ -202,6 +202,21 @@ def test_each_effect_acts_in_the_plant_and_takes_the_declared_paths(name):
         assert kernel.covers(p) == (e.in_kernel and skips is None)
 
 
+@pytest.mark.parametrize("name", list(E.EFFECTS))
+def test_absolute_angle_is_declared_where_the_term_depends_on_it(name):
+    """A move from theta0 = 1 rad equals the move from 0 shifted by 1 rad, unless the effect's
+    term depends on the absolute angle (``absolute_angle``: the batch fits cannot shift)."""
+    from flexlink_ros.simulation import simulate
+    p = BASE.replace(E.EFFECTS[name].example)
+    at0 = simulate(p, CMD)
+    at1 = simulate(p, CMD + 1.0, theta0=1.0)
+    shift = float(np.max(np.abs(at1.theta - 1.0 - at0.theta)))
+    if E.EFFECTS[name].absolute_angle:
+        assert shift > 1e-6, f"{name}: declared absolute_angle, but shifting changes {shift:.2g}"
+    else:
+        assert shift < 1e-9, f"{name}: depends on the absolute angle ({shift:.2g} rad)"
+
+
 @pytest.mark.parametrize("name", [n for n, e in E.ALL.items() if e.hypothesis])
 def test_each_default_hypothesis_switches_its_effect_on(name):
     from flexlink_ros.experiment.hypotheses import default_hypotheses, scaled_effect_values

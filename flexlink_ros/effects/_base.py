@@ -66,6 +66,9 @@ class Effect:
         It adds states: the reference plant integrates it on ``plant._ExtendedPlant``.
     incompatible : tuple of str
         Effects the reference plant does not run together with it.
+    absolute_angle : bool
+        Its term depends on the absolute hub angle (so a recording that starts away from
+        theta = 0 cannot be played shifted from 0, as the batch fits do).
     plant_terms : tuple of str
         Where the reference plant integrates its term: qualified names in
         ``simulation/plant.py`` (the arithmetic stays fused in the hot RK4 closures there:
@@ -112,6 +115,7 @@ class Effect:
     coefficients: Callable[..., dict] | None = None
     extended: bool = False
     incompatible: tuple[str, ...] = ()
+    absolute_angle: bool = False
     plant_terms: tuple[str, ...] = ()
     kernel_terms: tuple[str, ...] = ()
     kernel_slots: tuple[str, ...] = ()

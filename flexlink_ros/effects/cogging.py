@@ -79,7 +79,7 @@ def hypothesis(p) -> dict | None:
 
 EFFECT = Effect(
     name="cogging", doc=__doc__, setting="effects.cogging", schema=SCHEMA,
-    coefficients=coefficients, plant_terms=("make_dynamics", "_ExtendedPlant._external"),
+    coefficients=coefficients, absolute_angle=True, plant_terms=("make_dynamics", "_ExtendedPlant._external"),
     kernel_terms=("_forces", "acc_slide_g", "acc_stuck", "ext_external"),
     kernel_slots=("COG_A", "COG_N", "COG_PH"),
     batch_fields=("effects.cogging.amplitude", "effects.cogging.phase"), candidate=candidate,

@@ -49,7 +49,7 @@ def hypothesis(p) -> dict | None:
 
 EFFECT = Effect(
     name="gravity", doc=__doc__, setting="effects.gravity", schema=SCHEMA,
-    coefficients=coefficients, plant_terms=("make_dynamics", "_ExtendedPlant._external"),
+    coefficients=coefficients, absolute_angle=True, plant_terms=("make_dynamics", "_ExtendedPlant._external"),
     kernel_terms=("_forces", "acc_slide_g", "acc_stuck", "ext_external"), kernel_slots=("GP",),
     batch_fields=("effects.gravity.tilt", "effects.gravity.g"), candidate=candidate,
     example={"effects.gravity.tilt": 0.05},

@@ -20,6 +20,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
+from ... import effects as _effects
 from ...errors import IdentificationError, ParameterError, SimulationError
 from ...params import Params
 from ...recording import Recording
@@ -129,7 +130,7 @@ class Player:
         self.batch_ok = (sim_mode != "loop" and (apply is None or batch_apply)
                          and all(n in VECTOR_FIELDS for n in self.names)
                          and all(e in BATCH_EFFECTS for e in p.effects)
-                         and not {"gravity", "cogging"} & set(p.effects)
+                         and not any(_effects.EFFECTS[e].absolute_angle for e in p.effects)
                          and p.sensor.encoder_counts == 0)
         if sim_mode == "batch" and not self.batch_ok:
             raise IdentificationError("sim_mode='batch' is not possible for these parameters "
