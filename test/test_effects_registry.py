@@ -167,6 +167,14 @@ def test_the_simulators_and_the_library_are_built_from_the_registry():
         assert isinstance(cand, C.Candidate) and cand.name in E.ALL
 
 
+def test_effect_knowledge_left_outside_the_modules_is_listed():
+    """What is still written elsewhere (effects.ELSEWHERE) is where the list says, so that the
+    list stays true: when a line moves into its effect module, drop it from the list."""
+    for path, marker, what in E.ELSEWHERE:
+        assert marker in (REPO / path).read_text(), (
+            f"{path} no longer holds {marker!r} ({what}): drop it from effects.ELSEWHERE")
+
+
 def test_the_checker_names_what_an_incomplete_effect_lacks():
     ripple = Effect(name="ripple", doc="", setting="effects.ripple",
                     schema={"amplitude": Spec("float", check="nonneg")},
