@@ -31,6 +31,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 from flexlink_ros.bags import read_recording, write_bag_from_sim  # noqa: E402
+from flexlink_ros.cli.diagnose import write_outputs  # noqa: E402
 from flexlink_ros.diagnosis import CANDIDATE_NAMES, diagnose  # noqa: E402
 from flexlink_ros.params import testbed_params  # noqa: E402
 from flexlink_ros.simulation import min_jerk, simulate, step  # noqa: E402
@@ -60,11 +61,10 @@ def time_case(label, truth, nominal, folder: Path, seed: int, candidates=None) -
     t0, c0 = time.perf_counter(), time.process_time()
     recs = [read_recording(b) for b in bags]
     t_read = time.perf_counter() - t0
-    rep = diagnose(nominal, recs, output_params=str(folder / "improved.yaml"),
-                   candidates=candidates, **kw)
+    rep = diagnose(nominal, recs, candidates=candidates, **kw)
     t_diag = time.perf_counter() - t0 - t_read
-    rep.write_json(folder / "report.json")
-    rep.write_html(folder / "report.html")
+    write_outputs(rep, params_path=folder / "improved.yaml", json_path=folder / "report.json",
+                  html_path=folder / "report.html")
     total = time.perf_counter() - t0
     cpu = time.process_time() - c0  # on a shared machine wall time is partly waiting
     return {"case": label, "verdict": rep.verdict,

@@ -6,6 +6,9 @@
 Progress (which candidate, how many done, elapsed) goes to stderr; a short summary (verdict,
 where, what, before/after fit) to stdout. Exit status 0 whatever the verdict (it is data, not
 an error); 2 on bad input.
+
+The files of a diagnosis (report.json, the HTML page, the improved model's YAML) are written
+here, by :func:`write_outputs`; the library (flexlink_ros.diagnosis) writes none.
 """
 from __future__ import annotations
 
@@ -62,7 +65,7 @@ def _read(path: str):
 
 
 def run(args) -> int:
-    from ..diagnosis import BIC_THRESHOLD, diagnose
+    from ..diagnosis import Diagnosis, DiagnosisSettings
     from ..diagnosis.data import DiagnosisError
     from pathlib import Path
 
@@ -80,7 +83,12 @@ def run(args) -> int:
             print(f"{row['bag']} vs {row['sim']}: RMSE {sig} over {row['n']} ticks")
     free = [s.strip() for s in args.free.split(",") if s.strip()] if args.free else None
     cands = [s.strip() for s in args.candidates.split(",") if s.strip()] if args.candidates else None
-    heldout = [str(b) for b in args.heldout_bag]
+    options = {"free": free, "candidates": cands,
+               "heldout_bags": [str(b) for b in args.heldout_bag], "block_s": args.block,
+               "max_effects": args.max_effects}
+    if args.bic_threshold is not None:
+        options["bic_threshold"] = args.bic_threshold
+    settings = DiagnosisSettings(**options)   # a bad option fails here, before any fitting
     params_out = args.params_out
     if params_out is None and args.json:
         params_out = str(Path(args.json).with_name("improved.yaml"))
@@ -92,20 +100,60 @@ def run(args) -> int:
             except OSError as exc:
                 raise DiagnosisError(f"cannot create the folder of {out}: {exc.strerror}") from None
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
-    report = diagnose(nominal, recordings, free=free, candidates=cands, heldout_bags=heldout,
-                      block_s=args.block, max_effects=args.max_effects,
-                      bic_threshold=BIC_THRESHOLD if args.bic_threshold is None
-                      else args.bic_threshold, output_params=params_out, progress=progress)
+    report = Diagnosis(nominal, recordings, settings, progress=progress).run()
     if direct:
         report.extra["direct_comparison"] = direct
+    write_outputs(report, params_path=params_out)   # the summary names the improved model
     print(report.summary())
-    if args.json:
-        write_json(args.json, report.to_dict())
-        print(f"report: {args.json}")
-    if args.html:
-        report.write_html(args.html)
-        print(f"html: {args.html}")
+    for label, path in write_outputs(report, json_path=args.json, html_path=args.html):
+        print(f"{label}: {path}")
     return 0
+
+
+# -- the files of a diagnosis ------------------------------------------------------------------
+
+def write_improved_params(report, path) -> None:
+    """The improved model as a parameter file (the project's YAML schema); notes it in the report.
+
+    The header names the verdict and the findings; ``report.params_file`` becomes ``path``
+    (report.json ``improved.params_file``).
+    """
+    from ..params import dump_params
+    findings = ", ".join(f["effect"] for f in report.findings) or "none"
+    dump_params(report.improved_params, path,
+                header=f"improved model written by flexlink diagnose\nverdict: {report.verdict}"
+                f"\nfindings: {findings}")
+    report.params_file = str(path)
+
+
+def write_report_json(report, path) -> None:
+    """report.json: ``report.to_dict()`` as indented JSON (NaN and inf as null)."""
+    write_json(path, report.to_dict())
+
+
+def write_report_html(report, path) -> None:
+    """The self-contained HTML page of the report (flexlink_ros.diagnosis.html)."""
+    from pathlib import Path
+    from ..diagnosis.html import render_html
+    Path(path).write_text(render_html(report))
+
+
+def write_outputs(report, *, json_path=None, html_path=None, params_path=None) -> list:
+    """Write the files of a diagnosis that are given a path; returns (what, path) pairs.
+
+    The improved model first (report.json names its file), then report.json, then the page.
+    """
+    written = []
+    if params_path:
+        write_improved_params(report, params_path)
+        written.append(("improved model", str(params_path)))
+    if json_path:
+        write_report_json(report, json_path)
+        written.append(("report", str(json_path)))
+    if html_path:
+        write_report_html(report, html_path)
+        written.append(("html", str(html_path)))
+    return written
 
 
 def _nominal_from_sim(nominal, sim_rec, args):

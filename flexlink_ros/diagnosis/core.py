@@ -1,37 +1,40 @@
-"""diagnose(): which physics did the nominal model leave out?
+"""The diagnosis procedure: which physics did the nominal model leave out?
 
-The procedure (see README "Missing-physics finder")::
+:class:`Diagnosis` holds one diagnosis; its methods are the steps (docs/diagnosis.md "The
+method"), each storing its stage:
 
-    1. refit the nominal model's free physical parameters on the training samples
-       (so a mistuned parameter shows up as a parameter change, not as missing physics);
-    2. locate the significant residual windows and describe their regime;
-    3. forward selection over the candidate library:
-         screen every applicable candidate cheaply (a few trial values simulated exactly,
-         the base parameters re-adjusted to first order through the base Jacobian),
-         refit the most promising ones (effect parameters + base parameters, warm start),
-         rank by BIC on the training samples and by the likelihood on the held-out samples,
-         accept the best one if it pays for itself (delta BIC < -threshold and a held-out
-         improvement), and repeat on top of it;
-    4. refit the selected model on all samples (standard errors), write it;
-    5. verdict: no_mismatch / missing_physics / unexplained (a structured residual that no
-       candidate explains, with where and what it looks like).
+    1. :meth:`~Diagnosis.refit_nominal`: the nominal model's free physical parameters refitted
+       on the training samples (a mistuned parameter is a parameter change, not missing physics);
+    2. :meth:`~Diagnosis.locate`: the significant residual windows and their regime;
+    3. :meth:`~Diagnosis.decide_measurements`, then :meth:`~Diagnosis.select_round` /
+       :meth:`~Diagnosis.select`: forward selection over the candidate library (screen every
+       applicable candidate cheaply, calibrate the round's threshold on the null, refit the
+       most promising ones, accept the best one that pays for itself on BIC, held-out
+       likelihood and explained share; repeat on top of it);
+    4. :meth:`~Diagnosis.final_model`: the selected model refitted on all samples;
+    5. :meth:`~Diagnosis.verdict`: no_mismatch / missing_physics / unexplained against what the
+       selected model itself leaves with noise in the loop; the :class:`DiagnosisReport`.
 
-The measurement candidate (encoder quantisation) is decided before the dynamic ones, by the
-readings themselves: when every hub reading is a multiple of 2 pi / N, a continuous sensor model
-gives that event a probability (2 tol / resolution)^n, the quantising one 1; the log of that
-ratio is its evidence. The quantiser then enters the loop (the servo sees quantised angles).
+:func:`diagnose` is the one-call front (``Diagnosis(...).run()``); the options are the fields
+of :class:`~flexlink_ros.diagnosis.settings.DiagnosisSettings`. No file is written here (the
+command line's writers, flexlink_ros/cli/diagnose.py, do that).
+
+The measurement candidates (encoder quantisation, a differenced rate) are decided before the
+dynamic ones, by the readings themselves: when every hub reading is a multiple of 2 pi / N, a
+continuous sensor model gives that event a probability (2 tol / resolution)^n, the quantising
+one 1; the log of that ratio is its evidence. The quantiser then enters the loop.
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Callable, Sequence
 
 import numpy as np
 
 from ..model.flexible import FlexibleLinkModel
-from ..params import Params, dump_params
+from ..params import Params
 from ..recording import Recording
 from ..simulation import simulate
 from . import candidates as C
@@ -40,17 +43,15 @@ from .data import (DiagnosisError, check_inputs, encoder_lattice, fold_masks, no
 from .fitting import Budget, FitResult, FreeParam, Problem, fit_quality, jacobian_columns
 from .localisation import (Window, cogging_orders, locate, mode_resonances,
                            regressor_correlations, shared_regime, spectral_peaks, whiteness)
-from .null import (N_NULL, ALPHA, ProbeEffect, loop_noise, replicate, screening_null,
+from .null import (ProbeEffect, loop_noise, replicate, screening_null,
                    structure_test, whitening_filters)
 from .report import CandidateResult, DiagnosisReport
+from .settings import BIC_THRESHOLD, MIN_HELDOUT, MIN_SHARE, DiagnosisSettings
 
-#: A candidate must lower BIC by more than this on the training samples ("very strong"
-#: evidence on Kass and Raftery's scale) ...
-BIC_THRESHOLD = 10.0
-#: ... and improve the held-out likelihood by more than this (relative RMSE equivalent) ...
-MIN_HELDOUT = 0.002
-#: ... removing at least this share of the held-out residual's excess over the noise.
-MIN_SHARE = 0.3
+# the thresholds' home is settings.py; they stay importable from here
+__all__ = ["BIC_THRESHOLD", "MIN_HELDOUT", "MIN_SHARE", "Diagnosis", "DiagnosisSettings",
+           "Localisation", "SelectionRound", "Stage", "diagnose"]
+
 #: A remaining window is unexplained structure when its RMS reaches this many noise levels
 #: (or its peak UNEXPLAINED_PEAK) in a residual series that is not white.
 UNEXPLAINED_RMS = 2.5
@@ -297,18 +298,46 @@ def _candidate_start(stage: Stage, cand: C.Candidate, ctx: C.Context, probe: dic
 
 # -- the procedure -------------------------------------------------------------------------------
 
-def diagnose(nominal: Params, recordings: Sequence[Recording], *,
-             free: Sequence[str] | None = None, candidates: Sequence[str] | None = None,
-             heldout_bags: Sequence[str] = (), block_s: float = 1.0, max_effects: int = 3,
-             bic_threshold: float = BIC_THRESHOLD, min_heldout: float = MIN_HELDOUT,
-             min_share: float = MIN_SHARE,
-             screen_top: int = 3, max_iter: int = 8, candidate_iter: int = 5,
-             n_bootstrap: int = 5, n_null: int = N_NULL, alpha: float = ALPHA,
-             null_seed: int = 20261218, local_noise: bool = False, rest_offsets: bool = False,
-             whiten: bool = False,
-             output_params: str | None = None,
-             progress: Callable[[str], None] | None = None) -> DiagnosisReport:
-    """Find the physics the nominal model leaves out of the recordings.
+@dataclass
+class Localisation:
+    """Where a model's residual is significant and what it looks like (step 2)."""
+
+    windows: list[Window]        # 0.3 s windows beyond the chi^2 quantile (Bonferroni)
+    regime: str                  # the regime most windows share
+    whiteness: list[dict]        # per series: mean square, Ljung-Box, "structured"
+    correlations: dict[str, float]   # residual vs sign(theta_dot), theta_dot^2, tau, ...
+    cogging_orders: list = field(default_factory=list)    # the linear order screen's best
+    mode_resonances: list = field(default_factory=list)   # the tip resonator screening's best
+
+
+@dataclass
+class SelectionRound:
+    """One round of the forward selection (step 3)."""
+
+    round: int
+    effects: list[str]                  # accepted before this round
+    screened: list[CandidateResult]     # every applicable candidate, best screened first
+    threshold: float                    # the delta BIC a refit had to beat
+    null: dict | None                   # the round's null calibration (report.json null.rounds)
+    refitted: list[CandidateResult]     # the refits, with delta BIC, held-out, share
+    accepted: str | None                # the candidate accepted (None: the selection stops)
+    stage: Stage                        # the model after the round
+
+
+class Diagnosis:
+    """A diagnosis whose steps are methods (docs/diagnosis.md "The method").
+
+    Each step runs the steps before it that have not run yet and stores its stage, so a user
+    can stop after any step and look at it::
+
+        d = Diagnosis(nominal, recordings, DiagnosisSettings(max_effects=2), progress=print)
+        base = d.refit_nominal()     # 1. Stage: the nominal model refitted
+        where = d.locate()           # 2. Localisation of the refitted nominal's residual
+        d.decide_measurements()      # encoder quantisation, differenced rate: by the readings
+        rnd = d.select_round()       # 3. one SelectionRound (None when the selection is over)
+        d.select()                   #    the remaining rounds
+        final = d.final_model()      # 4. FitResult of the selected model on all samples
+        report = d.verdict()         # 5. DiagnosisReport
 
     Parameters
     ----------
@@ -317,151 +346,197 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
     recordings : sequence of Recording
         Bags read with flexlink_ros.bags.read_recording, or Recording.from_sim. The hub angle
         is required, the tip deflection is used when every recording has it.
-    free : sequence of str, optional
-        Physical parameters refitted before any effect is tried (default: see
-        candidates.base_free).
-    candidates : sequence of str, optional
-        Library entries to try (default: all of candidates.CANDIDATE_NAMES).
-    heldout_bags : sequence of str
-        Recordings held out whole for validation; default: alternate blocks of ``block_s``
-        seconds of every recording are held out.
-    max_effects : int
-        Most effects the forward selection adds.
-    bic_threshold, min_heldout, min_share : float
-        Acceptance: delta BIC < -bic_threshold on the training samples, held-out
-        improvement > min_heldout, and at least min_share of the held-out residual's excess
-        over the noise explained.
-    screen_top : int
-        Candidates refitted in full per round (the best of the screening).
-    max_iter, candidate_iter : int
-        Jacobians of the base/final fits and of each candidate refit.
-    n_null : int
-        Replicas of the null (the fitted model played with noise in the loop) that calibrate
-        the selection threshold of every round and the final structure test (0: the fixed
-        thresholds alone, as before calibration).
-    alpha : float
-        Family-wise false-alarm rate of one selection round and of the structure test.
-    null_seed : int
-        Seed of the null replicas' sensor noise.
-    local_noise : bool
-        Estimate the noise levels as the median over 1 s windows (data.local_difference_noise)
-        instead of over whole recordings: a lightly damped mode near the Nyquist rate that
-        rings for seconds after a step does not pass for sensor noise.
-    rest_offsets : bool
-        Give each rest run of the hub a free offset in every likelihood (data.rest_groups):
-        where a hub that friction holds stops is decided by the noise in the loop as much as
-        by the physics, and a model whose effect takes other values at the few rest angles
-        (a cogging order) would otherwise be paid for by that noise. False: the residual as
-        it is.
-    whiten : bool
-        Whiten every likelihood by the colour of the refitted nominal's null (an AR filter per
-        series, null.whitening_filters; needs n_null >= 3): the loop noise rings the flexible
-        mode, which a precise tip sensor sees far above its own noise. False: white residuals.
-    n_bootstrap : int
-        Replicates of the parametric bootstrap of the found effects' parameters (0: none). The
-        sensor noise also drives the real hub through the servo, which the white-residual
-        standard errors ignore; the reported error is the larger of the two.
-    output_params : str, optional
-        Write the improved model there (YAML, the project's schema).
+    settings : DiagnosisSettings, optional
+        The options (default: DiagnosisSettings()).
     progress : callable(str), optional
         Receives progress lines (which candidate, how many done, elapsed).
-
-    Returns
-    -------
-    DiagnosisReport
     """
-    t_start = time.perf_counter()
-    recordings = check_inputs(nominal, recordings)
-    names = list(candidates) if candidates is not None else list(C.CANDIDATE_NAMES)
-    unknown = [n for n in names if n not in C.CANDIDATE_NAMES]
-    if unknown:
-        raise DiagnosisError(f"unknown candidate effect(s) {', '.join(unknown)}; known: "
-                             f"{', '.join(C.CANDIDATE_NAMES)}")
-    if max_effects < 0:
-        raise DiagnosisError(f"max_effects must be >= 0 (got {max_effects})")
-    library = [c for c in C.library() if c.name in names]
-    budget = Budget(progress)
-    signals = signals_of(recordings)
-    lattice = encoder_lattice([r.theta for r in recordings])
-    sigma = noise_levels(recordings, signals, lattice, nominal, local=local_noise)
-    train, held = fold_masks(recordings, block_s, heldout_bags)
-    problem = Problem(recordings, signals, sigma, train, held, budget)
-    if rest_offsets and "theta" in signals:
-        problem.rest = rest_groups(recordings, sigma["theta"], (train, held))
 
-    # 0. the nominal model as given
-    budget.say(f"nominal model on {len(recordings)} recording(s), signals {', '.join(signals)}")
-    try:
-        as_given = problem.evaluate(nominal)
-    except Exception as exc:  # noqa: BLE001
-        raise DiagnosisError(f"the nominal model cannot be simulated on these recordings: {exc}") from None
+    def __init__(self, nominal: Params, recordings: Sequence[Recording],
+                 settings: DiagnosisSettings | None = None, *,
+                 progress: Callable[[str], None] | None = None):
+        self.t_start = time.perf_counter()
+        self.recordings = check_inputs(nominal, recordings)
+        if settings is None:
+            settings = DiagnosisSettings()
+        elif not isinstance(settings, DiagnosisSettings):
+            raise DiagnosisError(f"settings must be a DiagnosisSettings (got "
+                                 f"{type(settings).__name__})")
+        self.settings = s = settings
+        self.nominal = nominal
+        names = list(s.candidates) if s.candidates is not None else list(C.CANDIDATE_NAMES)
+        self.library = [c for c in C.library() if c.name in names]
+        self.budget = Budget(progress)
+        recs = self.recordings
+        self.signals = signals_of(recs)
+        self.lattice = encoder_lattice([r.theta for r in recs])
+        self.sigma = noise_levels(recs, self.signals, self.lattice, nominal,
+                                  local=s.local_noise)
+        self.train, self.held = fold_masks(recs, s.block_s, list(s.heldout_bags))
+        self.problem = Problem(recs, self.signals, self.sigma, self.train, self.held,
+                               self.budget)
+        if s.rest_offsets and "theta" in self.signals:
+            self.problem.rest = rest_groups(recs, self.sigma["theta"], (self.train, self.held))
+        # the stages, filled in by the steps
+        self.as_given: FitResult | None = None      # the nominal model as given (step 0)
+        self.base: Stage | None = None              # the refitted nominal (step 1)
+        self.current: Stage | None = None           # the model the selection has reached
+        self.stages: list[Stage] = []
+        self.results: list[CandidateResult] = []
+        self.rounds: list[SelectionRound] = []
+        self.null_rounds: list[dict] = []
+        self.measurements_decided = False
+        self.selection_done = False
+        self.full: Problem | None = None
+        self.final_fit: FitResult | None = None
+        self.nominal_full: FitResult | None = None
+        self.report: DiagnosisReport | None = None
 
-    # 1. refit its free physical parameters
-    ctx0 = _context(problem, Stage(nominal, [], as_given, []), lattice, light=True)
-    try:
-        free0 = C.base_free(nominal, ctx0, free)
-    except Exception as exc:  # noqa: BLE001 - a bad --free name
-        raise DiagnosisError(f"bad free parameter list: {exc}") from None
-    budget.say(f"refitting the nominal parameters {', '.join(f.name for f in free0)}")
-    fit0 = problem.fit(nominal, free0, apply=C.apply_values, max_iter=max_iter,
-                       final_jacobian=True, label="nominal")
-    if fit0.failed:
-        raise DiagnosisError(fit0.message)
-    problem.theta0 = list(fit0.theta0)
-    if whiten and n_null >= 3:
-        # the likelihood of every later model: that of the residual coloured the way the
-        # refitted nominal's own noise in the loop colours it (null.whitening_filters)
-        budget.say(f"colour of the null ({n_null} replicas of the refitted nominal)")
-        ns0 = replicate(problem, fit0.params, fit0.theta0, fit0.outputs,
-                        loop_noise(problem, fit0.params), n_null, seed=null_seed - 1)
-        problem.whiten = whitening_filters(problem, ns0) or None
-        if problem.whiten is not None:
-            refit0 = problem.fit(fit0.params, free0, apply=C.apply_values,
-                                 max_iter=max(2, max_iter // 2), final_jacobian=True,
-                                 label="nominal (whitened)", theta0=fit0.theta0)
-            if not refit0.failed:
-                fit0 = refit0
-                problem.theta0 = list(fit0.theta0)
+    # 1. ------------------------------------------------------------------------------------
+    def refit_nominal(self) -> Stage:
+        """Step 1: the nominal model's free physical parameters refitted on the training samples.
+
+        With ``whiten`` the refitted nominal is played n_null times with noise in the loop
+        first, and refitted again under the whitening filters of its null.
+        """
+        if self.base is not None:
+            return self.base
+        s, problem, budget = self.settings, self.problem, self.budget
+        nominal = self.nominal
+        budget.say(f"nominal model on {len(self.recordings)} recording(s), signals "
+                   f"{', '.join(self.signals)}")
+        try:
+            as_given = problem.evaluate(nominal)
+        except Exception as exc:  # noqa: BLE001
+            raise DiagnosisError(f"the nominal model cannot be simulated on these recordings: "
+                                 f"{exc}") from None
+        self.as_given = as_given
+        ctx0 = _context(problem, Stage(nominal, [], as_given, []), self.lattice, light=True)
+        try:
+            free0 = C.base_free(nominal, ctx0, list(s.free) if s.free is not None else None)
+        except Exception as exc:  # noqa: BLE001 - a bad --free name
+            raise DiagnosisError(f"bad free parameter list: {exc}") from None
+        budget.say(f"refitting the nominal parameters {', '.join(f.name for f in free0)}")
+        fit0 = problem.fit(nominal, free0, apply=C.apply_values, max_iter=s.max_iter,
+                           final_jacobian=True, label="nominal")
+        if fit0.failed:
+            raise DiagnosisError(fit0.message)
+        problem.theta0 = list(fit0.theta0)
+        if s.whiten and s.n_null >= 3:
+            # the likelihood of every later model: that of the residual coloured the way the
+            # refitted nominal's own noise in the loop colours it (null.whitening_filters)
+            budget.say(f"colour of the null ({s.n_null} replicas of the refitted nominal)")
+            ns0 = replicate(problem, fit0.params, fit0.theta0, fit0.outputs,
+                            loop_noise(problem, fit0.params), s.n_null, seed=s.null_seed - 1)
+            problem.whiten = whitening_filters(problem, ns0) or None
+            if problem.whiten is not None:
+                refit0 = problem.fit(fit0.params, free0, apply=C.apply_values,
+                                     max_iter=max(2, s.max_iter // 2), final_jacobian=True,
+                                     label="nominal (whitened)", theta0=fit0.theta0)
+                if not refit0.failed:
+                    fit0 = refit0
+                    problem.theta0 = list(fit0.theta0)
+                else:
+                    fit0 = problem.evaluate(fit0.params, theta0=fit0.theta0)
+                    problem.whiten = None
+        self.base = _score(problem, Stage(fit0.params, free0, fit0, []))
+        self.stages = [self.base]
+        self.current = self.base
+        return self.base
+
+    # 2. ------------------------------------------------------------------------------------
+    def locate(self, fit: FitResult | None = None) -> Localisation:
+        """Step 2: where the residual of ``fit`` (default: the model reached so far) is significant.
+
+        Windows over all samples (0.3 s, chi^2 quantile with Bonferroni over every window
+        position), their shared regime, per-series whiteness on all samples, the residual's
+        correlations with the regressors, and, for the model reached so far, the cogging order
+        screen and the tip resonator screening the next round starts from. No simulation;
+        the report's ``mismatch`` is this localisation of the nominal refitted on all samples
+        (step 4).
+        """
+        stage = None
+        if fit is None:
+            stage = self.current if self.current is not None else self.refit_nominal()
+            fit = stage.fit
+        recs, sigma, signals = self.recordings, self.sigma, self.signals
+        everything = [m | h for m, h in zip(self.train, self.held)]
+        n_tests = sum(len(r) for r in recs) * len(signals)
+        windows = locate(recs, fit.residuals, sigma, signals,
+                         level=1.0 - 0.01 / max(n_tests, 1))
+        _, white = _structured(recs, fit.residuals, sigma, signals, everything)
+        loc = Localisation(windows=windows, regime=shared_regime(windows), whiteness=white,
+                           correlations=regressor_correlations(recs, fit.residuals, everything))
+        if stage is not None:
+            ctx = _context(self.problem, stage, self.lattice)
+            loc.cogging_orders, loc.mode_resonances = ctx.cogging_orders, ctx.mode_resonances
+        return loc
+
+    # 3. ------------------------------------------------------------------------------------
+    def decide_measurements(self) -> Stage:
+        """The measurement candidates, decided by the readings before the dynamic ones.
+
+        encoder_quantization when every hub reading lies on a lattice (the quantiser then
+        enters the loop), differenced_velocity when every rate reading is the angle's backward
+        difference. Returns the model reached.
+        """
+        self.refit_nominal()
+        if self.measurements_decided:
+            return self.current
+        self.measurements_decided = True
+        problem, lattice, results = self.problem, self.lattice, self.results
+        enc = next((c for c in self.library if c.name == "encoder_quantization"), None)
+        if enc is not None:
+            why = enc.applicable(self.current.params,
+                                 _context(problem, self.current, lattice, light=True))
+            if why:
+                results.append(CandidateResult(enc.name, 0, applicable=False, reason=why))
             else:
-                fit0 = problem.evaluate(fit0.params, theta0=fit0.theta0)
-                problem.whiten = None
-    base = _score(problem, Stage(fit0.params, free0, fit0, []))
-    stages = [base]
-    results: list[CandidateResult] = []
-    current = base
-    null_rounds: list[dict] = []
+                self.current = _encoder_stage(problem, self.current, lattice, results,
+                                              self.budget)
+                self.stages.append(self.current)
+        vel = next((c for c in self.library if c.name == "differenced_velocity"), None)
+        if vel is not None:
+            vctx = _context(problem, self.current, lattice, light=True)
+            vctx.rate_is_difference = rate_is_difference(self.recordings)
+            why = vel.applicable(self.current.params, vctx)
+            if why:
+                results.append(CandidateResult(vel.name, 0, applicable=False, reason=why))
+            else:
+                self.current = _velocity_stage(problem, self.current, results, self.budget)
+                self.stages.append(self.current)
+        return self.current
 
-    # the measurement candidate: decided by the readings themselves
-    enc = next((c for c in library if c.name == "encoder_quantization"), None)
-    if enc is not None:
-        why = enc.applicable(current.params, _context(problem, current, lattice, light=True))
-        if why:
-            results.append(CandidateResult(enc.name, 0, applicable=False, reason=why))
-        else:
-            current = _encoder_stage(problem, current, lattice, results, budget)
-            stages.append(current)
+    def select_round(self) -> SelectionRound | None:
+        """One round of the forward selection: screen, calibrate on the null, refit, accept.
 
-    vel = next((c for c in library if c.name == "differenced_velocity"), None)
-    if vel is not None:
-        vctx = _context(problem, current, lattice, light=True)
-        vctx.rate_is_difference = rate_is_difference(recordings)
-        why = vel.applicable(current.params, vctx)
-        if why:
-            results.append(CandidateResult(vel.name, 0, applicable=False, reason=why))
-        else:
-            current = _velocity_stage(problem, current, results, budget)
-            stages.append(current)
-
-    # 2./3. forward selection
-    for rnd in range(1, max_effects + 1):
-        ctx = _context(problem, current, lattice)
+        Every applicable candidate is screened (trial values simulated exactly, the base
+        parameters re-adjusted to first order); the round's threshold is the weaker-bounded
+        minimum of -bic_threshold and the null's (the best screened delta BIC of n_null
+        replicas of the current model, a Gumbel law); the best screened below half of it are
+        refitted, and the best refit that beats the threshold, improves the held-out
+        likelihood by min_heldout and explains min_share of the held-out excess is accepted.
+        Returns None when the selection is over (max_effects rounds, or a round accepted
+        nothing).
+        """
+        self.decide_measurements()
+        if self.selection_done:
+            return None
+        s, problem, budget, results = self.settings, self.problem, self.budget, self.results
+        rnd = len(self.rounds) + 1
+        if rnd > s.max_effects:
+            self.selection_done = True
+            return None
+        current = self.current
+        ctx = _context(problem, current, self.lattice)
         proj = _Projector(current.fit.jacobian)
         r_cur = proj(problem.stacked(current.fit.residuals))
         ll_cur = _screen_loglik(problem, r_cur)
         N = max(_n(problem, "train"), 1)
         todo = []
         null_effects: dict[str, tuple[float, list]] = {}
-        applicable = [c for c in library if c.name not in current.effects and c.kind != "measurement"]
+        applicable = [c for c in self.library
+                      if c.name not in current.effects and c.kind != "measurement"]
         for k, cand in enumerate(applicable, 1):
             why = cand.applicable(current.params, ctx)
             if why:
@@ -478,36 +553,42 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
                 continue
             todo.append((best[0], cand, best[1], best[2]))
         todo.sort(key=lambda x: x[0])
+        screened = []
         for dbic, cand, probe, _ in todo:
-            results.append(CandidateResult(cand.name, rnd, screened_delta_bic=dbic,
-                                           best_probe=probe))
+            screened.append(CandidateResult(cand.name, rnd, screened_delta_bic=dbic,
+                                            best_probe=probe))
+        results.extend(screened)
         # the look-elsewhere cost: the best screened delta BIC the fitted model's own noise
         # would reach over every candidate and probe (replicas of the current model)
-        threshold = -bic_threshold
-        if n_null >= 3 and todo:
-            budget.say(f"round {rnd}: null of the screening ({n_null} replicas)")
+        threshold = -s.bic_threshold
+        null_row = None
+        if s.n_null >= 3 and todo:
+            budget.say(f"round {rnd}: null of the screening ({s.n_null} replicas)")
             noise = loop_noise(problem, current.params)
             ns = replicate(problem, current.params, current.fit.theta0, current.fit.outputs,
-                           noise, n_null, seed=null_seed + 1000 * rnd)
+                           noise, s.n_null, seed=s.null_seed + 1000 * rnd)
             vecs = [proj(problem.stacked(r)) for r in ns.residuals]
-            sel = screening_null(lambda e: _screen_loglik(problem, e), vecs, null_effects, alpha)
+            sel = screening_null(lambda e: _screen_loglik(problem, e), vecs, null_effects,
+                                 s.alpha)
             threshold = min(threshold, sel["threshold"])
-            null_rounds.append({"round": rnd, "effects": list(current.effects),
-                                "null_threshold": sel["threshold"], "threshold": threshold,
-                                "replicas": sel["replicas"],
-                                "null_best_delta_bic_median": float(np.median(
-                                    sel["best_delta_bic"])) if sel["best_delta_bic"] else None,
-                                "null_best_by": {w: sel["which"].count(w)
-                                                 for w in sorted(set(sel["which"]))},
-                                "data_best_screened_delta_bic": todo[0][0] if todo else None})
+            null_row = {"round": rnd, "effects": list(current.effects),
+                        "null_threshold": sel["threshold"], "threshold": threshold,
+                        "replicas": sel["replicas"],
+                        "null_best_delta_bic_median": float(np.median(
+                            sel["best_delta_bic"])) if sel["best_delta_bic"] else None,
+                        "null_best_by": {w: sel["which"].count(w)
+                                         for w in sorted(set(sel["which"]))},
+                        "data_best_screened_delta_bic": todo[0][0] if todo else None}
+            self.null_rounds.append(null_row)
         # a refit rarely turns a screened gain below half the threshold into a real one
-        refit = [t for t in todo if t[0] < 0.5 * threshold][:screen_top if rnd == 1
-                                                             else max(1, screen_top - 1)]
+        refit = [t for t in todo if t[0] < 0.5 * threshold][:s.screen_top if rnd == 1
+                                                             else max(1, s.screen_top - 1)]
         scored = []
         for j, (dbic, cand, probe, p_start) in enumerate(refit, 1):
             budget.say(f"round {rnd}: refitting {j}/{len(refit)} {cand.name} "
                        f"(screened delta BIC {dbic:+.0f})")
-            st = _refit_candidate(problem, current, cand, ctx, probe, p_start, candidate_iter)
+            st = _refit_candidate(problem, current, cand, ctx, probe, p_start,
+                                  s.candidate_iter)
             if st is None:
                 continue
             d = st.bic - current.bic
@@ -520,67 +601,158 @@ def diagnose(nominal: Params, recordings: Sequence[Recording], *,
             row.explained_share = share
             row.parameters = cand.report(st.params)
             scored.append((d, ho, cand, st, row, share))
-        ok = [s for s in scored if s[0] < threshold and
-              (not math.isfinite(s[1]) or (s[1] > min_heldout and s[5] >= min_share))]
+        ok = [x for x in scored if x[0] < threshold and
+              (not math.isfinite(x[1]) or (x[1] > s.min_heldout and x[5] >= s.min_share))]
+        out = SelectionRound(round=rnd, effects=list(current.effects), screened=screened,
+                             threshold=threshold, null=null_row,
+                             refitted=[x[4] for x in scored], accepted=None, stage=current)
+        self.rounds.append(out)
         if not ok:
             budget.say(f"round {rnd}: no candidate pays for itself; selection stops")
-            break
-        d, ho, cand, st, row, share = min(ok, key=lambda s: s[0])
+            self.selection_done = True
+            return out
+        d, ho, cand, st, row, share = min(ok, key=lambda x: x[0])
         row.accepted = True
         budget.say(f"round {rnd}: accepted {cand.name} (delta BIC {d:+.0f}, held-out "
                    f"{100 * ho:+.1f} %)")
-        current = st
-        stages.append(st)
+        self.current = out.stage = st
+        out.accepted = cand.name
+        self.stages.append(st)
+        return out
 
-    # 4. the selected model (and the refitted nominal) on all samples, with standard errors
-    everything = [m | h for m, h in zip(train, held)]
-    full = Problem(recordings, signals, sigma, everything, [np.zeros_like(m) for m in held], budget)
-    if problem.rest is not None:
-        full.rest = rest_groups(recordings, sigma["theta"], (everything,))
-    full.whiten = problem.whiten
-    budget.say("final fit of the selected model on all samples")
-    final_fit = full.fit(current.params, current.free, apply=C.apply_values,
-                         max_iter=max(2, max_iter // 2), final_jacobian=True, label="final",
-                         theta0=current.fit.theta0)
-    if final_fit.failed:
-        final_fit = current.fit
-    if current is base:
-        nominal_full = final_fit
-    else:
-        budget.say("refit of the nominal model on all samples (for the comparison)")
-        nominal_full = full.fit(base.params, base.free, apply=C.apply_values, max_iter=2,
-                                final_jacobian=True, label="nominal-all", theta0=base.fit.theta0)
-        if nominal_full.failed:
-            nominal_full = base.fit
+    def select(self) -> Stage:
+        """Step 3: the remaining rounds of the forward selection; returns the selected model."""
+        while self.select_round() is not None:
+            pass
+        return self.current
 
-    # 5. where, what, verdict: against what the selected model itself leaves
-    structure = None
-    noise = loop_noise(full, final_fit.params)
-    if n_null >= 3:
-        budget.say(f"null of the selected model ({n_null} replicas, noise in the loop)")
-        nf = replicate(full, final_fit.params, final_fit.theta0, final_fit.outputs, noise,
-                       n_null, seed=null_seed)
-        structure = structure_test(full, final_fit.residuals, nf, alpha=alpha)
-    report = _build_report(nominal, recordings, signals, sigma, lattice, problem, full, as_given,
-                           base, nominal_full, current, final_fit, stages, results, budget,
-                           t_start, heldout_bags, block_s, structure)
-    report.loop_noise = noise.as_dict()
-    report.null = {"replicas": n_null, "alpha": alpha, "rounds": null_rounds,
-                   "structure": structure.rows if structure is not None else []}
-    # honest uncertainties of what was found (not of partial fits of an unexplained residual)
-    effect_names = [f.name for f in current.free if f.name not in {b.name for b in base.free}]
-    if (n_bootstrap >= 2 and effect_names and report.verdict == "missing_physics"
-            and not final_fit.failed):
-        boot = _bootstrap(full, current, final_fit, effect_names, n_bootstrap, budget)
-        _apply_bootstrap(report, boot)
-        report.wall_time_s = time.perf_counter() - t_start
-        report.simulations = budget.sims
-    if output_params:
-        dump_params(report.improved_params, output_params,
-                    header=f"improved model written by flexlink diagnose\nverdict: {report.verdict}"
-                    f"\nfindings: {', '.join(f['effect'] for f in report.findings) or 'none'}")
-        report.params_file = str(output_params)
+    # 4. ------------------------------------------------------------------------------------
+    def final_model(self) -> FitResult:
+        """Step 4: the selected model (and the refitted nominal) refitted on all samples."""
+        if self.final_fit is not None:
+            return self.final_fit
+        self.select()
+        s, budget, current, base = self.settings, self.budget, self.current, self.base
+        recs, held = self.recordings, self.held
+        everything = [m | h for m, h in zip(self.train, held)]
+        full = Problem(recs, self.signals, self.sigma, everything,
+                       [np.zeros_like(m) for m in held], budget)
+        if self.problem.rest is not None:
+            full.rest = rest_groups(recs, self.sigma["theta"], (everything,))
+        full.whiten = self.problem.whiten
+        budget.say("final fit of the selected model on all samples")
+        final_fit = full.fit(current.params, current.free, apply=C.apply_values,
+                             max_iter=max(2, s.max_iter // 2), final_jacobian=True,
+                             label="final", theta0=current.fit.theta0)
+        if final_fit.failed:
+            final_fit = current.fit
+        if current is base:
+            nominal_full = final_fit
+        else:
+            budget.say("refit of the nominal model on all samples (for the comparison)")
+            nominal_full = full.fit(base.params, base.free, apply=C.apply_values, max_iter=2,
+                                    final_jacobian=True, label="nominal-all",
+                                    theta0=base.fit.theta0)
+            if nominal_full.failed:
+                nominal_full = base.fit
+        self.full, self.final_fit, self.nominal_full = full, final_fit, nominal_full
+        return final_fit
+
+    # 5. ------------------------------------------------------------------------------------
+    def verdict(self) -> DiagnosisReport:
+        """Step 5: the verdict against what the selected model itself leaves; the report.
+
+        Runs every step not yet run. The found effects' standard errors are raised to the
+        parametric bootstrap's RMS error where that is larger (n_bootstrap >= 2).
+        """
+        if self.report is not None:
+            return self.report
+        self.final_model()
+        s, budget, full, final_fit = self.settings, self.budget, self.full, self.final_fit
+        current, base = self.current, self.base
+        structure = None
+        noise = loop_noise(full, final_fit.params)
+        if s.n_null >= 3:
+            budget.say(f"null of the selected model ({s.n_null} replicas, noise in the loop)")
+            nf = replicate(full, final_fit.params, final_fit.theta0, final_fit.outputs, noise,
+                           s.n_null, seed=s.null_seed)
+            structure = structure_test(full, final_fit.residuals, nf, alpha=s.alpha)
+        heldout_bags = list(s.heldout_bags)
+        report = _build_report(self.nominal, self.recordings, self.signals, self.sigma,
+                               self.lattice, self.problem, full, self.as_given, base,
+                               self.nominal_full, current, final_fit, self.stages,
+                               self.results, budget, self.t_start, heldout_bags, s.block_s,
+                               structure)
+        report.loop_noise = noise.as_dict()
+        report.null = {"replicas": s.n_null, "alpha": s.alpha, "rounds": self.null_rounds,
+                       "structure": structure.rows if structure is not None else []}
+        # honest uncertainties of what was found (not of partial fits of an unexplained residual)
+        effect_names = [f.name for f in current.free if f.name not in {b.name for b in base.free}]
+        if (s.n_bootstrap >= 2 and effect_names and report.verdict == "missing_physics"
+                and not final_fit.failed):
+            boot = _bootstrap(full, current, final_fit, effect_names, s.n_bootstrap, budget)
+            _apply_bootstrap(report, boot)
+            report.wall_time_s = time.perf_counter() - self.t_start
+            report.simulations = budget.sims
+        self.report = report
+        return report
+
+    def run(self) -> DiagnosisReport:
+        """Every step; the report (the same as :meth:`verdict`)."""
+        return self.verdict()
+
+
+def diagnose(nominal: Params, recordings: Sequence[Recording], *,
+             output_params: str | None = None,
+             progress: Callable[[str], None] | None = None, **options) -> DiagnosisReport:
+    """Find the physics the nominal model leaves out of the recordings.
+
+    ``Diagnosis(nominal, recordings, DiagnosisSettings(**options), progress=progress).run()``.
+
+    Parameters
+    ----------
+    nominal : Params
+        The model (flexible or second_order) as the user believes it.
+    recordings : sequence of Recording
+        Bags read with flexlink_ros.bags.read_recording, or Recording.from_sim.
+    output_params : str, optional
+        Kept for compatibility: writes the improved model there through the command line's
+        writer (``flexlink_ros.cli.diagnose.write_improved_params``), which new code calls
+        itself (or ``write_outputs`` for report.json and the HTML page too).
+    progress : callable(str), optional
+        Receives progress lines (which candidate, how many done, elapsed).
+    **options
+        The fields of :class:`DiagnosisSettings` (``DiagnosisSettings.describe()``): free,
+        candidates, heldout_bags, block_s, max_effects, bic_threshold, min_heldout, min_share,
+        screen_top, max_iter, candidate_iter, n_bootstrap, n_null, alpha, null_seed,
+        local_noise, rest_offsets, whiten.
+
+    Returns
+    -------
+    DiagnosisReport
+    """
+    report = Diagnosis(nominal, recordings, DiagnosisSettings(**options),
+                       progress=progress).run()
+    if output_params:   # kept for compatibility: the command line's writer
+        from ..cli.diagnose import write_improved_params
+        write_improved_params(report, output_params)
     return report
+
+
+def _signature():
+    """diagnose's signature with every option of DiagnosisSettings spelled out (for help())."""
+    import inspect
+    from dataclasses import fields as _fields
+    P = inspect.Parameter
+    params = [P("nominal", P.POSITIONAL_OR_KEYWORD, annotation="Params"),
+              P("recordings", P.POSITIONAL_OR_KEYWORD, annotation="Sequence[Recording]")]
+    params += [P(f.name, P.KEYWORD_ONLY, default=f.default) for f in _fields(DiagnosisSettings)]
+    params += [P("output_params", P.KEYWORD_ONLY, default=None),
+               P("progress", P.KEYWORD_ONLY, default=None)]
+    return inspect.Signature(params, return_annotation="DiagnosisReport")
+
+
+diagnose.__signature__ = _signature()
 
 
 def _find(results, name, rnd) -> CandidateResult:

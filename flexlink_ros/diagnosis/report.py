@@ -25,7 +25,6 @@ NRMSE is in percent, 100 ||y - y_hat|| / ||y - mean(y)|| (identification's defin
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -138,11 +137,14 @@ class DiagnosisReport:
         })
 
     def write_json(self, path: str | Path) -> None:
-        Path(path).write_text(json.dumps(self.to_dict(), indent=2) + "\n")
+        """Kept for compatibility: the command line's writer (cli.diagnose.write_report_json)."""
+        from ..cli.diagnose import write_report_json
+        write_report_json(self, path)
 
     def write_html(self, path: str | Path) -> None:
-        from .html import render_html
-        Path(path).write_text(render_html(self))
+        """Kept for compatibility: the command line's writer (cli.diagnose.write_report_html)."""
+        from ..cli.diagnose import write_report_html
+        write_report_html(self, path)
 
     # -- text ----------------------------------------------------------------------------
     def summary(self) -> str:
