@@ -118,3 +118,28 @@ def test_a_settings_object_of_the_wrong_type_is_refused(case):
     nominal, recs = case
     with pytest.raises(DiagnosisError, match="settings must be a DiagnosisSettings"):
         Diagnosis(nominal, recs, {"max_effects": 1})
+
+
+def test_the_command_lines_options_become_settings():
+    from flexlink_ros.cli.diagnose import settings_from_args
+    from flexlink_ros.cli.main import build_parser
+    args = build_parser().parse_args(
+        ["diagnose", "--model", "m.yaml", "b1", "--candidates", "gravity, cogging",
+         "--max-effects", "2", "--null-replicas", "8", "--whiten", "--rest-offsets",
+         "--local-noise", "--bic-threshold", "12", "--heldout-bag", "b1"])
+    s = settings_from_args(args)
+    assert s == DiagnosisSettings(candidates=("gravity", "cogging"), max_effects=2, n_null=8,
+                                  whiten=True, rest_offsets=True, local_noise=True,
+                                  bic_threshold=12.0, heldout_bags=("b1",))
+    defaults = settings_from_args(build_parser().parse_args(["diagnose", "--model", "m.yaml"]))
+    assert defaults == DiagnosisSettings()
+
+
+def test_a_bad_command_line_option_is_exit_2_naming_it(tmp_path, capsys):
+    from flexlink_ros.cli.main import main
+    from flexlink_ros.params import default_params_path
+    code = main(["diagnose", "--model", str(default_params_path()), str(tmp_path / "no_bag"),
+                 "--null-replicas", "-3"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "n_null must be an integer >= 0 (got -3)" in err

@@ -53,6 +53,19 @@ def register(sub) -> None:
     p.add_argument("--max-effects", type=int, default=3, help="most effects to add (default 3)")
     p.add_argument("--bic-threshold", type=float, default=None,
                    help="BIC decrease a candidate must achieve (default 10)")
+    p.add_argument("--null-replicas", type=int, default=None, metavar="N",
+                   help="replicas of the null (the fitted model with noise in the loop) that "
+                   "calibrate every round's threshold and the verdict (default 24; 0: fixed "
+                   "thresholds alone)")
+    p.add_argument("--local-noise", action="store_true",
+                   help="noise levels as the median over 1 s windows, not whole recordings "
+                   "(a lightly damped mode ringing after a step does not pass for noise)")
+    p.add_argument("--rest-offsets", action="store_true",
+                   help="a free offset per rest run of the hub in every likelihood (where a "
+                   "hub that friction holds stops is decided by the loop's noise too)")
+    p.add_argument("--whiten", action="store_true",
+                   help="whiten every likelihood by the colour the refitted nominal's noise "
+                   "in the loop gives its tip residual (docs/diagnosis.md, 'The likelihood')")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
 
@@ -65,12 +78,13 @@ def _read(path: str):
 
 
 def run(args) -> int:
-    from ..diagnosis import Diagnosis, DiagnosisSettings
+    from ..diagnosis import Diagnosis
     from ..diagnosis.data import DiagnosisError
     from pathlib import Path
 
     if not args.bags:
         raise DiagnosisError("no bags given: name at least one recording (BAG ...)")
+    settings = settings_from_args(args)   # a bad option fails here, before any reading
     nominal = load_params(args.model)
     recordings = [_read(b) for b in args.bags]
     direct = []
@@ -81,14 +95,6 @@ def run(args) -> int:
         for row in direct:
             sig = ", ".join(f"{k} {v:.3g}" for k, v in row["rmse"].items())
             print(f"{row['bag']} vs {row['sim']}: RMSE {sig} over {row['n']} ticks")
-    free = [s.strip() for s in args.free.split(",") if s.strip()] if args.free else None
-    cands = [s.strip() for s in args.candidates.split(",") if s.strip()] if args.candidates else None
-    options = {"free": free, "candidates": cands,
-               "heldout_bags": [str(b) for b in args.heldout_bag], "block_s": args.block,
-               "max_effects": args.max_effects}
-    if args.bic_threshold is not None:
-        options["bic_threshold"] = args.bic_threshold
-    settings = DiagnosisSettings(**options)   # a bad option fails here, before any fitting
     params_out = args.params_out
     if params_out is None and args.json:
         params_out = str(Path(args.json).with_name("improved.yaml"))
@@ -108,6 +114,24 @@ def run(args) -> int:
     for label, path in write_outputs(report, json_path=args.json, html_path=args.html):
         print(f"{label}: {path}")
     return 0
+
+
+def settings_from_args(args):
+    """The DiagnosisSettings of the command line's options (DiagnosisError on a bad value)."""
+    from ..diagnosis import DiagnosisSettings
+
+    def names(text):
+        return [s.strip() for s in text.split(",") if s.strip()] if text else None
+
+    options = {"free": names(args.free), "candidates": names(args.candidates),
+               "heldout_bags": [str(b) for b in args.heldout_bag], "block_s": args.block,
+               "max_effects": args.max_effects, "local_noise": args.local_noise,
+               "rest_offsets": args.rest_offsets, "whiten": args.whiten}
+    if args.bic_threshold is not None:
+        options["bic_threshold"] = args.bic_threshold
+    if args.null_replicas is not None:
+        options["n_null"] = args.null_replicas
+    return DiagnosisSettings(**options)
 
 
 # -- the files of a diagnosis ------------------------------------------------------------------
