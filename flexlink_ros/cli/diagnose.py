@@ -6,6 +6,9 @@
 Progress (which candidate, how many done, elapsed) goes to stderr; a short summary (verdict,
 where, what, before/after fit) to stdout. Exit status 0 whatever the verdict (it is data, not
 an error); 2 on bad input.
+
+The files of a diagnosis (report.json, the HTML page, the improved model's YAML) are written
+here, by :func:`write_outputs`; the library (flexlink_ros.diagnosis) writes none.
 """
 from __future__ import annotations
 
@@ -50,6 +53,19 @@ def register(sub) -> None:
     p.add_argument("--max-effects", type=int, default=3, help="most effects to add (default 3)")
     p.add_argument("--bic-threshold", type=float, default=None,
                    help="BIC decrease a candidate must achieve (default 10)")
+    p.add_argument("--null-replicas", type=int, default=None, metavar="N",
+                   help="replicas of the null (the fitted model with noise in the loop) that "
+                   "calibrate every round's threshold and the verdict (default 24; 0: fixed "
+                   "thresholds alone)")
+    p.add_argument("--local-noise", action="store_true",
+                   help="noise levels as the median over 1 s windows, not whole recordings "
+                   "(a lightly damped mode ringing after a step does not pass for noise)")
+    p.add_argument("--rest-offsets", action="store_true",
+                   help="a free offset per rest run of the hub in every likelihood (where a "
+                   "hub that friction holds stops is decided by the loop's noise too)")
+    p.add_argument("--whiten", action="store_true",
+                   help="whiten every likelihood by the colour the refitted nominal's noise "
+                   "in the loop gives its tip residual (docs/diagnosis.md, 'The likelihood')")
     p.add_argument("-q", "--quiet", action="store_true", help="no progress on stderr")
     p.set_defaults(func=run)
 
@@ -62,12 +78,13 @@ def _read(path: str):
 
 
 def run(args) -> int:
-    from ..diagnosis import BIC_THRESHOLD, diagnose
+    from ..diagnosis import Diagnosis
     from ..diagnosis.data import DiagnosisError
     from pathlib import Path
 
     if not args.bags:
         raise DiagnosisError("no bags given: name at least one recording (BAG ...)")
+    settings = settings_from_args(args)   # a bad option fails here, before any reading
     nominal = load_params(args.model)
     recordings = [_read(b) for b in args.bags]
     direct = []
@@ -78,9 +95,6 @@ def run(args) -> int:
         for row in direct:
             sig = ", ".join(f"{k} {v:.3g}" for k, v in row["rmse"].items())
             print(f"{row['bag']} vs {row['sim']}: RMSE {sig} over {row['n']} ticks")
-    free = [s.strip() for s in args.free.split(",") if s.strip()] if args.free else None
-    cands = [s.strip() for s in args.candidates.split(",") if s.strip()] if args.candidates else None
-    heldout = [str(b) for b in args.heldout_bag]
     params_out = args.params_out
     if params_out is None and args.json:
         params_out = str(Path(args.json).with_name("improved.yaml"))
@@ -92,20 +106,78 @@ def run(args) -> int:
             except OSError as exc:
                 raise DiagnosisError(f"cannot create the folder of {out}: {exc.strerror}") from None
     progress = None if args.quiet else (lambda m: print(m, file=sys.stderr, flush=True))
-    report = diagnose(nominal, recordings, free=free, candidates=cands, heldout_bags=heldout,
-                      block_s=args.block, max_effects=args.max_effects,
-                      bic_threshold=BIC_THRESHOLD if args.bic_threshold is None
-                      else args.bic_threshold, output_params=params_out, progress=progress)
+    report = Diagnosis(nominal, recordings, settings, progress=progress).run()
     if direct:
         report.extra["direct_comparison"] = direct
+    write_outputs(report, params_path=params_out)   # the summary names the improved model
     print(report.summary())
-    if args.json:
-        write_json(args.json, report.to_dict())
-        print(f"report: {args.json}")
-    if args.html:
-        report.write_html(args.html)
-        print(f"html: {args.html}")
+    for label, path in write_outputs(report, json_path=args.json, html_path=args.html):
+        print(f"{label}: {path}")
     return 0
+
+
+def settings_from_args(args):
+    """The DiagnosisSettings of the command line's options (DiagnosisError on a bad value)."""
+    from ..diagnosis import DiagnosisSettings
+
+    def names(text):
+        return [s.strip() for s in text.split(",") if s.strip()] if text else None
+
+    options = {"free": names(args.free), "candidates": names(args.candidates),
+               "heldout_bags": [str(b) for b in args.heldout_bag], "block_s": args.block,
+               "max_effects": args.max_effects, "local_noise": args.local_noise,
+               "rest_offsets": args.rest_offsets, "whiten": args.whiten}
+    if args.bic_threshold is not None:
+        options["bic_threshold"] = args.bic_threshold
+    if args.null_replicas is not None:
+        options["n_null"] = args.null_replicas
+    return DiagnosisSettings(**options)
+
+
+# -- the files of a diagnosis ------------------------------------------------------------------
+
+def write_improved_params(report, path) -> None:
+    """The improved model as a parameter file (the project's YAML schema); notes it in the report.
+
+    The header names the verdict and the findings; ``report.params_file`` becomes ``path``
+    (report.json ``improved.params_file``).
+    """
+    from ..params import dump_params
+    findings = ", ".join(f["effect"] for f in report.findings) or "none"
+    dump_params(report.improved_params, path,
+                header=f"improved model written by flexlink diagnose\nverdict: {report.verdict}"
+                f"\nfindings: {findings}")
+    report.params_file = str(path)
+
+
+def write_report_json(report, path) -> None:
+    """report.json: ``report.to_dict()`` as indented JSON (NaN and inf as null)."""
+    write_json(path, report.to_dict())
+
+
+def write_report_html(report, path) -> None:
+    """The self-contained HTML page of the report (flexlink_ros.diagnosis.html)."""
+    from pathlib import Path
+    from ..diagnosis.html import render_html
+    Path(path).write_text(render_html(report))
+
+
+def write_outputs(report, *, json_path=None, html_path=None, params_path=None) -> list:
+    """Write the files of a diagnosis that are given a path; returns (what, path) pairs.
+
+    The improved model first (report.json names its file), then report.json, then the page.
+    """
+    written = []
+    if params_path:
+        write_improved_params(report, params_path)
+        written.append(("improved model", str(params_path)))
+    if json_path:
+        write_report_json(report, json_path)
+        written.append(("report", str(json_path)))
+    if html_path:
+        write_report_html(report, html_path)
+        written.append(("html", str(html_path)))
+    return written
 
 
 def _nominal_from_sim(nominal, sim_rec, args):
