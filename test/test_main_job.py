@@ -204,3 +204,25 @@ def test_report_loads_in_a_headless_browser(tmp_path, spawn, ros_domain_id):
         assert len(images) >= min_images, (page, images)
         assert all(i["ok"] for i in images), (page, [i for i in images if not i["ok"]])
         assert tables and all(n > 0 for n in tables), (page, tables)
+
+
+def test_main_job_experiment_by_detection_after_its_recordings(tmp_path, spawn,
+                                                               ros_domain_id):
+    """--experiment-criterion detection: the design scored jointly with the job's bags
+    (experiment_prior_bags through the optimizer service), the report's candidates as
+    families over the magnitude prior."""
+    out = tmp_path / "demo"
+    _demo(spawn, out, ros_domain_id, "--no-animation", "--experiment", "always",
+          "--experiment-criterion", "detection")
+    summary = json.loads((out / "summary.json").read_text())
+    assert all(s["ok"] for s in summary["steps"])
+    ex = summary["experiment"]
+    assert ex["ran"] and ex["criterion"] == "detection"
+    assert "--experiment-criterion detection" in ex["reason"]
+    recorded = [Path(b).name for b in summary["bags"]]
+    assert ex["prior_bags"] == recorded[:-1] and len(ex["prior_bags"]) == 3
+    design = json.loads((out / "models" / "design_experiment.json").read_text())
+    assert design["criterion_name"] == "detection" and design["prior_recordings"] == 3
+    assert design["criterion"]["feasible"]
+    assert set(design["criterion"]["detection_probability"]) == set(ex["hypotheses"][1:])
+    assert ex["after"]["bags"][-1] == recorded[-1] and len(ex["after"]["bags"]) == 4

@@ -48,6 +48,11 @@ def register(sub) -> None:
     p.add_argument("--experiment", choices=("auto", "always", "never"), default="auto",
                    help="the experiment-design step: auto = only when the diagnosis is "
                    "ambiguous or a parameter is not identifiable (default), always, never")
+    p.add_argument("--experiment-criterion", default="auto",
+                   choices=("auto", "discrimination", "detection", "d-optimal"),
+                   help="the experiment step's criterion: auto = discrimination when the "
+                   "diagnosis is ambiguous, d-optimal when a parameter is weakly identified "
+                   "(default); or one of the design criteria of `flexlink experiment`")
     p.add_argument("--no-animation", action="store_true", help="skip the animated GIF of the "
                    "two slews in the report (saves a few seconds)")
     p.set_defaults(func=run)
@@ -64,7 +69,8 @@ def run(args) -> int:
                       noise_theta=args.noise_theta, noise_tip=args.noise_tip, seed=args.seed,
                       domain_id=args.domain_id, quick=args.quick, robust=args.robust,
                       robust_frequency=args.robust_frequency,
-                      animation=not args.no_animation, experiment=args.experiment)
+                      animation=not args.no_animation, experiment=args.experiment,
+                      experiment_criterion=args.experiment_criterion)
     opts.check()  # every option before any work: a bad one is exit 2 at once
     print(f"flexlink demo: output in {opts.out.resolve()}", flush=True)
     try:

@@ -63,6 +63,10 @@ def register(sub) -> None:
                    "move; --duration each) are already made: score every command jointly "
                    "with them and, without --report, put each library effect at the largest "
                    "magnitude they leave undecided")
+    p.add_argument("--prior-bags", default=None, metavar="BAG,BAG",
+                   help="recordings already made (bags, comma-separated): their commands are "
+                   "scored jointly with every command as --after-standard does (each from "
+                   "rest at its first command, held or cut to --duration); both may be given")
     p.add_argument("--json", metavar="FILE", required=True, help="write the design here")
     p.set_defaults(func=run)
 
@@ -85,9 +89,10 @@ def _problem(args):
         if not parameters:
             raise ExperimentError(f"--identification {args.identification}: every parameter is "
                                   "identified to 10 % or better; name --parameters to pin down")
-    if args.criterion == "d-optimal" and getattr(args, "after_standard", False):
-        raise ExperimentError("--after-standard: only with --criterion discrimination or "
-                              "detection")
+    if args.criterion == "d-optimal" and (getattr(args, "after_standard", False)
+                                          or getattr(args, "prior_bags", None)):
+        raise ExperimentError("--after-standard and --prior-bags: only with --criterion "
+                              "discrimination or detection")
     if args.criterion == "d-optimal" and not parameters:
         raise ExperimentError("--criterion d-optimal needs --parameters or --identification")
     prob = ExperimentProblem(duration=args.duration, intervals=args.intervals,
@@ -105,7 +110,7 @@ def _problem(args):
 
 def run(args) -> int:
     from ..experiment import (ExperimentError, design_experiment, load_hypotheses, load_slew,
-                              parse_effects)
+                              parse_effects, parse_paths, prepare_hypotheses, prior_commands)
     from ..experiment.sources import STANDARD_SLEW_FILES
     problem = _problem(args)
     out = Path(args.json)
@@ -116,15 +121,17 @@ def run(args) -> int:
     params = load_params(args.model or default_params_path())
     hyps, noise = load_hypotheses(params, args.report, parse_effects(args.effects))
     slew = load_slew(args.standard_slew, STANDARD_SLEW_FILES)
-    prior, undecided = None, None
+    bags = parse_paths(args.prior_bags)
+    for b in bags:
+        if not Path(b).exists():
+            raise ExperimentError(f"--prior-bags {b}: no such bag")
+    prior = []
     if args.after_standard:
-        from ..experiment import standard_commands, undetected_hypotheses
+        from ..experiment import standard_commands
         prior = list(standard_commands(problem.duration, params.servo.rate, slew).values())
-        if not args.report:
-            hyps, undecided = undetected_hypotheses(hyps, noise, problem, prior)
-    if problem.criterion == "detection":
-        from ..experiment import magnitude_prior
-        hyps = magnitude_prior(hyps)
+    prior += prior_commands(bags, params.servo.rate)
+    hyps, undecided = prepare_hypotheses(hyps, noise, problem, prior, bool(args.report))
+    prior = prior or None
     result = design_experiment(hyps, noise, problem, slew=slew, prior=prior)
     print(result.summary())
     if undecided:
@@ -141,7 +148,8 @@ def run(args) -> int:
                           ("--tip-limit", args.tip_limit), ("--travel-deg", args.travel_deg),
                           ("--intervals", args.intervals),
                           ("--max-iterations", args.max_iterations),
-                          ("--effects", args.effects), ("--json", args.json))
+                          ("--effects", args.effects), ("--prior-bags", args.prior_bags),
+                          ("--json", args.json))
         + (("--criterion", args.criterion),) * (args.criterion != "discrimination")
         + (("--parameters", ",".join(problem.parameters)),) * (args.criterion == "d-optimal")
         if v is not None for x in (flag, f"{v:g}" if isinstance(v, float) else str(v))]

@@ -16,12 +16,14 @@ from .design import (CRITERIA, DEFAULT_NOISE, NUISANCE, CommandScore, Experiment
                      undetected_hypotheses, undetected_level)
 from .hypotheses import (ExperimentError, Hypothesis, default_effect_values, default_hypotheses,
                          hypotheses_from_report, scaled_effect_values)
-from .sources import load_hypotheses, load_slew, parse_effects, read_json, weak_parameters
+from .sources import (load_hypotheses, load_slew, parse_effects, parse_paths, prepare_hypotheses,
+                      prior_commands, read_json, weak_parameters)
 
 __all__ = ["CRITERIA", "CommandScore", "DEFAULT_NOISE", "ExperimentDesign", "ExperimentError",
            "ExperimentProblem", "ExperimentResult", "Hypothesis", "NUISANCE", "chirp",
            "default_effect_values", "default_hypotheses", "design_experiment",
            "magnitude_prior", "primitive_commands",
-           "hypotheses_from_report", "load_hypotheses", "load_slew", "parse_effects", "prbs",
+           "hypotheses_from_report", "load_hypotheses", "load_slew", "parse_effects",
+           "parse_paths", "prbs", "prepare_hypotheses", "prior_commands",
            "read_json", "scaled_effect_values", "standard_commands", "undetected_hypotheses",
            "undetected_level", "weak_parameters"]

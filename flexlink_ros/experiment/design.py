@@ -34,7 +34,8 @@ parameter errors (Cramer-Rao), reported per parameter.
 
 Command: a start command plus theta_c from piecewise-constant rates u on ``intervals`` equal
 intervals of the duration (as the optimizer's designs). Constraints, checked by simulation of
-every hypothesis: |tau| <= torque limit, |tip| <= tip limit, |theta_c| <= travel. During the
+every hypothesis: |tau| <= torque limit, |tip| <= tip limit, |theta_c| <= travel, and (on the
+command) |theta_c_dot| <= the player's rate bound (contract.MAX_COMMAND_RATE). During the
 search they are a quadratic penalty; the answer is then scaled down (bisection on a factor of
 u) until every hypothesis meets all of them.
 
@@ -61,6 +62,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from ..contract import MAX_COMMAND_RATE
 from ..errors import FlexlinkError, SimulationError
 from ..simulation import from_rates, min_jerk, step
 from ..simulation.batch import simulate_batch
@@ -103,6 +105,9 @@ class ExperimentProblem:
     tip_limit: float | None = None
     travel: float = math.pi / 2
     max_rate: float = 1.0            # rad/s, bound on each correction rate u
+    #: rad/s, bound on the command's own rate (its theta_c_dot, central differences as the
+    #: design file writes it): the player refuses a trajectory beyond contract.MAX_COMMAND_RATE
+    command_rate_limit: float = MAX_COMMAND_RATE
     softmin: float = 0.5             # temperature of the soft minimum, log units
     nuisance: bool = True
     max_iterations: int = 5
@@ -139,6 +144,10 @@ class ExperimentProblem:
             bad("travel", self.travel, "must be > 0 rad")
         if not (math.isfinite(self.max_rate) and self.max_rate > 0):
             bad("max_rate", self.max_rate, "must be > 0 rad/s")
+        if not (math.isfinite(self.command_rate_limit) and
+                0 < self.command_rate_limit <= MAX_COMMAND_RATE):
+            bad("command_rate_limit", self.command_rate_limit,
+                f"must be > 0 and at most {MAX_COMMAND_RATE:g} rad/s")
         if not (math.isfinite(self.softmin) and self.softmin > 0):
             bad("softmin", self.softmin, "must be > 0")
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
@@ -686,11 +695,17 @@ class ExperimentDesign:
         lo = L.min(axis=1, keepdims=True)
         return lo[:, 0] - T * np.log(np.mean(np.exp(-(L - lo) / T), axis=1))
 
+    def _command_rate(self, cmds: np.ndarray) -> np.ndarray:
+        """(M,) peak |theta_c_dot| of each command, rad/s (central differences, as written)."""
+        return np.max(np.abs(np.gradient(cmds, 1.0 / self.rate, axis=-1)), axis=-1)
+
     def _violation(self, cmds, tau_pk, tip_pk) -> np.ndarray:
         th = np.max(np.abs(cmds), axis=1)
         v = (np.maximum(tau_pk / self.torque_limit - 1, 0) ** 2
              + np.maximum(tip_pk / self.tip_limit - 1, 0) ** 2
-             + np.maximum(th / self.problem.travel - 1, 0) ** 2)
+             + np.maximum(th / self.problem.travel - 1, 0) ** 2
+             + np.maximum(self._command_rate(cmds) / self.problem.command_rate_limit - 1, 0)
+             ** 2)
         return v
 
     def _information(self, cmds: np.ndarray):
@@ -758,7 +773,9 @@ class ExperimentDesign:
         tol = 1e-9
         feasible = bool(tau[0] <= self.torque_limit * (1 + tol)
                         and tip[0] <= self.tip_limit * (1 + tol)
-                        and th <= self.problem.travel * (1 + tol))
+                        and th <= self.problem.travel * (1 + tol)
+                        and self._command_rate(cmd[None])[0]
+                        <= self.problem.command_rate_limit * (1 + tol))
         if self.d_optimal:
             F = D[0]
             ev = np.linalg.eigvalsh(F)

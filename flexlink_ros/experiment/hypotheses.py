@@ -92,8 +92,16 @@ def scaled_effect_values(params: Params, effect: str, values: dict, scale: float
     effect has no one magnitude (structure changes, a saturation limit)."""
     out = dict(values)
     if effect in ("stiction", "stribeck"):
+        # the finder's candidates (a report's probes and refits) name the excess over the
+        # sliding level directly; the library's defaults name the absolute level
+        excess = f"effects.{effect}.excess"
+        if excess in values:
+            out[excess] = scale * values[excess]
+            return out
         cd = params.actuator.coulomb
         key = f"effects.{effect}." + ("breakaway" if effect == "stiction" else "static")
+        if key not in values:
+            return None
         out[key] = cd + scale * (values[key] - cd)
         return out
     key = {"coulomb_friction": "actuator.coulomb", "backlash": "effects.backlash.width",

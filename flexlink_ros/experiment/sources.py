@@ -3,8 +3,9 @@
 One home for what `flexlink experiment` and the optimizer node's ``~/design_experiment`` both
 read, so the two agree: the hypotheses and sensor noise (:func:`load_hypotheses`), the
 weakly identified parameters of a grey-box fit (:func:`weak_parameters`) and the standard
-2 s slew scored among the comparisons (:func:`load_slew`). Errors are
-:class:`ExperimentError` naming the file and field.
+2 s slew scored among the comparisons (:func:`load_slew`), the commands of the recordings
+already made (:func:`prior_commands`) and what a design makes of them
+(:func:`prepare_hypotheses`). Errors are :class:`ExperimentError` naming the file and field.
 """
 from __future__ import annotations
 
@@ -105,3 +106,59 @@ def load_slew(path: str | Path | None, defaults: tuple[Path, ...] = (),
             except (OSError, ValueError, KeyError, TypeError):
                 raise ExperimentError(f"{what} {f}: no 'theta_c' list") from None
     return None
+
+
+def parse_paths(text: str | None) -> list[str]:
+    """'a.bag, b' -> ['a.bag', 'b']; None or '' -> []."""
+    return [p.strip() for p in (text or "").split(",") if p.strip()]
+
+
+def prior_commands(bags: list[str], rate: float, what: str = "--prior-bags"
+                   ) -> list[np.ndarray]:
+    """theta_c of each recorded bag (the ``command`` topic, on the servo tick grid), shifted
+    to start at 0 (a design simulates every command from rest at 0; only gravity and cogging
+    depend on the absolute angle, and those by a fraction of the travel).
+
+    Raises ExperimentError naming the bag: unreadable, or recorded at another servo rate than
+    ``rate`` (Hz, the model's).
+    """
+    from ..bags import read_recording
+    from ..errors import FlexlinkError
+    out = []
+    for b in bags:
+        try:
+            rec = read_recording(b)
+        except FlexlinkError as exc:
+            raise ExperimentError(f"{what} {b}: {exc}") from None
+        if abs(rec.rate - rate) > 1e-6 * rate:
+            raise ExperimentError(f"{what} {b}: recorded at {rec.rate:g} Hz, the model's "
+                                  f"servo runs at {rate:g} Hz")
+        if len(rec.theta_c) < 2:
+            raise ExperimentError(f"{what} {b}: fewer than 2 command samples")
+        out.append(np.asarray(rec.theta_c, dtype=float) - float(rec.theta_c[0]))
+    return out
+
+
+def prepare_hypotheses(hypotheses: list[Hypothesis], noise: dict[str, float], problem,
+                       prior: list[np.ndarray] | None, from_report: bool
+                       ) -> tuple[list[Hypothesis], dict | None]:
+    """The hypotheses a design scores, after the recordings already made (``prior``).
+
+    One home for what `flexlink experiment`, the optimizer node and the main job do: with a
+    prior and the library hypotheses (not ``from_report``: a report's candidates carry their
+    own fitted magnitudes), each effect moves to the largest magnitude the prior leaves
+    undecided (:func:`~flexlink_ros.experiment.undetected_hypotheses`); with the detection
+    criterion each effect becomes a family over the magnitude prior
+    (:func:`~flexlink_ros.experiment.magnitude_prior`). Returns (hypotheses, the undecided
+    magnitudes' table or None).
+    """
+    from .design import magnitude_prior, undetected_hypotheses
+    if prior and problem.criterion == "d-optimal":
+        raise ExperimentError("recordings already made (after the standard three, prior "
+                              "bags): only with the discrimination or detection criterion")
+    undecided = None
+    if prior and not from_report:
+        hypotheses, undecided = undetected_hypotheses(hypotheses, noise, problem, prior)
+    if problem.criterion == "detection":
+        hypotheses = magnitude_prior(hypotheses)
+    return hypotheses, undecided

@@ -153,6 +153,15 @@ EXPERIMENT_PARAMETERS = {
         description="experiment: the 2 s optimized slew JSON scored among the comparisons "
         "('' = the shipped bags/designs/high_fidelity_90deg_2s.json when found)",
         type=ParameterType.PARAMETER_STRING)),
+    "experiment_after_standard": (False, ParameterDescriptor(
+        description="experiment: the standard three recordings (90 deg step, 2 s slew, 45 deg "
+        "move) are already made: every command is scored jointly with them and, without a "
+        "report, each library effect sits at the largest magnitude they leave undecided "
+        "(discrimination or detection)", type=ParameterType.PARAMETER_BOOL)),
+    "experiment_prior_bags": ("", ParameterDescriptor(
+        description="experiment: bags already recorded, comma-separated: their commands are "
+        "scored jointly with every command, as with experiment_after_standard ('' = none)",
+        type=ParameterType.PARAMETER_STRING)),
 }
 PARAMETERS.update(EXPERIMENT_PARAMETERS)
 
@@ -228,20 +237,28 @@ def _experiment_problem(values: dict, parameters: tuple[str, ...]):
 
 
 def experiment_from_values(values: dict, load: bool = True):
-    """(Params, hypotheses, noise, ExperimentProblem, slew) from parameter values; raises
-    FlexlinkError naming the parameter.
+    """(Params, hypotheses, noise, ExperimentProblem, slew, prior) from parameter values;
+    raises FlexlinkError naming the parameter. ``prior``: the commands of the recordings
+    already made (experiment_after_standard, experiment_prior_bags) or None; the hypotheses
+    are then those of :func:`flexlink_ros.experiment.prepare_hypotheses`, as in
+    `flexlink experiment`.
 
     ``load=False`` (a parameter change) checks each value and that the named files exist; how
     the values go together (criterion and parameters, report and hypotheses) is checked at
     the request, so `ros2 param set` can change them one at a time.
     """
-    from ..experiment import load_hypotheses, load_slew, parse_effects, read_json, \
-        weak_parameters
+    from ..experiment import (load_hypotheses, load_slew, parse_effects, parse_paths,
+                              prepare_hypotheses, prior_commands, read_json,
+                              standard_commands, weak_parameters)
     from ..experiment.sources import STANDARD_SLEW_FILES
 
     for name in ("experiment_report", "experiment_identification", "experiment_standard_slew"):
         if values[name] and not Path(values[name]).is_file():
             raise FlexlinkError(f"{name} {values[name]}: file not found")
+    bags = parse_paths(values["experiment_prior_bags"])
+    for b in bags:
+        if not Path(b).exists():
+            raise FlexlinkError(f"experiment_prior_bags {b}: no such bag")
     criterion = values["experiment_criterion"]
     report, ident = values["experiment_report"], values["experiment_identification"]
     parameters = tuple(parse_effects(values["experiment_parameters"]) or ())
@@ -257,6 +274,9 @@ def experiment_from_values(values: dict, load: bool = True):
                             "experiment_criterion d-optimal")
     if parameters and ident:
         raise FlexlinkError("experiment_parameters or experiment_identification, not both")
+    if criterion == "d-optimal" and (values["experiment_after_standard"] or bags):
+        raise FlexlinkError("experiment_after_standard and experiment_prior_bags: only with "
+                            "experiment_criterion discrimination or detection")
     if ident:
         parameters = tuple(weak_parameters(read_json(ident, "experiment_identification"),
                                            f"experiment_identification {ident}"))
@@ -268,7 +288,12 @@ def experiment_from_values(values: dict, load: bool = True):
     hyps, noise = load_hypotheses(params, report or None, effects, what="experiment_report")
     slew = load_slew(values["experiment_standard_slew"] or None, STANDARD_SLEW_FILES,
                      what="experiment_standard_slew")
-    return params, hyps, noise, problem, slew
+    prior = []
+    if values["experiment_after_standard"]:
+        prior = list(standard_commands(problem.duration, params.servo.rate, slew).values())
+    prior += prior_commands(bags, params.servo.rate, what="experiment_prior_bags")
+    hyps, _ = prepare_hypotheses(hyps, noise, problem, prior, bool(report))
+    return params, hyps, noise, problem, slew, prior or None
 
 
 def trajectory_message(result) -> JointTrajectory:
@@ -422,9 +447,9 @@ class OptimizerNode(FlexlinkNode):
         from ..experiment import design_experiment
         log = self.get_logger()
         try:
-            params, hyps, noise, problem, slew = experiment_from_values(values)
+            params, hyps, noise, problem, slew, prior = experiment_from_values(values)
             start, source = self._start(values)
-            result = design_experiment(hyps, noise, problem, slew=slew)
+            result = design_experiment(hyps, noise, problem, slew=slew, prior=prior)
             design = result.as_dict()
             theta_c = np.asarray(result.theta_c) + start   # designed from rest at 0
             design.update(theta_c=theta_c, target_rad=float(theta_c[-1]), start_rad=start,
@@ -460,6 +485,8 @@ class OptimizerNode(FlexlinkNode):
                 "best_comparison_criterion": best.criterion if best else None,
                 "comparisons": {c.name: c.criterion for c in result.comparisons},
                 "hypotheses": [h.name for h in result.hypotheses], "start_rad": start,
+                "prior_recordings": len(prior or ()),
+                "detection_probability": sc.detection or None,
                 "points": int(result.t.size), "duration_s": result.duration,
                 "iterations": result.iterations, "simulations": result.evaluations,
                 "solve_time_s": round(result.design_time_s, 6), "published": topic}

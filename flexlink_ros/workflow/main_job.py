@@ -35,6 +35,9 @@ PAPER = {"wn": 4.147, "zeta": 0.145}
 # output and a new run may replace it; any other non-empty folder is refused.
 OUTPUT_MARKER = ".flexlink-main-job"
 EXPERIMENT_MODES = ("auto", "always", "never")
+#: --experiment-criterion: auto = discrimination when the diagnosis is ambiguous, d-optimal
+#: when a parameter is weakly identified (experiment_plan); or one of the design criteria.
+EXPERIMENT_CRITERIA = ("auto", "discrimination", "detection", "d-optimal")
 #: The experiment step's design settings (s, rate intervals, descent iterations): quick (CI) / full.
 EXPERIMENT_SETTINGS = {True: (4.0, 8, 2), False: (6.0, 12, 3)}
 
@@ -58,6 +61,7 @@ class JobOptions:
     animation: bool = True         # the animated GIF of the two optimized slews
     experiment: str = "auto"       # auto: design, record and re-diagnose when the diagnosis is
     #                                ambiguous or a parameter is weakly identified | always | never
+    experiment_criterion: str = "auto"   # of EXPERIMENT_CRITERIA
 
     def check(self) -> None:
         """Raise ParameterError naming the first bad option (before any work starts)."""
@@ -90,6 +94,9 @@ class JobOptions:
             bad("--robust-frequency", self.robust_frequency, "must be >= 0 and < 1")
         if self.experiment not in EXPERIMENT_MODES:
             bad("--experiment", self.experiment, f"must be one of {', '.join(EXPERIMENT_MODES)}")
+        if self.experiment_criterion not in EXPERIMENT_CRITERIA:
+            bad("--experiment-criterion", self.experiment_criterion,
+                f"must be one of {', '.join(EXPERIMENT_CRITERIA)}")
         if self.domain_id is not None and not 0 < self.domain_id <= MAX_DOMAIN_ID:
             bad("--domain-id", self.domain_id, f"must be in 1..{MAX_DOMAIN_ID}")
 
@@ -334,9 +341,10 @@ def run_main_job(opts: JobOptions, log: Callable[[str], None] = print) -> dict:
                                                       true_band, state)
 
         # 5c (auto: only when the diagnosis or the identification leaves a question) -------------
-        plan = experiment_plan(opts.experiment, report.to_dict(), hf.as_dict(False))
-        if plan is None:
-            why = ("--experiment never" if opts.experiment == "never" else
+        plan = experiment_plan(opts.experiment, report.to_dict(), hf.as_dict(False),
+                               opts.experiment_criterion)
+        if plan is None or plan[0] is None:
+            why = ("--experiment never" if opts.experiment == "never" else plan[1] if plan else
                    "the diagnosis names one effect set (no competing candidate) and every "
                    "parameter is identified to 10 % or better")
             summary["experiment"] = {"ran": False, "reason": why}
@@ -418,18 +426,31 @@ def _undecided(report: dict) -> list[dict]:
             for r in rows if int(r.get("round", 0)) == last and not r.get("accepted") and leans(r)]
 
 
-def experiment_plan(mode: str, report: dict, identification: dict) -> tuple[str, str] | None:
+def experiment_plan(mode: str, report: dict, identification: dict, criterion: str = "auto"
+                    ) -> tuple[str | None, str] | None:
     """(criterion, why) of the experiment step, or None when it does not run.
 
     auto: discrimination when the diagnosis is ambiguous (verdict unexplained, or undecided
     candidates: :func:`_undecided`), else d-optimal when the grey-box fit leaves a parameter
     weakly identified (not identifiable, or relative stderr above 10 %), else none. always:
     the same choice, discrimination among the report's remaining candidates when nothing is
-    open. never: none.
+    open. never: none. ``criterion`` other than "auto" (--experiment-criterion) replaces the
+    choice when the step runs; d-optimal with no weakly identified parameter is (None, why).
     """
-    from ..experiment import weak_parameters
     if mode == "never":
         return None
+    plan = _auto_plan(mode, report, identification)
+    if plan is None or criterion == "auto":
+        return plan
+    from ..experiment import weak_parameters
+    if criterion == "d-optimal" and not weak_parameters(identification, "the grey-box fit"):
+        return None, ("--experiment-criterion d-optimal: every parameter of the grey-box fit "
+                      "is identified to 10 % or better")
+    return criterion, f"{plan[1]}; --experiment-criterion {criterion}"
+
+
+def _auto_plan(mode: str, report: dict, identification: dict) -> tuple[str, str] | None:
+    from ..experiment import weak_parameters
     open_ = _undecided(report)
     if report.get("verdict") == "unexplained" or open_:
         what = ", ".join(r["effect"] for r in open_) or "none named"
@@ -471,9 +492,14 @@ def _experiment_step(begin, end, record, graph, opts, plan, *, log, out, models,
     settings = {"experiment_criterion": criterion, "experiment_duration": duration,
                 "experiment_intervals": intervals, "experiment_max_iterations": iterations,
                 "experiment_hypotheses": "", "experiment_parameters": "",
-                "experiment_report": "", "experiment_identification": ""}
-    if criterion == "discrimination":
+                "experiment_report": "", "experiment_identification": "",
+                "experiment_after_standard": False, "experiment_prior_bags": ""}
+    recs = [state[k] for k in ("rec_step", "rec_so", "rec_hf", "rec_robust") if k in state]
+    if criterion != "d-optimal":
+        # the re-diagnosis sees these bags with the experiment: score every command jointly
+        # with them, so the design aims at what they leave undecided
         settings["experiment_report"] = str(diag_dir / "report.json")
+        settings["experiment_prior_bags"] = ",".join(r.name for r in recs)
         model_file = improved_file
     else:
         fit_file = models / "high_fidelity_fit.json"
@@ -486,7 +512,6 @@ def _experiment_step(begin, end, record, graph, opts, plan, *, log, out, models,
     name = f"{sum(1 for k in state if k.startswith('rec_')) + 1:02d}_experiment"
     rec = record(name, end_rad=float(design["theta_c"][-1]), params_file=plant_file,
                  trajectory_file=design_file, duration=duration + 1.0)
-    recs = [state[k] for k in ("rec_step", "rec_so", "rec_hf", "rec_robust") if k in state]
     after_dir = out / "diagnosis_after_experiment"
     after_dir.mkdir(exist_ok=True)
     report = diagnose(nominal, [*recs, rec], output_params=str(after_dir / "improved.yaml"),
@@ -498,6 +523,8 @@ def _experiment_step(begin, end, record, graph, opts, plan, *, log, out, models,
     result = {"ran": True, "criterion": criterion, "reason": why, "design_file": str(design_file),
               "bag": str(out / "bags" / name), "duration_s": duration,
               "hypotheses": [h["name"] for h in design.get("hypotheses", [])],
+              "prior_bags": [Path(r.name).name for r in recs] if criterion != "d-optimal"
+              else [],
               "parameters": design.get("parameters", []),
               "design": design["criterion"],
               "comparisons": {c["name"]: {"criterion": c["criterion"], "feasible": c["feasible"]}
