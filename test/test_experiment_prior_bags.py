@@ -5,6 +5,8 @@ from __future__ import annotations
 import json
 import math
 
+import numpy as np
+
 import pytest
 
 from flexlink_ros.experiment import (ExperimentError, ExperimentProblem, default_hypotheses,
@@ -120,16 +122,20 @@ def test_a_detection_design_stays_within_the_players_command_rate():
     """The 5 to 25 Hz structured starts at full travel exceed the player's rate bound
     (2 pi 25 Hz x 1.57 rad = 247 rad/s): the design and every feasible start keep within
     it, so the player node accepts what the service publishes."""
-    from flexlink_ros.contract import MAX_COMMAND_RATE, check_command
-    from flexlink_ros.experiment import design_experiment
+    from flexlink_ros.contract import MAX_COMMAND_RATE
+    from flexlink_ros.experiment import design_experiment, primitive_commands
+    from flexlink_ros.loop.cores import check_trajectory, trajectory_from_samples
     P = testbed_params()
     prob = ExperimentProblem(duration=2.0, intervals=4, max_iterations=1,
                              criterion="detection", tip_limit=0.5, torque_limit=5.0)
+    fast = primitive_commands(2.0, P.servo.rate, prob.travel)["hf_chirp"]
+    assert np.max(np.abs(np.diff(fast))) * P.servo.rate > MAX_COMMAND_RATE   # the premise
     res = design_experiment(default_hypotheses(P, ["second_mode"]), {"theta": 3e-4,
                                                                      "tip": 2e-4}, prob)
     d = res.as_dict()
     assert res.score.feasible
-    assert max(abs(w) for w in d["theta_c_dot"]) <= MAX_COMMAND_RATE * (1 + 1e-9)
-    assert all(check_command(th, w) == "" for th, w in zip(d["theta_c"], d["theta_c_dot"]))
+    assert "hf" in res.extra["start"]       # a fast start, scaled into the rate bound
+    traj = trajectory_from_samples(d["t"], d["theta_c"], P.servo.rate, d["theta_c_dot"])
+    assert check_trajectory(traj) == ""
     with pytest.raises(ExperimentError, match="command_rate_limit"):
-        ExperimentProblem(command_rate_limit=1e3).check()
+        ExperimentProblem(command_rate_limit=0.0).check()

@@ -105,8 +105,8 @@ class ExperimentProblem:
     tip_limit: float | None = None
     travel: float = math.pi / 2
     max_rate: float = 1.0            # rad/s, bound on each correction rate u
-    #: rad/s, bound on the command's own rate (its theta_c_dot, central differences as the
-    #: design file writes it): the player refuses a trajectory beyond contract.MAX_COMMAND_RATE
+    #: rad/s, bound on the command's own rate (its theta_c_dot and its change between
+    #: samples): the player refuses a trajectory beyond contract.MAX_COMMAND_RATE
     command_rate_limit: float = MAX_COMMAND_RATE
     softmin: float = 0.5             # temperature of the soft minimum, log units
     nuisance: bool = True
@@ -144,10 +144,8 @@ class ExperimentProblem:
             bad("travel", self.travel, "must be > 0 rad")
         if not (math.isfinite(self.max_rate) and self.max_rate > 0):
             bad("max_rate", self.max_rate, "must be > 0 rad/s")
-        if not (math.isfinite(self.command_rate_limit) and
-                0 < self.command_rate_limit <= MAX_COMMAND_RATE):
-            bad("command_rate_limit", self.command_rate_limit,
-                f"must be > 0 and at most {MAX_COMMAND_RATE:g} rad/s")
+        if not self.command_rate_limit > 0:
+            bad("command_rate_limit", self.command_rate_limit, "must be > 0 rad/s")
         if not (math.isfinite(self.softmin) and self.softmin > 0):
             bad("softmin", self.softmin, "must be > 0")
         if not (isinstance(self.max_iterations, int) and self.max_iterations >= 0):
@@ -696,8 +694,12 @@ class ExperimentDesign:
         return lo[:, 0] - T * np.log(np.mean(np.exp(-(L - lo) / T), axis=1))
 
     def _command_rate(self, cmds: np.ndarray) -> np.ndarray:
-        """(M,) peak |theta_c_dot| of each command, rad/s (central differences, as written)."""
-        return np.max(np.abs(np.gradient(cmds, 1.0 / self.rate, axis=-1)), axis=-1)
+        """(M,) peak command rate of each command, rad/s: of theta_c_dot (central
+        differences, as the design file writes it) and of the change between samples (what
+        the player also checks, loop.cores.check_trajectory)."""
+        central = np.abs(np.gradient(cmds, 1.0 / self.rate, axis=-1))
+        forward = np.abs(np.diff(cmds, axis=-1)) * self.rate
+        return np.maximum(np.max(central, axis=-1), np.max(forward, axis=-1))
 
     def _violation(self, cmds, tau_pk, tip_pk) -> np.ndarray:
         th = np.max(np.abs(cmds), axis=1)
