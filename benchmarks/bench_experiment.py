@@ -24,6 +24,13 @@ step's peak torque; tip: ``--budget``), the arms add a fourth recording to the s
 * ``designed_softmin``: the same hypotheses as points (one shape, one magnitude), the
   soft-min discrimination criterion, the same structured starts,
 * ``designed_fixed``: the same from the library's fixed default magnitudes, scored alone,
+* ``oracle`` (knows the truth: not a method, a bound on what the budget allows): per case
+  kind, commands chosen with the knowledge of the effect (ORACLE_COMMANDS: slow staircase
+  dwells and a slow sweep across the travel for a tilt, a servo-rate dither and fast small
+  steps for a delay, slow ramps with reversals and dwells for a breakaway, ...), each scaled
+  into the same torque, tip, travel and command-rate limits as the designed arm, each the
+  fourth recording of its own diagnosis, judged as every arm; the design model's D of the
+  case's effect at its true magnitude is reported beside each,
 * ``sequential``: the loop of the main job: the standard three diagnosed, the experiment
   designed from that diagnosis' report (its improved model and undecided candidates, its
   noise), recorded, and the four diagnosed (one design per case).
@@ -63,7 +70,7 @@ DEG = math.pi / 180
 RATE = 50.0
 KINDS = ("stiction", "backlash", "input_delay", "gravity", "cogging", "second_mode")
 ARMS = ("standard", "prbs", "chirp", "designed", "designed_softmin", "designed_fixed",
-        "sequential")
+        "sequential", "oracle")
 #: The arms of a plain run (sequential designs once per case: opt in with --arms)
 DEFAULT_ARMS = ("standard", "prbs", "chirp", "designed")
 TARGETS = {"designed_right_where_standard_weak_min": 0.80, "standard_weak_max": 0.20,
@@ -85,6 +92,125 @@ CALIBRATION_BANDS = {"stiction": ((0.02, 0.04), (0.04, 0.07), (0.07, 0.10)),
                      "input_delay": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4)),
                      "gravity": ((5e-5, 1e-4), (1e-4, 2e-4)),
                      "cogging": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4))}
+
+
+#: The oracle arm's commands per case kind (names of oracle_command), tried one at a time.
+#: sine_5hz and sine_12hz: the best of a scan of faded sines (0.1 to 18 Hz, each scaled into
+#: the limits) by the design model's D of the seed-1 case at its true magnitude.
+ORACLE_COMMANDS = {"gravity": ("tilt_staircase", "slow_sweep"),
+                   "input_delay": ("sine_5hz", "servo_rate_dither"),
+                   "stiction": ("ramps_reversals_dwell", "small_stairs"),
+                   "cogging": ("slow_sweep", "sine_12hz"),
+                   "second_mode": ("mode_sine", "hf_chirp"),
+                   "backlash": ("ramps_reversals_dwell", "servo_rate_dither")}
+
+
+def _mj(s):
+    s = np.clip(s, 0.0, 1.0)
+    return 10 * s ** 3 - 15 * s ** 4 + 6 * s ** 5
+
+
+def _moves(t, plan):
+    """theta_c from rest at 0 through (start s, length s, target rad) minimum-jerk moves."""
+    out, pos = np.zeros_like(t), 0.0
+    for t0, length, target in plan:
+        out += (target - pos) * _mj((t - t0) / length)
+        pos = target
+    return out
+
+
+def oracle_command(name: str, duration: float, rate: float, travel: float) -> np.ndarray:
+    """One oracle command at full scale, from rest at 0 (rad at ``rate``; scaled into the
+    limits afterwards). Chosen from the physics of the effect it is meant to show:
+
+    tilt_staircase: dwells at +travel, 0, -travel (gravity torque g_p S0 sin theta, theta = 0
+    hanging down, is largest at +-90 deg); slow_sweep: one slow pass -travel -> +travel
+    (the hub slides the whole time: a position-dependent torque moves its lag); the moves
+    are slow enough (90 deg in 1.6 s, 180 deg in 4 s) for the tip bound of 0.1 L;
+    servo_rate_dither: +-A alternating every servo tick (the largest torque change per tick,
+    which a delay shifts in time); fast_small_steps: steps of A every 0.1 s;
+    ramps_reversals_dwell: slow small ramps, a dwell at every reversal (a breakaway at every
+    restart); small_stairs: rest-to-rest moves of travel/8 with dwells; mode_sine: a sine at
+    the plant's clamped-free second mode (about 11 Hz); hf_chirp: 5 to 25 Hz; sine_<f>hz: a
+    sine of f Hz (faded in and out over 0.3 s).
+    """
+    t = np.arange(int(round(duration * rate)) + 1) / rate
+    fade = np.clip(np.minimum(t, duration - t) / 0.3, 0.0, 1.0)
+    if name == "tilt_staircase":
+        return _moves(t, [(0.0, 1.6, travel), (2.0, 1.6, 0.0), (4.0, 1.6, -travel)])
+    if name == "slow_sweep":
+        return _moves(t, [(0.0, 1.6, -travel), (1.8, 4.0, travel)])
+    if name.startswith("sine_") and name.endswith("hz"):
+        return travel * fade * np.sin(2 * math.pi * float(name[5:-2]) * t)
+    if name == "servo_rate_dither":
+        return travel * fade * np.where(np.arange(t.size) % 2 == 0, 1.0, -1.0)
+    if name == "fast_small_steps":
+        k = np.floor(t / 0.1).astype(int)
+        return travel * fade * np.where(k % 2 == 0, 1.0, -1.0)
+    if name == "ramps_reversals_dwell":
+        a, plan, t0, sign = travel / 6, [], 0.1, 1
+        while t0 + 0.8 < duration - 0.2:
+            plan.append((t0, 0.5, sign * a))
+            t0, sign = t0 + 0.5 + 0.3, -sign
+        plan.append((t0, 0.3, 0.0))
+        return _moves(t, plan)
+    if name == "small_stairs":
+        a, plan, t0, pos = travel / 8, [], 0.1, 0.0
+        while t0 + 0.6 < duration - 0.2:
+            pos = pos + a if pos + a <= travel / 2 else 0.0
+            plan.append((t0, 0.3, pos))
+            t0 += 0.6
+        plan.append((t0, 0.3, 0.0))
+        return _moves(t, plan)
+    if name == "mode_sine":
+        return travel * fade * np.sin(2 * math.pi * 11.0 * t)
+    if name == "hf_chirp":
+        return travel * fade * np.sin(2 * math.pi * (5.0 * t + 0.5 * 20.0 / duration * t ** 2))
+    raise ValueError(name)
+
+
+def truth_hypothesis(P, kind: str, hardware: dict):
+    """The library effect (design model) at the case's true magnitude, or None."""
+    from flexlink_ros.experiment.hypotheses import _variant
+    h = {k.split(".", 1)[1]: v for k, v in hardware.items()}
+    values = {"gravity": {"effects.gravity.tilt": h.get("tilt")},
+              "input_delay": {"effects.input_delay.delay": h.get("delay")},
+              "stiction": {"effects.stiction.breakaway": h.get("breakaway")},
+              "cogging": {"effects.cogging.amplitude": h.get("cogging_amplitude"),
+                          "effects.cogging.cycles_per_rev": h.get("cogging_cycles"),
+                          "effects.cogging.phase": h.get("cogging_phase")}}.get(kind)
+    if not values or any(v is None for v in values.values()):
+        return None
+    return _variant(P, kind, values)
+
+
+def oracle_commands(P, kind: str, noise: dict, problem) -> dict[str, np.ndarray]:
+    """ORACLE_COMMANDS[kind], each scaled into the limits of ``problem`` (the largest factor
+    with which the design model, and the model with that kind's library effect, meet the
+    torque, tip, travel and command-rate bounds: as the PRBS and the chirp are scaled)."""
+    from flexlink_ros.experiment import default_hypotheses
+    from flexlink_ros.experiment.design import ExperimentDesign
+    hyps = default_hypotheses(P, [kind])
+    des = ExperimentDesign(hyps, noise, problem)
+    out = {}
+    for name in ORACLE_COMMANDS.get(kind, ()):
+        c = oracle_command(name, problem.duration, RATE, problem.travel)
+        out[name] = des.feasible_scale(lambda x, c=c: x * c) * c
+    return out
+
+
+def model_distances(P, kind: str, hardware: dict, commands: dict, noise: dict, problem,
+                    prior) -> dict[str, dict]:
+    """The design model's D (joint with the standard three, nuisance refitted) of the case's
+    effect at its true magnitude against the base, per command, and the detection level."""
+    from flexlink_ros.experiment import Hypothesis
+    from flexlink_ros.experiment.design import ExperimentDesign
+    h = truth_hypothesis(P, kind, hardware)
+    if h is None:
+        return {}
+    des = ExperimentDesign([Hypothesis("nominal", P), h], noise, problem, prior=prior)
+    return {name: {"model_D": des.score(name, c).min_distance,
+                   "model_level": des.detection_level} for name, c in commands.items()}
 
 
 def hardware_effect(kind: str, rng, band: tuple[float, float] | None = None) -> dict:
@@ -124,10 +250,16 @@ def run_case(case: dict) -> dict:
     std = manoeuvres(duration)
     extra = {"standard": min_jerk(math.pi / 2, 2.0, duration, RATE), **case["commands"]}
     out = {"label": case["label"], "kind": case["kind"], "arms": {}}
+    arms = list(case["arms"])
+    if "oracle" in arms:   # one diagnosis per oracle command of the case's kind
+        i = arms.index("oracle")
+        names = [f"oracle:{n}" for n in case["oracle"]]
+        arms[i:i + 1] = names
+        extra.update({f"oracle:{n}": c for n, c in case["oracle"].items()})
 
     def seed_of(i):
         return case["seed"] * 1000 + KINDS.index(case["kind"]) * 10 + i
-    for arm in case["arms"]:
+    for arm in arms:
         t0 = time.perf_counter()
         if arm == "sequential":
             extra[arm], info = _sequential_design(P, [
@@ -150,6 +282,8 @@ def run_case(case: dict) -> dict:
         out["arms"][arm] = {"named": named, "verdict": rep.verdict,
                             "right": rep.verdict == "missing_physics" and named in right,
                             "diagnose_s": time.perf_counter() - t0}
+        if arm.startswith("oracle:"):
+            out["arms"][arm].update(case["oracle_model"].get(arm.split(":", 1)[1], {}))
         print(f"{case['label']} {arm}: {rep.verdict} {named} "
               f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
     return out
@@ -267,7 +401,7 @@ def main(argv=None) -> int:
         return calibrate(seeds, [k for k in kinds if k in CALIBRATION_BANDS], args)
     from flexlink_ros.experiment import (ExperimentProblem, default_hypotheses, design_experiment,
                                          magnitude_prior, undetected_hypotheses)
-    from flexlink_ros.simulation import simulate, step
+    from flexlink_ros.simulation import min_jerk, simulate, step
     duration, n_null = 6.0, args.n_null
     problem = ExperimentProblem()
     if args.smoke:
@@ -317,25 +451,49 @@ def main(argv=None) -> int:
     if "designed_fixed" in arms:   # the library-default magnitudes, the command scored alone
         fixed = design_experiment(hyps, noise, problem, slew=slew)
         commands["designed_fixed"] = fixed.theta_c
+    oracle = {k: oracle_commands(base, k, noise, problem) for k in kinds} \
+        if "oracle" in arms else {}
     cases = []
     for s in seeds:
         for k in kinds:
+            hw = hardware_effect(k, case_rng(s, k))
+            model = model_distances(base, k, hw, {
+                **oracle.get(k, {}), **commands,
+                "standard": min_jerk(math.pi / 2, 2.0, duration, RATE)}, noise, problem,
+                prior) if "oracle" in arms else {}
             cases.append({"label": f"s{s} {k}", "seed": s, "kind": k, "duration": duration,
-                          "hardware": hardware_effect(k, case_rng(s, k)), "commands": commands,
+                          "hardware": hw, "commands": commands,
+                          "oracle": oracle.get(k, {}), "oracle_model": model,
                           "arms": arms, "n_null": n_null if n_null is not None else 20,
                           "problem": problem, "slew": slew})
     t1 = time.perf_counter()
     load_start = os.getloadavg()
     workers = min(args.workers, len(cases))
     rows = _run_all(cases, workers)
+    if "oracle" in arms:   # right if any oracle command of the case is (best of its kind's)
+        for r in rows:
+            tried = {a: v for a, v in r["arms"].items() if a.startswith("oracle:")}
+            r["arms"]["oracle"] = {"right": any(v["right"] for v in tried.values()),
+                                   "tried": sorted(tried)}
     frac = {a: float(np.mean([r["arms"][a]["right"] for r in rows])) for a in arms}
     by_kind = {k: {a: float(np.mean([r["arms"][a]["right"] for r in rows if r["kind"] == k]))
                    for a in arms} for k in kinds}
+    oracle_rows = {r["label"]: {a.split(":", 1)[1]: {
+        "right": v["right"], "named": v["named"], "verdict": v["verdict"],
+        **({"model_D": v["model_D"], "model_level": v["model_level"]} if "model_D" in v else {})}
+        for a, v in r["arms"].items() if a.startswith("oracle:")} for r in rows}
+    model_D_of_arms = {c["label"]: {a: m["model_D"] for a, m in c["oracle_model"].items()
+                                    if a in commands} for c in cases if c["oracle_model"]}
     weak = [k for k in kinds if by_kind[k].get("standard", 1.0) <= TARGETS["standard_weak_max"]]
     weak_rows = [r for r in rows if r["kind"] in weak]
     designed_weak = (float(np.mean([r["arms"]["designed"]["right"] for r in weak_rows]))
                      if weak_rows and "designed" in arms else None)
     figures = {"cases": len(rows), "right_fraction": frac, "right_by_kind": by_kind,
+               "oracle": oracle_rows if "oracle" in arms else None,
+               "model_D_of_the_arms_commands": model_D_of_arms or None,
+               "oracle_peaks": {k: {n: {"theta_c_max_rad": float(np.max(np.abs(c))),
+                                        "rate_max_rad_s": float(np.max(np.abs(np.diff(c))) * RATE)}
+                                    for n, c in v.items()} for k, v in oracle.items()} or None,
                "standard_weak_kinds": weak, "designed_right_where_standard_weak": designed_weak,
                "design": {"criterion_name": args.criterion, "magnitudes": args.magnitudes,
                           "loop_noise_draws": args.loop_noise,
