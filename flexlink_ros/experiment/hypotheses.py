@@ -71,8 +71,16 @@ def scaled_effect_values(params: Params, effect: str, values: dict, scale: float
     out = dict(values)
     e = _effects.ALL.get(effect)
     if e is not None and e.excess_of:
+        # the finder's candidates (a report's probes and refits) name the excess over the
+        # sliding level directly; the library's defaults name the absolute level
+        excess = f"effects.{effect}.excess"
+        if excess in values:
+            out[excess] = scale * values[excess]
+            return out
         cd = params.actuator.coulomb
         key = f"effects.{effect}.{e.excess_of}"
+        if key not in values:
+            return None
         out[key] = cd + scale * (values[key] - cd)
         return out
     key = e.hypothesis_magnitude if e is not None else ""
