@@ -198,42 +198,42 @@ def grid_params(params: Params, frequency_errors, coulomb_errors, tip_mass_error
 
 
 def friction_tip_gains(loop: ForwardSlidingLoop, ticks: int, resolution: int = 64) -> np.ndarray:
-    """G[p, i] = int |g_pi(s)| ds: tip at tick n + i per unit friction torque after tf, m / (N m s)^0.
+    """G[p, i] = int |g_pi(s)| ds (m per N m): how far friction can move the tip at tick n + i.
 
     After tf the command is constant and the linear loop is driven by the friction torque
     F(t), |F| <= cd whatever the hub does (sliding: cd; at rest: the holding torque, within
     the breakaway level cd). g_pi(s) is the tip at tick n + i for a unit torque impulse at
-    tf + s (exact exponentials between ticks, the ZOH servo at the ticks), so the friction
-    moves that tip by at most cd G[p, i] from the frictionless response. The integral is a
-    midpoint sum with ``resolution`` points per servo period.
+    tf + s (exact exponentials between ticks, the ZOH servo at the ticks), so friction moves
+    that tip by at most cd G[p, i] from the frictionless response. Midpoint sum with
+    ``resolution`` points per servo period.
     """
     dt = loop.dt
-    P = len(loop.models)
     Kfb = np.array([loop.kp, 0.0, loop.kd, 0.0])
-    out = np.zeros((P, ticks + 1))
+    out = np.zeros((len(loop.models), ticks + 1))
     sig = (np.arange(resolution) + 0.5) / resolution * dt
-    for p in range(P):
+    for p in range(len(loop.models)):
         A, b = loop.A[p], loop.bvec[p]
-        E = expm(np.block([[A, b[:, None]], [np.zeros((1, 5))]]) * dt)
-        Ad, Bd = E[:4, :4], E[:4, 4]   # ZOH: the hub angle is a free integrator (A singular)
-        Acl = Ad - np.outer(Bd, Kfb)
-        # state at the end of the tick an impulse at offset sigma lands in
-        kicks = np.array([expm(A * (dt - s)) @ b for s in sig])    # (res, 4)
-        # accumulate: G[i] = sum_j int over tick j of |tip of Acl^(i-1-j) kick(sigma)|
-        pw = [np.eye(4)]
-        for _ in range(ticks):
-            pw.append(Acl @ pw[-1])
-        tip_rows = np.array([loop.phi_L[p] * pw_i[1] for pw_i in pw])   # (ticks + 1, 4)
-        resp = np.abs(tip_rows @ kicks.T) * (dt / resolution)          # (ticks + 1, res)
-        per_tick = resp.sum(axis=1)                                     # lag l = i - 1 - j
-        for i in range(1, ticks + 1):
-            out[p, i] = per_tick[:i].sum()
+        Acl = _sampled_loop(A, b, Kfb, dt)
+        kicks = np.array([expm(A * (dt - s)) @ b for s in sig]).T   # (4, res): at the next tick
+        M = np.eye(4)
+        per_lag = np.zeros(ticks)
+        for lag in range(ticks):
+            per_lag[lag] = np.sum(np.abs(loop.phi_L[p] * (M[1] @ kicks))) * dt / resolution
+            M = Acl @ M
+        out[p, 1:] = np.cumsum(per_lag)
     return out
 
 
-def _acc_bound(models, torque_bound: float, tip_cap: float) -> float:
-    """Bound on |theta''| near a stop: |tau| <= torque_bound, |tip| <= tip_cap,
-    |tip rate| <= 2 omega tip_cap, |theta_dot| <= 0.1 rad/s (rad/s^2)."""
+def _sampled_loop(A: np.ndarray, b: np.ndarray, Kfb: np.ndarray, dt: float) -> np.ndarray:
+    """The frictionless ZOH PD loop over one servo period (exact exponentials), error states."""
+    E = expm(np.block([[A, b[:, None]], [np.zeros((1, 5))]]) * dt)
+    return E[:4, :4] - np.outer(E[:4, 4], Kfb)
+
+
+def acceleration_bound(models, torque_bound: float, tip_cap: float) -> float:
+    """A bound on |theta''| of the forward loop near a stop (rad/s^2), for the class's
+    |tau| <= torque_bound, |tip| <= tip_cap, |tip rate| <= 2 omega tip_cap and
+    |theta_dot| <= 0.1 rad/s."""
     out = 0.0
     for m in models:
         q = tip_cap / m.integrals.phi_L
@@ -244,364 +244,278 @@ def _acc_bound(models, torque_bound: float, tip_cap: float) -> float:
     return out
 
 
-TIP_TARGET_M = 1.5e-3               # issue 16 (b): residual tip over the whole grid
+TIP_TARGET_M = 1.5e-3                 # issue 16 (b): residual tip over the whole grid
 ERROR_TARGET_RAD = math.radians(0.1)  # issue 16 (c): final error everywhere on the grid
+
+
+class _Program:
+    """Rows lo <= A x <= hi over [command variables | extra columns], built block by block.
+
+    The command variables are theta_c_0..theta_c_{n-1} and, for ticks before ``start``, one
+    effective command s_jk per stiction level j (module docstring); ``sel(j)`` maps them to
+    level j's effective command.
+    """
+
+    def __init__(self, params: Params, loop: ForwardSlidingLoop, start: int,
+                 torque_bound: float, target: float, slide_points: str = "substeps"):
+        n, ns, kp = loop.n, loop.ns, loop.kp
+        if not 0 <= start < n:
+            raise OptimizationError(f"start = {start}: must be a tick in [0, {n})")
+        nominal = linear_design_params(params)
+        d_nom = nominal.actuator.coulomb / kp
+        bands = loop.cd / kp
+        self.levels = sorted(set(np.round(np.r_[bands, d_nom], 15)))
+        self.level_of = [self.levels.index(round(b, 15)) for b in bands]
+        self.n, self.start, self.loop = n, start, loop
+        self.nc = n + len(self.levels) * start
+        self.dense: list[tuple[np.ndarray, np.ndarray, np.ndarray]] = []
+        self.sels = [self._sel(j) for j in range(len(self.levels))]
+        self._start_rows()
+        self._torque_rows(nominal, d_nom, torque_bound, target)
+        pts = (np.arange(1, n * ns + 1) if slide_points == "substeps"
+               else np.arange(ns, n * ns + 1, ns))
+        for p in range(len(loop.models)):
+            self.add(loop.E[p, pts, 2] @ self.sel_of(p), -loop.f[p, pts, 2], np.inf)
+
+    def _sel(self, j: int) -> np.ndarray:
+        S = np.zeros((self.n, self.nc))
+        for k in range(self.n):
+            S[k, self.n + j * self.start + k if k < self.start else k] = 1.0
+        return S
+
+    def sel_of(self, p: int) -> np.ndarray:
+        return self.sels[self.level_of[p]]
+
+    def add(self, rows, lo, hi):
+        rows = np.atleast_2d(rows)
+        k = rows.shape[0]
+        self.dense.append((rows, np.broadcast_to(np.asarray(lo, float), (k,)).copy(),
+                           np.broadcast_to(np.asarray(hi, float), (k,)).copy()))
+
+    def _start_rows(self):
+        """Before tick `start`: theta_c in [-d_lo, d_max] and max(theta_c, d_j) <= s_jk <=
+        its chord over that interval; from `start` on theta_c >= d_max."""
+        d_lo, d_max = self.levels[0], self.levels[-1]
+        n, nc, K = self.n, self.nc, self.start
+        for k in range(n):
+            e = np.zeros(nc); e[k] = 1.0
+            if k >= K:
+                self.add(e, d_max, np.inf)
+                continue
+            self.add(e, -d_lo, d_max)
+            for j, dj in enumerate(self.levels):
+                c = n + j * K + k
+                a = np.zeros(nc); a[c] = 1.0; a[k] = -1.0
+                self.add(a, 0.0, np.inf)
+                a = np.zeros(nc); a[c] = 1.0
+                self.add(a, dj, np.inf)
+                slope = (d_max - dj) / (d_max + d_lo)
+                a = np.zeros(nc); a[c] = 1.0; a[k] = -slope
+                self.add(a, -np.inf, dj + slope * d_lo)
+
+    def _torque_rows(self, nominal: Params, d_nom: float, torque_bound: float, target: float):
+        """|Kp theta_c_k - Kfb x_k| <= torque_bound on the nominal plant, ticks of [0, tf)."""
+        lp = ForwardSlidingLoop([nominal], self.loop.tf, target, post=self.loop.dt)
+        n, ns = self.n, self.loop.ns
+        Kfb = np.array([lp.kp, 0.0, lp.kd, 0.0])
+        S = self.sels[self.levels.index(round(d_nom, 15))]
+        T = -np.einsum("j,kjn->kn", Kfb, lp.E[0, ::ns][:n]) @ S
+        T[np.arange(n), np.arange(n)] += lp.kp
+        t0 = -lp.f[0, ::ns][:n] @ Kfb
+        self.add(T, -torque_bound - t0, torque_bound - t0)
+
+    def solve(self, cost: np.ndarray, extra: list, n_extra: int, integrality=None,
+              bounds=None, time_limit: float = 600.0):
+        """milp (HiGHS) over the rows; ``extra`` holds sparse rows over the extra columns."""
+        from scipy import sparse
+        from scipy.optimize import Bounds, LinearConstraint, milp
+
+        A = np.vstack([r for r, _, _ in self.dense])
+        lo = np.concatenate([a for _, a, _ in self.dense])
+        hi = np.concatenate([b for _, _, b in self.dense])
+        blocks = [sparse.hstack([sparse.csr_matrix(A), sparse.csr_matrix((A.shape[0], n_extra))])]
+        los, his = [lo], [hi]
+        for rows, lo_e, hi_e in extra:
+            blocks.append(rows)
+            los.append(lo_e); his.append(hi_e)
+        M = sparse.vstack(blocks).tocsr()
+        nv = self.nc + n_extra
+        lb, ub = (np.full(nv, -np.inf), np.full(nv, np.inf)) if bounds is None else bounds
+        import time
+        t0 = time.perf_counter()
+        res = milp(cost, constraints=LinearConstraint(M, np.concatenate(los), np.concatenate(his)),
+                   integrality=integrality, bounds=Bounds(lb, ub),
+                   options={"time_limit": time_limit, "disp": False})
+        return res, time.perf_counter() - t0, M.shape
 
 
 @dataclass
 class CertificateResult:
-    """The LP's optimum and the command that attains it.
+    """A bound t* and the command that attains it.
 
-    ``bound`` is t*: no command of the class keeps every plant's necessary conditions within
-    t times the targets for t < bound (on the linear design model, on that grid).
+    No command of the class keeps every plant's conditions within t times the targets for
+    t < ``bound`` (on the linear design model, on that grid of plants). ``theta_c`` is the
+    optimum's command (n samples; then the target).
     """
 
     bound: float
-    theta_c: np.ndarray            # (n,) the LP's command samples (then the target)
+    theta_c: np.ndarray
     status: str
-    targets: tuple[str, ...]
+    figures: tuple
     start: int
     plants: int
-    rows: int
-    columns: int
+    shape: tuple
     solve_time_s: float
-    acc_bound: float
-    worst: dict = field(default_factory=dict)
+    stop_times_s: list = field(default_factory=list)
+    dual_bound: float = float("nan")
 
 
 def certificate_lp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
                    torque_bound: float = 0.25, *, frequency_errors=(0.0,),
                    coulomb_errors=(0.0,), tip_mass_errors=(0.0,),
-                   targets: tuple[str, ...] = ("residual", "error"), start: int = 0,
+                   figures: tuple = ("amplitude", "hub_error"), start: int = 0,
                    tip_target: float = TIP_TARGET_M, error_target: float = ERROR_TARGET_RAD,
-                   residual_ticks: int = 25, stop_window: float = 1.0,
-                   tip_cap: float = 0.02, slide_check: str = "substeps",
-                   nominal_index: int | None = None) -> CertificateResult:
-    """min t over commands of the class (module docstring) s.t. every plant's necessary
-    conditions hold within t times the targets. One LP (HiGHS).
+                   residual_ticks: int = 25, slide_points: str = "substeps") -> CertificateResult:
+    """t* = min over the class of max over plants of the figures at tf, by one LP (HiGHS).
 
-    Necessary conditions (every plant p of the grid, linear in the command):
+    Figures (each within t times its target, on every plant):
 
-    * residual (``'residual'`` in targets): the residual tip is the max |tip| over the ticks
-      of [tf, tf + 4 s]. After tf the loop is linear but for friction F(t), |F| <= cd, so for
-      each of the first ``residual_ticks`` ticks i after tf
-      |tip_free_i(x_tf)| <= t tip_target + cd G_i (:func:`friction_tip_gains`), whatever the
-      hub does after tf (reversals and sticking included).
-    * final error (``'error'``): the hub slides forward to one stop within ``stop_window`` and
-      stays there, so it ends at theta_inf >= theta(tf), and the travel theta_inf - theta(tf)
-      is at most sum_i max(dtheta_i, 0) over the forward loop's RK4 steps after tf plus the
-      last partial step, <= h max_i max(w_i, 0) + h^2 A / 2 (A = stage-acceleration bound of
-      :func:`_acc_bound`). Hence theta(tf) - target <= t error_target and
-      target - theta(tf) - travel bound <= t error_target.
-    * the class: theta_dot >= 0 at every RK4 point (``slide_check='substeps'``) or tick
-      (``'ticks'``, a relaxation) from 0 to tf and at the points after tf the error bound uses;
-      the start as in the module docstring (tick ``start``); |tau_k| <= torque_bound on the
-      nominal plant at the ticks of [0, tf).
-
-    Dropping conditions or plants only lowers t*, so every subset of the grid gives a valid
-    (weaker) bound.
+    * ``amplitude``: the clamped mode's amplitude at tf, phi(L) sqrt(q^2 + (q_dot / w)^2),
+      within a 16-gon around the circle (outer, so a relaxation): the residual tip of a hub
+      at rest from tf on.
+    * ``hub_error``: |target - theta(tf)|: the final error of a hub at rest from tf on.
+    * ``residual``: a necessary condition of the residual tip whatever the hub does after tf:
+      |tip_free_i(x_tf)| <= t tip_target + cd G_i for the first ``residual_ticks`` ticks after
+      tf (:func:`friction_tip_gains`).
     """
-    plist, errs = grid_params(params, frequency_errors, coulomb_errors, tip_mass_errors)
-    post = stop_window if "error" in targets else 0.0
-    loop = ForwardSlidingLoop(plist, tf, target, post=max(post, 1.0 / params.servo.rate))
-    P, n, ns, h = len(plist), loop.n, loop.ns, loop.h
-    kp = loop.kp
-    if not 0 <= start < n:
-        raise OptimizationError(f"start = {start}: must be a tick in [0, {n})")
-    bands = loop.cd / kp
-    levels = sorted(set(np.round(bands, 15)))
-    d_lo, d_max = levels[0], levels[-1]
-    level_of = [levels.index(round(b, 15)) for b in bands]
-    L = len(levels)
-    # variables: theta_c (n), s[j, k] for k < start (L * start), t
-    nv = n + L * start + 1
-    it = nv - 1
+    plist, _ = grid_params(params, frequency_errors, coulomb_errors, tip_mass_errors)
+    loop = ForwardSlidingLoop(plist, tf, target, post=1.0 / params.servo.rate)
+    prog = _Program(params, loop, start, torque_bound, target, slide_points)
+    nc, it, m_tf = prog.nc, prog.nc, loop.n * loop.ns
+    Kfb = np.array([loop.kp, 0.0, loop.kd, 0.0])
+    G = friction_tip_gains(loop, residual_ticks) if "residual" in figures else None
+    rows, los, his = [], [], []
 
-    def sel(j):
-        """(n, nv): effective command of cd level j from the variables."""
-        S = np.zeros((n, nv))
-        for k in range(n):
-            if k < start:
-                S[k, n + j * start + k] = 1.0
-            else:
-                S[k, k] = 1.0
-        return S
+    def add(a, c0, scale, slack=0.0):
+        """|a x + c0| <= scale t + slack."""
+        for sg in (1.0, -1.0):
+            rows.append(np.r_[sg * a, -scale]); los.append(-np.inf); his.append(slack - sg * c0)
 
-    sels = [sel(j) for j in range(L)]
-    rows, rhs = [], []
-    extra_cols = []   # (block of rows, block of extra-variable columns) for the travel slacks
-
-    def add(Arows, b):
-        rows.append(np.atleast_2d(Arows))
-        rhs.append(np.atleast_1d(b))
-
-    if nominal_index is None:
-        nominal_index = int(np.argmin([abs(a) + abs(b) + abs(c) for a, b, c in errs]))
-    Kfb = np.array([kp, 0.0, loop.kd, 0.0])
-    # torque on the nominal plant, ticks 0..n-1: Kp theta_c_k - Kfb x_k
-    p0 = nominal_index
-    Sp = sels[level_of[p0]]
-    Xk = loop.E[p0, ::ns][:n]                       # (n, 4, n)
-    T = -np.einsum("j,kjn->kn", Kfb, Xk) @ Sp
-    T[np.arange(n), np.arange(n)] += kp
-    t0 = -loop.f[p0, ::ns][:n] @ Kfb
-    add(T, torque_bound - t0)
-    add(-T, torque_bound + t0)
-    # the start: samples before tick `start` in [-d_lo, d_max], s between max(theta_c, d_j)
-    # and its chord; theta_c >= d_max from tick `start` on
-    for k in range(n):
-        if k < start:
-            e = np.zeros(nv); e[k] = 1.0
-            add(e, d_max); add(-e, d_lo)
-            for j, dj in enumerate(levels):
-                sjk = n + j * start + k
-                a = np.zeros(nv); a[k] = 1.0; a[sjk] = -1.0
-                add(a, 0.0)                                     # s >= theta_c
-                a = np.zeros(nv); a[sjk] = -1.0
-                add(a, -dj)                                     # s >= d_j
-                slope = (d_max - dj) / (d_max + d_lo)
-                a = np.zeros(nv); a[sjk] = 1.0; a[k] = -slope
-                add(a, dj + slope * d_lo)                       # s <= chord
-        else:
-            e = np.zeros(nv); e[k] = -1.0
-            add(e, -d_max)
-    # forward sliding up to tf
-    pts = np.arange(1, n * ns + 1) if slide_check == "substeps" else np.arange(ns, n * ns + 1, ns)
-    for p in range(P):
-        S = sels[level_of[p]]
-        add(-(loop.E[p, pts, 2] @ S), loop.f[p, pts, 2])
-    m_tf = n * ns
-    eye_target = np.array([target, 0.0, 0.0, 0.0])
-    A_bound = _acc_bound(loop.models, torque_bound, tip_cap)
-    G = friction_tip_gains(loop, residual_ticks) if "residual" in targets else None
-    n_travel = int(round(stop_window / h)) if "error" in targets else 0
-    for p in range(P):
-        S = sels[level_of[p]]
-        Ex, fx = loop.E[p, m_tf] @ S, loop.f[p, m_tf]          # x_tf = Ex v + fx
-        if "residual" in targets:
-            E5 = expm(np.block([[loop.A[p], loop.bvec[p][:, None]], [np.zeros((1, 5))]])
-                      * loop.dt)
-            Acl = E5[:4, :4] - np.outer(E5[:4, 4], Kfb)
-            M = np.eye(4)
-            for i in range(residual_ticks + 1):
-                row = loop.phi_L[p] * M[1]                      # tip_i = row . (x_tf - target)
-                a = row @ Ex
-                c0 = row @ (fx - eye_target)
-                slack = loop.cd[p] * G[p, i]
-                for sg in (1.0, -1.0):
-                    r = sg * a.copy(); r[it] -= tip_target
-                    add(r, slack - sg * c0)
-                M = Acl @ M
-        if "terminal" in targets or "amplitude" in targets:
-            # clamped-mode amplitude at tf in a 16-gon around the circle (outer: a relaxation)
-            # and |theta(tf) - target|, both within t times the targets
+    for p in range(len(plist)):
+        S = prog.sel_of(p)
+        Ex, fx = loop.E[p, m_tf] @ S, loop.f[p, m_tf]
+        if "amplitude" in figures:
             w = loop.clamped_frequency[p]
             for ang in np.arange(16) * math.pi / 16:
-                row = loop.phi_L[p] * (math.cos(ang) * np.eye(4)[1] + math.sin(ang) / w * np.eye(4)[3])
-                a, c0 = row @ Ex, row @ fx
-                for sg in (1.0, -1.0):
-                    r = sg * a.copy(); r[it] -= tip_target
-                    add(r, -sg * c0)
-        if "terminal" in targets or "hub_error" in targets:
-            for sg in (1.0, -1.0):
-                r = sg * Ex[0].copy(); r[it] -= error_target
-                add(r, sg * (target - fx[0]))
-        if "stop" in targets:
-            # hub at rest at tf on every plant
-            add(Ex[2], -fx[2]); add(-Ex[2], fx[2])
-        if "error" in targets:
-            # the hub ends at theta_inf >= theta(tf): theta(tf) - target <= t eps
-            r = Ex[0].copy(); r[it] -= error_target
-            add(r, target - fx[0])
-            # theta_inf - theta(tf) <= sup of the forward loop's theta over [tf, tf + W] minus
-            # theta(tf) <= max_i theta_i - theta(tf) + h^2 A' / 8 (samples h apart, |theta''|
-            # <= A' = 1.2 A on the RK4 polynomials), so target - theta(tf) - m_p <= t eps + that
-            idx = np.arange(m_tf + 1, m_tf + n_travel + 1)
-            Eth = loop.E[p, idx, 0] @ S - Ex[0]
-            fth = loop.f[p, idx, 0] - fx[0]
-            extra_cols.append((Ex[0], fx[0], Eth, fth))
-    A_dense = np.vstack(rows)
-    b_dense = np.concatenate(rhs)
+                row = loop.phi_L[p] * np.array([0.0, math.cos(ang), 0.0, math.sin(ang) / w])
+                add(row @ Ex, row @ fx, tip_target)
+        if "hub_error" in figures:
+            add(-Ex[0], target - fx[0], error_target)
+        if "residual" in figures:
+            Acl = _sampled_loop(loop.A[p], loop.bvec[p], Kfb, loop.dt)
+            M = np.eye(4)
+            err = fx - np.array([target, 0.0, 0.0, 0.0])
+            for i in range(residual_ticks + 1):
+                row = loop.phi_L[p] * M[1]
+                add(row @ Ex, row @ err, tip_target, loop.cd[p] * G[p, i])
+                M = Acl @ M
     from scipy import sparse
-    from scipy.optimize import linprog
-    nrow0 = A_dense.shape[0]
-    n_extra = len(extra_cols)
-    blocks = [sparse.hstack([sparse.csr_matrix(A_dense), sparse.csr_matrix((nrow0, n_extra))])]
-    b_all = [b_dense]
-    slack = h * h * 1.2 * A_bound / 8.0
-    for col, (ex0, fx0, Eth, fth) in enumerate(extra_cols):
-        K = Eth.shape[0]
-        # m_p >= theta_i - theta(tf):  Eth v - m_p <= -fth
-        blocks.append(sparse.hstack([sparse.csr_matrix(Eth), sparse.csr_matrix(
-            (np.full(K, -1.0), (np.arange(K), np.full(K, col))), shape=(K, n_extra))]))
-        b_all.append(-fth)
-        # target - theta(tf) - m_p - t eps <= slack
-        r = -ex0.copy(); r[it] -= error_target
-        ext = np.zeros(n_extra); ext[col] = -1.0
-        blocks.append(sparse.hstack([sparse.csr_matrix(r), sparse.csr_matrix(ext)]))
-        b_all.append(np.array([slack - target + fx0]))
-    A_ub = sparse.vstack(blocks).tocsr()
-    b_ub = np.concatenate(b_all)
-    cost = np.zeros(nv + n_extra); cost[it] = 1.0
-    bounds = [(None, None)] * (nv - 1) + [(0, None)] + [(0, None)] * n_extra
-    import time
-    t_start = time.perf_counter()
-    res = linprog(cost, A_ub=A_ub, b_ub=b_ub, bounds=bounds, method="highs")
-    wall = time.perf_counter() - t_start
-    theta_c = res.x[:n] if res.x is not None else np.full(n, np.nan)
-    return CertificateResult(bound=float(res.fun) if res.status == 0 else math.inf,
-                             theta_c=theta_c, status=res.message, targets=tuple(targets),
-                             start=start, plants=P, rows=A_ub.shape[0],
-                             columns=A_ub.shape[1], solve_time_s=wall, acc_bound=A_bound)
-
-
-@dataclass
-class StopResult:
-    """The mixed-integer bound: the best worst final error with each plant's stop chosen."""
-
-    bound: float                   # t*: min over the class of max_p |final error_p| / eps
-    theta_c: np.ndarray
-    stop_times_s: list             # each plant's stop (s after tf) in the optimum
-    status: str
-    plants: int
-    binaries: int
-    solve_time_s: float
-    mip_gap: float
+    R = np.array(rows)
+    extra = [(sparse.csr_matrix(np.hstack([R[:, :nc], R[:, nc:]])), np.array(los), np.array(his))]
+    cost = np.zeros(nc + 1); cost[it] = 1.0
+    lb = np.full(nc + 1, -np.inf); ub = np.full(nc + 1, np.inf); lb[it] = 0.0
+    res, wall, shape = prog.solve(cost, extra, 1, bounds=(lb, ub))
+    ok = res.x is not None and res.status == 0
+    return CertificateResult(bound=float(res.fun) if ok else math.inf,
+                             theta_c=res.x[:loop.n] if ok else np.full(loop.n, np.nan),
+                             status=res.message, figures=tuple(figures), start=start,
+                             plants=len(plist), shape=shape, solve_time_s=wall)
 
 
 def stop_milp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
               torque_bound: float = 0.25, *, frequency_errors=(0.0,), coulomb_errors=(0.0,),
               tip_mass_errors=(0.0,), start: int = 0, error_target: float = ERROR_TARGET_RAD,
-              stop_window: float = 1.0, tip_cap: float = 0.02,
-              time_limit: float = 300.0) -> StopResult:
-    """min t s.t. every plant's hub ends within t * error_target of the target, as a MILP.
+              stop_window: float = 0.5, tip_cap: float = 0.02, rate_cap: float = 2.0,
+              angle_cap: float = 0.2, time_limit: float = 600.0) -> CertificateResult:
+    """t* = min over the class of max over plants of |final error| / error_target, a MILP.
 
-    The class: as :func:`certificate_lp`'s (the same start, |tau| <= torque_bound on the
-    nominal plant over [0, tf), theta_dot >= 0 at every RK4 point up to tf), and after tf
-    each plant's hub slides forward to one stop within ``stop_window`` s and stays there.
-    Binary z_pi = 1 says plant p stops in RK4 step i after tf: theta_dot >= 0 at every point
-    up to i, theta_dot <= 0 at point i + 1 (the plant cuts the step at the crossing), and the
-    final angle lies in [theta_i, theta_i + h max(theta_dot_i, 0) + h^2 A / 2] (the RK4
-    partial step to the stop). The forward loop is exact up to the stop, so this is the
-    exact set of final angles of the class up to that last partial step. Big-M bounds:
-    |theta_dot| <= 20 rad/s, |theta - target| <= 2 rad on the forward loop.
+    The class is :func:`certificate_lp`'s, and after tf each plant's hub slides forward to one
+    stop within ``stop_window`` s and stays there, with the forward loop within
+    |theta_dot| <= rate_cap and |theta - target| <= angle_cap over that window (these caps
+    are the big-M constants). Binary z_pi = 1 says plant p stops in RK4 step i after tf:
+    theta_dot >= 0 at every RK4 point up to i and <= 0 at point i + 1 (the plant cuts that
+    step at the crossing), and the final angle lies in [theta_i, theta_i + h max(theta_dot_i,
+    0) + h^2 A / 2] (the partial RK4 step to the stop, A of :func:`acceleration_bound`). The
+    forward loop is exact up to the stop, so these are the final angles of the class up to
+    that last partial step.
     """
     from scipy import sparse
-    from scipy.optimize import LinearConstraint, milp
 
-    plist, errs = grid_params(params, frequency_errors, coulomb_errors, tip_mass_errors)
+    plist, _ = grid_params(params, frequency_errors, coulomb_errors, tip_mass_errors)
     loop = ForwardSlidingLoop(plist, tf, target, post=stop_window + 2.0 / params.servo.rate)
-    P, n, ns, h = len(plist), loop.n, loop.ns, loop.h
-    kp = loop.kp
-    bands = loop.cd / kp
-    levels = sorted(set(np.round(bands, 15)))
-    d_lo, d_max = levels[0], levels[-1]
-    level_of = [levels.index(round(b, 15)) for b in bands]
-    L = len(levels)
-    nI = int(round(stop_window / h))          # stop steps i = 0..nI-1 after tf
-    nv_c = n + L * start                      # command and start variables
-    # columns: [command (nv_c), t, Theta_p (P), z_pi (P * nI)]
-    it = nv_c
-    iTh = nv_c + 1
-    iz = iTh + P
-    nv = iz + P * nI
-    rows, lo_b, hi_b = [], [], []
+    prog = _Program(params, loop, start, torque_bound, target)
+    P, h, nc = len(plist), loop.h, prog.nc
+    m_tf = loop.n * loop.ns
+    nI = int(round(stop_window / h))
+    # extra columns: t, Theta_p (P), z_pi (P nI)
+    it, iTh, iz = 0, 1, 1 + P
+    n_extra = 1 + P + P * nI
+    A_bound = acceleration_bound(loop.models, torque_bound, tip_cap)
+    half = 0.5 * h * h * A_bound
+    data: list[tuple[np.ndarray, dict, float, float]] = []   # (command row, extra coefs, lo, hi)
 
-    def add(row, lo, hi):
-        row = row if sparse.issparse(row) else sparse.csr_matrix(np.atleast_2d(row))
-        rows.append(row)
-        k = row.shape[0]
-        lo_b.append(np.broadcast_to(np.asarray(lo, float), (k,)).copy())
-        hi_b.append(np.broadcast_to(np.asarray(hi, float), (k,)).copy())
+    def add(cmd_row, coefs, lo, hi):
+        data.append((cmd_row, coefs, lo, hi))
 
-    def pad(dense_rows):
-        """Rows over the command block, zero elsewhere."""
-        d = np.atleast_2d(dense_rows)
-        return sparse.hstack([sparse.csr_matrix(d), sparse.csr_matrix((d.shape[0], nv - nv_c))])
-
-    def sel(j):
-        S = np.zeros((n, nv_c))
-        for k in range(n):
-            S[k, n + j * start + k if k < start else k] = 1.0
-        return S
-
-    sels = [sel(j) for j in range(L)]
-    inf = np.inf
-    p0 = int(np.argmin([abs(a) + abs(b) + abs(c) for a, b, c in errs]))
-    Kfb = np.array([kp, 0.0, loop.kd, 0.0])
-    Xk = loop.E[p0, ::ns][:n]
-    T = -np.einsum("j,kjn->kn", Kfb, Xk) @ sels[level_of[p0]]
-    T[np.arange(n), np.arange(n)] += kp
-    t0 = -loop.f[p0, ::ns][:n] @ Kfb
-    add(pad(T), -torque_bound - t0, torque_bound - t0)
-    for k in range(n):
-        if k < start:
-            e = np.zeros(nv_c); e[k] = 1.0
-            add(pad(e), -d_lo, d_max)
-            for j, dj in enumerate(levels):
-                sjk = n + j * start + k
-                a = np.zeros(nv_c); a[sjk] = 1.0; a[k] = -1.0
-                add(pad(a), 0.0, inf)
-                a = np.zeros(nv_c); a[sjk] = 1.0
-                add(pad(a), dj, inf)
-                slope = (d_max - dj) / (d_max + d_lo)
-                a = np.zeros(nv_c); a[sjk] = 1.0; a[k] = -slope
-                add(pad(a), -inf, dj + slope * d_lo)
-        else:
-            e = np.zeros(nv_c); e[k] = 1.0
-            add(pad(e), d_max, inf)
-    m_tf = n * ns
-    A_bound = _acc_bound(loop.models, torque_bound, tip_cap)
-    Mw, Mth = 20.0, 2.0
+    zero = np.zeros(nc)
     for p in range(P):
-        S = sels[level_of[p]]
-        add(pad(loop.E[p, 1:m_tf + 1, 2] @ S), -loop.f[p, 1:m_tf + 1, 2], inf)
-        zc = iz + p * nI + np.arange(nI)
-        r = np.zeros(nv); r[zc] = 1.0
-        add(r, 1.0, 1.0)                                        # one stop
+        S = prog.sel_of(p)
+        th = loop.E[p, :, 0] @ S; fth = loop.f[p, :, 0]
+        w = loop.E[p, :, 2] @ S; fw = loop.f[p, :, 2]
+        zc = [iz + p * nI + i for i in range(nI)]
+        add(zero, {c: 1.0 for c in zc}, 1.0, 1.0)
+        for m in range(m_tf, m_tf + nI + 1):
+            add(w[m], {}, -rate_cap - fw[m], rate_cap - fw[m])
+            add(th[m], {}, target - angle_cap - fth[m], target + angle_cap - fth[m])
         for i in range(nI):
-            m = m_tf + i                                        # the stop step starts at m
-            # theta_dot >= 0 at point m unless stopped in an earlier step: w_m + Mw sum_{i'<i} z >= 0
-            r = np.zeros(nv); r[:nv_c] = loop.E[p, m, 2] @ S; r[zc[:i]] = Mw
-            add(r, -loop.f[p, m, 2], inf)
-            # z_pi = 1: theta_dot <= 0 at point m + 1
-            r = np.zeros(nv); r[:nv_c] = loop.E[p, m + 1, 2] @ S; r[zc[i]] = Mw
-            add(r, -inf, Mw - loop.f[p, m + 1, 2])
-            # z_pi = 1: theta_m <= Theta_p <= theta_m + h w_m + h^2 A / 2
-            r = np.zeros(nv); r[iTh + p] = 1.0; r[:nv_c] = -(loop.E[p, m, 0] @ S); r[zc[i]] = -Mth
-            add(r, loop.f[p, m, 0] - Mth, inf)
-            r = np.zeros(nv); r[iTh + p] = 1.0
-            r[:nv_c] = -(loop.E[p, m, 0] + h * loop.E[p, m, 2]) @ S; r[zc[i]] = Mth
-            add(r, -inf, loop.f[p, m, 0] + h * loop.f[p, m, 2] + 0.5 * h * h * A_bound + Mth)
-        # |target - Theta_p| <= t eps
-        r = np.zeros(nv); r[iTh + p] = 1.0; r[it] = error_target
-        add(r, target, inf)
-        r = np.zeros(nv); r[iTh + p] = 1.0; r[it] = -error_target
-        add(r, -inf, target)
-    A = sparse.vstack(rows).tocsr()
-    cons = LinearConstraint(A, np.concatenate(lo_b), np.concatenate(hi_b))
-    c = np.zeros(nv); c[it] = 1.0
-    integrality = np.zeros(nv); integrality[iz:] = 1
-    lb = np.full(nv, -inf); ub = np.full(nv, inf)
-    lb[it] = 0.0
-    lb[iz:], ub[iz:] = 0.0, 1.0
-    from scipy.optimize import Bounds
-    import time
-    t_start = time.perf_counter()
-    res = milp(c, constraints=cons, integrality=integrality, bounds=Bounds(lb, ub),
-               options={"time_limit": time_limit, "disp": False})
-    wall = time.perf_counter() - t_start
+            m = m_tf + i
+            # sliding at point m unless the stop came in an earlier step
+            add(w[m], {c: rate_cap for c in zc[:i]}, -fw[m], np.inf)
+            # stop in step i: theta_dot <= 0 at point m + 1
+            add(w[m + 1], {zc[i]: 2 * rate_cap}, -np.inf, 2 * rate_cap - fw[m + 1])
+            # stop in step i: theta_m <= Theta_p <= theta_m + h w_m + h^2 A / 2
+            big = 2 * angle_cap + 2 * h * rate_cap
+            add(-th[m], {iTh + p: 1.0, zc[i]: -big}, fth[m] - big, np.inf)
+            add(-(th[m] + h * w[m]), {iTh + p: 1.0, zc[i]: big}, -np.inf,
+                fth[m] + h * fw[m] + half + big)
+        add(zero, {iTh + p: 1.0, it: error_target}, target, np.inf)
+        add(zero, {iTh + p: 1.0, it: -error_target}, -np.inf, target)
+    cmd = np.array([d[0] for d in data])
+    ri, ci, vals = [], [], []
+    for r, (_, coefs, _, _) in enumerate(data):
+        for c, v in coefs.items():
+            ri.append(r); ci.append(c); vals.append(v)
+    ext = sparse.csr_matrix((vals, (ri, ci)), shape=(len(data), n_extra))
+    rows = sparse.hstack([sparse.csr_matrix(cmd), ext]).tocsr()
+    extra = [(rows, np.array([d[2] for d in data]), np.array([d[3] for d in data]))]
+    nv = nc + n_extra
+    cost = np.zeros(nv); cost[nc + it] = 1.0
+    integrality = np.zeros(nv); integrality[nc + iz:] = 1
+    lb = np.full(nv, -np.inf); ub = np.full(nv, np.inf)
+    lb[nc + it] = 0.0
+    lb[nc + iz:], ub[nc + iz:] = 0.0, 1.0
+    res, wall, shape = prog.solve(cost, extra, n_extra, integrality=integrality, bounds=(lb, ub),
+                                  time_limit=time_limit)
     x = res.x
+    dual = getattr(res, "mip_dual_bound", None)
     stops = []
     if x is not None:
         for p in range(P):
-            z = x[iz + p * nI: iz + (p + 1) * nI]
-            stops.append(float(np.argmax(z) * h))
-    gap = float(getattr(res, "mip_gap", float("nan")) or 0.0)
-    bound = float(res.fun) if x is not None else math.inf
-    dual = getattr(res, "mip_dual_bound", None)
-    return StopResult(bound=bound if res.status == 0 else (float(dual) if dual is not None
-                                                           else bound),
-                      theta_c=x[:n] if x is not None else np.full(n, np.nan), stop_times_s=stops,
-                      status=res.message, plants=P, binaries=P * nI, solve_time_s=wall,
-                      mip_gap=gap)
+            stops.append(float(np.argmax(x[nc + iz + p * nI: nc + iz + (p + 1) * nI]) * h))
+    optimal = res.status == 0 and x is not None
+    return CertificateResult(
+        bound=float(res.fun) if optimal else (float(dual) if dual is not None else math.inf),
+        theta_c=x[:loop.n] if x is not None else np.full(loop.n, np.nan), status=res.message,
+        figures=("final_error_after_stop",), start=start, plants=P, shape=shape,
+        solve_time_s=wall, stop_times_s=stops,
+        dual_bound=float(dual) if dual is not None else float("nan"))
