@@ -80,8 +80,10 @@ def test_lp_bound_is_at_most_a_feasible_commands_figure(paper):
     """The paper design lies in the class (start tick = its first sample above the widest
     band): the LP's optimum cannot exceed the paper design's own worst figure."""
     p = testbed_params()
-    grid = {"coulomb_errors": (-0.3, 0.0, 0.3), "tip_mass_errors": (0.0, 0.2)}
-    plist, _ = grid_params(p, (0.0,), grid["coulomb_errors"], grid["tip_mass_errors"])
+    # six plants on which the paper design's hub slides forward from break-away to tf
+    grid = {"frequency_errors": (0.2,), "coulomb_errors": (-0.3, 0.0, 0.3),
+            "tip_mass_errors": (-0.2, 0.0)}
+    plist, _ = grid_params(p, *grid.values())
     loop = ForwardSlidingLoop(plist, 2.0, TARGET, post=0.02)
     d_max = max(q.actuator.coulomb for q in plist) / p.servo.kp
     start = int(np.flatnonzero(paper.theta_c > d_max)[0])
