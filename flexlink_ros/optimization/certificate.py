@@ -148,7 +148,7 @@ class ForwardSlidingLoop:
         self.E, self.f = E, f
 
     def states(self, c: np.ndarray) -> np.ndarray:
-        """States (P, M + 1, 4) at the RK4 points for effective commands c of shape (n,) or (P, n)."""
+        """States (P, M + 1, 4) at the RK4 points for effective commands c, (n,) or (P, n)."""
         c = np.asarray(c, dtype=float)
         if c.ndim == 1:
             return np.einsum("pmin,n->pmi", self.E, c) + self.f

@@ -61,47 +61,53 @@ def best_over_starts(fn, starts) -> dict:
     return best
 
 
-def run_case(params, tf: float, ratio: float, paper_peak: float, starts, milp_starts,
-             headline: bool) -> dict:
+def run_case(params, tf: float, ratio: float, paper_peak: float, starts,
+             milp_first: int | None, headline: bool) -> dict:
     """One move time and torque bound: the bounds, each minimised over its start ticks."""
     bound = ratio * paper_peak
     n = int(round(tf * params.servo.rate))
     row = {"tf_s": tf, "torque_ratio": ratio, "torque_bound_nm": bound,
-           "lp_starts": [min(starts), min(max(starts), n - 1)],
-           "milp_starts": [0, min(milp_starts, n - 1)]}
+           "lp_starts": [min(starts), min(max(starts), n - 1)]}
     t0 = time.perf_counter()
 
     def lp(figures, grid):
         return lambda k: certificate_lp(params, tf, TARGET, bound, figures=figures, start=k,
                                         **grid)
 
-    cases = [("hub_error_pair", ("hub_error",), PAIR), ("hub_error_27", ("hub_error",), GRID27)]
+    # certificates (t* > 1) need every start tick; a figure at or below 1 needs one start that
+    # reaches it, so the relaxations that certify nothing are searched on every 5th start
+    cases = [("hub_error_pair", ("hub_error",), PAIR, starts)]
     if headline:
-        cases += [("amplitude_27", ("amplitude",), GRID27),
-                  ("joint_27", ("amplitude", "hub_error"), GRID27),
-                  ("residual_any_27", ("residual",), GRID27)]
+        coarse = [k for k in starts if k % 5 == 0]
+        cases += [("hub_error_27", ("hub_error",), GRID27, starts),
+                  ("amplitude_27", ("amplitude",), GRID27, coarse),
+                  ("joint_27", ("amplitude", "hub_error"), GRID27, coarse),
+                  ("residual_any_27", ("residual",), GRID27, coarse)]
     best = {}
-    for key, figures, grid in cases:
-        r = best_over_starts(lp(figures, grid), [k for k in starts if k < n])
+    for key, figures, grid, ks in cases:
+        r = best_over_starts(lp(figures, grid), [k for k in ks if k < n])
         best[key] = r
         row[key] = r.bound
         row[key + "_start"] = r.start
-    if milp_starts >= 0:
-        r = best_over_starts(lambda k: stop_milp(params, tf, TARGET, bound, start=k, **PAIR),
-                             range(min(milp_starts, n - 1) + 1))
+        row[key + "_starts"] = "all" if ks is starts else "every 5th"
+    if milp_first is not None:
+        # start ticks 0..milp_first and the pair LP's best start (+-1 for the headline case)
+        k = best["hub_error_pair"].start
+        near = {k - 1, k, k + 1} if headline else {k}
+        ks = sorted(set(range(min(milp_first, n - 1) + 1)) | (near & set(range(n))))
+        r = best_over_starts(lambda j: stop_milp(params, tf, TARGET, bound, start=j, **PAIR), ks)
+        row["milp_starts"] = ks
         row["stop_milp_pair"] = r.bound
         row["stop_milp_pair_start"] = r.start
         row["stop_milp_status"] = r.status
         row["stop_milp_stops_s"] = r.stop_times_s
-    # the 27-plant hub-error optimum played on the stick-slip plant's whole grid
-    r = best["joint_27" if headline else "hub_error_27"]
-    if math.isfinite(r.bound):
-        cmd = np.r_[r.theta_c, TARGET]
+    if headline and math.isfinite(best["joint_27"].bound):
+        # the joint optimum played on the stick-slip plant's whole grid
+        cmd = np.r_[best["joint_27"].theta_c, TARGET]
         g = robustness_grid(params, cmd, TARGET, tf)
         w = g.worst()
         peak = float(np.max(np.abs(simulate_batch(params, cmd, tf + 4.0).tau)))
-        row["played"] = {"lp": "joint_27" if headline else "hub_error_27",
-                         "grid_tip_mm": 1000 * w["grid_tip_m"],
+        row["played"] = {"lp": "joint_27", "grid_tip_mm": 1000 * w["grid_tip_m"],
                          "grid_error_deg": math.degrees(w["grid_error_rad"]),
                          "peak_torque_ratio": peak / paper_peak, "theta_c": cmd.tolist()}
     row["wall_s"] = time.perf_counter() - t0
@@ -112,6 +118,18 @@ def run_case(params, tf: float, ratio: float, paper_peak: float, starts, milp_st
     return row
 
 
+def _ranges(ks) -> str:
+    """'0-10, 20-30' for a sorted list of ticks."""
+    out, a = [], None
+    for i, k in enumerate(ks):
+        if a is None:
+            a = k
+        if i == len(ks) - 1 or ks[i + 1] != k + 1:
+            out.append(f"{a}-{k}" if k > a else f"{a}")
+            a = None
+    return "starts " + ", ".join(out)
+
+
 def markdown(rows: list[dict]) -> str:
     out = ["| tf s | torque / paper's | hub error at tf, Coulomb pair | hub error at tf, 27 plants "
            "| amplitude at tf, 27 | both at tf, 27 | residual, any hub motion after tf, 27 | "
@@ -120,15 +138,15 @@ def markdown(rows: list[dict]) -> str:
            "torque ratio |",
            "|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     for r in rows:
-        milp = (f"{r['stop_milp_pair']:.2f} (starts 0-{r['milp_starts'][1]})"
+        milp = (f"{r['stop_milp_pair']:.2f} ({_ranges(r['milp_starts'])})"
                 if "stop_milp_pair" in r else "")
-        opt = {k: f"{r[k]:.2f}" if k in r else "" for k in ("amplitude_27", "joint_27",
-                                                             "residual_any_27")}
+        opt = {k: f"{r[k]:.2f}" if k in r else "" for k in ("hub_error_27", "amplitude_27",
+                                                             "joint_27", "residual_any_27")}
         pl = r.get("played")
         played = (f"{pl['grid_tip_mm']:.2f} / {pl['grid_error_deg']:.3f} / "
                   f"{pl['peak_torque_ratio']:.2f}" if pl else "")
         out.append(f"| {r['tf_s']:g} | {r['torque_ratio']:g} | {r['hub_error_pair']:.2f} | "
-                   f"{r['hub_error_27']:.2f} | {opt['amplitude_27']} | {opt['joint_27']} | "
+                   f"{opt['hub_error_27']} | {opt['amplitude_27']} | {opt['joint_27']} | "
                    f"{opt['residual_any_27']} | {milp} | {played} |")
     return "\n".join(out)
 
@@ -138,9 +156,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", metavar="FILE", help="also write every number as JSON")
     ap.add_argument("--quick", action="store_true",
                     help="every 5th start tick, the 2 s / 1.3x case only (a check, not a proof)")
-    ap.add_argument("--milp-starts", type=int, default=10, metavar="K",
-                    help="MILP start ticks 0..K for 2 s / 1.3x (default 10; 0 elsewhere; -1: "
-                         "no MILP)")
+    ap.add_argument("--milp-starts", type=int, default=2, metavar="K",
+                    help="MILP start ticks 0..K and the pair LP's best start +-1 for 2 s / 1.3x, "
+                         "the best start alone elsewhere (default 2; -2: no MILP)")
     ap.add_argument("--tf", type=float, nargs="*", default=[2.0, 2.25, 2.5, 3.0])
     ap.add_argument("--torque", type=float, nargs="*", default=[1.3, 2.0, 3.0],
                     help="torque bounds as multiples of the paper design's peak")
@@ -154,7 +172,7 @@ def main(argv=None) -> int:
     with single_blas_thread():
         for tf, r in cases:
             head = (tf, r) == (2.0, 1.3)
-            milp = args.milp_starts if head else min(args.milp_starts, 0)
+            milp = None if args.milp_starts < -1 else (args.milp_starts if head else -1)
             rows.append(run_case(params, tf, r, paper_peak, starts, milp, head))
     wall = time.perf_counter() - start
     print(markdown(rows))
