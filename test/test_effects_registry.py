@@ -167,6 +167,24 @@ def test_the_simulators_and_the_library_are_built_from_the_registry():
         assert isinstance(cand, C.Candidate) and cand.name in E.ALL
 
 
+def test_effect_modules_import_only_leaf_modules_at_the_top():
+    """params imports the registry: an effect module importing params, the simulation or the
+    diagnosis at module level would make a cycle (its candidate imports them inside)."""
+    allowed = {"__future__", "math", "typing", "dataclasses", "flexlink_ros.schema",
+               "flexlink_ros.errors", "flexlink_ros.effects", "flexlink_ros.effects._base"}
+    for path in sorted(PACKAGE.glob("*.py")):
+        for node in ast.parse(path.read_text()).body:
+            if isinstance(node, ast.Import):
+                names = [a.name for a in node.names]
+            elif isinstance(node, ast.ImportFrom):
+                base = {1: "flexlink_ros.effects", 2: "flexlink_ros"}.get(node.level, "")
+                names = [f"{base}.{node.module}" if base and node.module else
+                         (base or node.module)]
+            else:
+                continue
+            assert set(names) <= allowed, f"{path.name} imports {names} at module level"
+
+
 def test_effect_knowledge_left_outside_the_modules_is_listed():
     """What is still written elsewhere (effects.ELSEWHERE) is where the list says, so that the
     list stays true: when a line moves into its effect module, drop it from the list."""

@@ -10,9 +10,10 @@ missing-physics finder and, as its module docstring, its documentation (equation
 ``test/test_effects_registry.py`` checks that every effect is complete. Experiment design
 takes its default hypothesis from here too.
 
-Only :mod:`math` and :mod:`flexlink_ros.schema` are imported here and at the top of an effect
-module: :mod:`flexlink_ros.params` imports the registry, so the candidate (which needs the
-diagnosis layer, which needs params) is built by a function on demand.
+Only :mod:`math`, :mod:`flexlink_ros.schema` and :mod:`flexlink_ros.errors` are imported here
+and at the top of an effect module: :mod:`flexlink_ros.params` imports the registry, so the
+candidate (which needs the diagnosis layer, which needs params) is built by a function on
+demand, with its imports inside.
 """
 from __future__ import annotations
 
