@@ -17,7 +17,7 @@ XDIST ?= -n 2 --dist loadfile
 # build isolation (no network, ~1 s).
 DEPS := 'ros-jazzy-rclpy[fastrtps]' ros-jazzy-common-interfaces \
         numpy scipy pyyaml rosbags mcap mcap-ros2-support matplotlib numba \
-        pytest hypothesis pytest-rerunfailures pytest-xdist setuptools wheel
+        pytest hypothesis pytest-rerunfailures pytest-xdist pyflakes setuptools wheel
 
 # Environment for every ROS process we start (tests, demo, benchmarks):
 # default Fast DDS discovery multicasts on every interface, this machine's
@@ -31,7 +31,7 @@ export ROS_LOG_DIR := $(abspath .ros_log)
 export AMENT_PREFIX_PATH := $(abspath $(VENV))
 unexport RMW_IMPLEMENTATION
 
-.PHONY: venv test demo bench bench-smoke figures clean
+.PHONY: venv test lint demo bench bench-smoke figures clean
 
 # Dependencies are slow to install, so they sit behind a stamp; the package
 # itself is reinstalled on every run (cheap) so the venv never runs stale code.
@@ -52,6 +52,10 @@ $(VENV)/.deps-stamp: Makefile
 # package; FLEXLINK_REQUIRE_INSTALLED turns "not installed" skips into failures.
 test: venv
 	FLEXLINK_REQUIRE_INSTALLED=1 $(PY) -P -m pytest $(XDIST) $(PYTEST_ARGS) $(TESTS)
+
+# Unused names and imports, undefined names: the code, tests, benchmarks and scripts.
+lint: venv
+	$(PY) -m pyflakes flexlink_ros test benchmarks scripts
 
 # A second run moves the previous output to $(OUT).previous (never a folder it did not write).
 demo: venv

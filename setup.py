@@ -40,7 +40,7 @@ setup(
         'matplotlib',
         'numba',  # the compiled simulation kernel (flexlink_ros/simulation/kernel.py)
     ],
-    extras_require={'test': ['pytest', 'hypothesis', 'pytest-rerunfailures', 'pytest-xdist']},
+    extras_require={'test': ['pytest', 'hypothesis', 'pytest-rerunfailures', 'pytest-xdist', 'pyflakes']},
     zip_safe=True,
     entry_points={
         'console_scripts': [

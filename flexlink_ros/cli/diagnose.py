@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import sys
 
+from ..effects import LIBRARY_ORDER
 from ..errors import FlexlinkError
 from ..params import load_params
 from ._common import write_json
@@ -23,9 +24,8 @@ def register(sub) -> None:
     p = sub.add_parser(
         "diagnose", help="find the physics a model leaves out of recordings",
         description="Refit the nominal model's physical parameters on the bags, locate where the "
-        "residual is significant, rank a library of candidate effects (coulomb_friction, "
-        "stiction, backlash, torque_saturation, input_delay, flexible_mode, second_mode, "
-        "centrifugal_stiffening, mode_shape, encoder_quantization, gravity, cogging) by BIC and held-out "
+        "residual is significant, rank a library of candidate effects ("
+        f"{', '.join(LIBRARY_ORDER)}) by BIC and held-out "
         "validation with forward selection, and report the verdict (no_mismatch, "
         "missing_physics, unexplained), an improved parameter file, report.json and an HTML page.")
     p.add_argument("bags", nargs="*", metavar="BAG", help="rosbag2 bag directories (or .mcap files)")

@@ -33,6 +33,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from .. import effects as _effects
 from ..model.flexible import FlexibleLinkModel
 from ..params import Params
 from ..recording import Recording
@@ -897,8 +898,8 @@ def _bootstrap(full: Problem, current: Stage, final_fit: FitResult, names: list[
 
 
 #: A reported static friction level and the free parameter it is fitted as (its excess over cd).
-_EXCESS_OF = {"effects.stiction.breakaway": "effects.stiction.excess",
-              "effects.stribeck.static": "effects.stribeck.excess"}
+_EXCESS_OF = {f"effects.{name}.{e.excess_of}": f"effects.{name}.excess"
+              for name, e in _effects.ALL.items() if e.excess_of}
 
 
 def _apply_bootstrap(report: DiagnosisReport, boot: dict) -> None:

@@ -50,15 +50,11 @@ ALL: dict[str, Effect] = {**EFFECTS, **MODEL_OPTIONS}
 #: Effect knowledge still written outside the effect modules: (file, text it holds there, what).
 #: test_effects_registry.py checks that each is still there (drop the line once it moves).
 ELSEWHERE = (
-    ("flexlink_ros/diagnosis/core.py", "_EXCESS_OF",
-     "the bootstrap's names of the stiction and Stribeck excess (Effect.excess_of)"),
     ("flexlink_ros/experiment/design.py", 'merged["effects.gravity.tilt"] = 0.0',
      "the values that switch stiction, gravity and cogging on at no size, for one merged "
      "design batch"),
     ("flexlink_ros/experiment/hypotheses.py", "_STRUCTURE = {",
      "the settings of the structural candidates as hypotheses (their Candidate.fixed)"),
-    ("flexlink_ros/cli/diagnose.py", "rank a library of candidate effects (",
-     "the library's names in the command's description"),
 )
 
 __all__ = ["ALL", "ELSEWHERE", "EFFECTS", "Effect", "LIBRARY_ORDER", "MODEL_OPTIONS", "PLANT_NUMBERS",
