@@ -8,24 +8,23 @@ torque -cd, so from break-away to the first stop each plant's state at every RK4
 affine function of the command: :class:`ForwardSlidingLoop` builds those maps, the plant's own
 scheme (classical RK4, ``model.substeps`` steps per servo period, torque held), exactly.
 
-:func:`certificate_lp` then bounds, by one linear programme (HiGHS), the best a command of the
-class below can do on a grid of plants (frequency, Coulomb level, tip mass):
+:func:`certificate_lp` (a linear programme) and :func:`stop_milp` (a mixed-integer one, for
+hubs that stop at times of their own after tf), both solved by HiGHS, then bound the best a
+command of the class below can do on a grid of plants (frequency, Coulomb level, tip mass):
 
-    t* = min over commands of max over plants p of max(residual_p / tip_target,
-                                                      |final error_p| / error_target)
+    t* = min over commands of max over plants p of figure_p / target
 
-with the figures replaced by necessary conditions that are linear in the command (docstring of
-:func:`certificate_lp`). t* > 1 is a certificate: no command of the class meets both targets
-on that grid of the linear design model. t* <= 1 is not a design: the LP's command is played
-on the stick-slip plant to see what it does there.
+with each figure a necessary condition linear in the command (their docstrings). t* > 1 is a
+certificate: no command of the class meets that target on those plants of the linear design
+model. Dropping plants or conditions only lowers t*, so a subset of the grid is a valid bound.
 
-The class (every grid plant, the linear design model): the hub stays at rest until the
-command first exceeds its stiction band cd / Kp, which happens at tick ``start`` for the
-widest band on the grid; samples before lie in [-band_lo, band_max]; afterwards the command
-stays above the widest band; from break-away to tf the hub slides forward (theta_dot >= 0 at
-every RK4 point); after tf it slides forward to one stop within ``stop_window`` s and stays
-there (no reversal, no second break-away), with |tau| <= the torque bound and the stage
-accelerations below ``acc_bound``.
+The class (every plant considered): the command first exceeds the widest stiction band at
+tick ``start`` (callers minimise over it), lies in [-band_lo, band_max] before and stays above
+the widest band after; each hub stays at rest until the command leaves its own band cd / Kp
+and slides forward (theta_dot >= 0 at every RK4 point) from then to tf; |tau| <= the torque
+bound on the nominal plant over [0, tf). Before ``start`` the effective command of each band
+is only known to lie between max(c_k, band) and its chord (a relaxation). docs/optimization.md
+states what the bounds prove and what they do not.
 """
 from __future__ import annotations
 

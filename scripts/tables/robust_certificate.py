@@ -62,7 +62,7 @@ def best_over_starts(fn, starts) -> dict:
 
 
 def run_case(params, tf: float, ratio: float, paper_peak: float, starts,
-             milp_first: int | None, headline: bool) -> dict:
+             milp_first: int | None, headline: bool, milp_time: float) -> dict:
     """One move time and torque bound: the bounds, each minimised over its start ticks."""
     bound = ratio * paper_peak
     n = int(round(tf * params.servo.rate))
@@ -75,10 +75,10 @@ def run_case(params, tf: float, ratio: float, paper_peak: float, starts,
                                         **grid)
 
     # certificates (t* > 1) need every start tick; a figure at or below 1 needs one start that
-    # reaches it, so the relaxations that certify nothing are searched on every 5th start
+    # reaches it, so the relaxations that certify nothing are searched on every 10th start
     cases = [("hub_error_pair", ("hub_error",), PAIR, starts)]
     if headline:
-        coarse = [k for k in starts if k % 5 == 0]
+        coarse = [k for k in starts if k % 10 == 0]
         cases += [("hub_error_27", ("hub_error",), GRID27, starts),
                   ("amplitude_27", ("amplitude",), GRID27, coarse),
                   ("joint_27", ("amplitude", "hub_error"), GRID27, coarse),
@@ -89,13 +89,15 @@ def run_case(params, tf: float, ratio: float, paper_peak: float, starts,
         best[key] = r
         row[key] = r.bound
         row[key + "_start"] = r.start
-        row[key + "_starts"] = "all" if ks is starts else "every 5th"
+        row[key + "_starts"] = "all" if ks is starts else "every 10th"
     if milp_first is not None:
-        # start ticks 0..milp_first and the pair LP's best start (+-1 for the headline case)
+        # start ticks 0..milp_first and the pair LP's best start; a MILP stopped by its time
+        # limit reports HiGHS's dual bound, still a valid lower bound
         k = best["hub_error_pair"].start
-        near = {k - 1, k, k + 1} if headline else {k}
+        near = {k}
         ks = sorted(set(range(min(milp_first, n - 1) + 1)) | (near & set(range(n))))
-        r = best_over_starts(lambda j: stop_milp(params, tf, TARGET, bound, start=j, **PAIR), ks)
+        r = best_over_starts(lambda j: stop_milp(params, tf, TARGET, bound, start=j,
+                                                 time_limit=milp_time, **PAIR), ks)
         row["milp_starts"] = ks
         row["stop_milp_pair"] = r.bound
         row["stop_milp_pair_start"] = r.start
@@ -155,10 +157,12 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="FILE", help="also write every number as JSON")
     ap.add_argument("--quick", action="store_true",
-                    help="every 5th start tick, the 2 s / 1.3x case only (a check, not a proof)")
-    ap.add_argument("--milp-starts", type=int, default=2, metavar="K",
-                    help="MILP start ticks 0..K and the pair LP's best start +-1 for 2 s / 1.3x, "
-                         "the best start alone elsewhere (default 2; -2: no MILP)")
+                    help="every 10th start tick, the 2 s / 1.3x case only (a check, not a proof)")
+    ap.add_argument("--milp-starts", type=int, default=0, metavar="K",
+                    help="MILP start ticks 0..K and the pair LP's best start for 2 s / 1.3x, "
+                         "the best start alone elsewhere (default 0; -2: no MILP)")
+    ap.add_argument("--milp-time", type=float, default=60.0, metavar="S",
+                    help="time limit of each MILP, s (then its dual bound is reported)")
     ap.add_argument("--tf", type=float, nargs="*", default=[2.0, 2.25, 2.5, 3.0])
     ap.add_argument("--torque", type=float, nargs="*", default=[1.3, 2.0, 3.0],
                     help="torque bounds as multiples of the paper design's peak")
@@ -166,14 +170,15 @@ def main(argv=None) -> int:
     params = testbed_params()
     paper_peak = optimize(params, SlewProblem()).playback.peak_torque_nm
     cases = [(2.0, 1.3)] if args.quick else [(tf, r) for tf in args.tf for r in args.torque]
-    starts = range(0, 150, 5) if args.quick else range(150)
+    starts = range(0, 150, 10) if args.quick else range(150)
     start = time.perf_counter()
     rows = []
     with single_blas_thread():
         for tf, r in cases:
             head = (tf, r) == (2.0, 1.3)
             milp = None if args.milp_starts < -1 else (args.milp_starts if head else -1)
-            rows.append(run_case(params, tf, r, paper_peak, starts, milp, head))
+            rows.append(run_case(params, tf, r, paper_peak, starts, milp, head,
+                                 args.milp_time))
     wall = time.perf_counter() - start
     print(markdown(rows))
     print(f"\npaper design's peak torque {paper_peak:.4f} N m; {platform.machine()}, "
