@@ -435,7 +435,8 @@ def stop_milp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
               torque_bound: float = 0.25, *, frequency_errors=(0.0,), coulomb_errors=(0.0,),
               tip_mass_errors=(0.0,), start: int = 0, error_target: float = ERROR_TARGET_RAD,
               stop_window: float = 0.5, tip_cap: float = 0.02, rate_cap: float = 2.0,
-              angle_cap: float = 0.2, time_limit: float = 600.0) -> CertificateResult:
+              angle_cap: float = 0.2, time_limit: float = 600.0,
+              residual: bool = False, tip_target: float = TIP_TARGET_M) -> CertificateResult:
     """t* = min over the class of max over plants of |final error| / error_target, a MILP.
 
     The class is :func:`certificate_lp`'s, and after tf each plant's hub slides forward to one
@@ -447,6 +448,11 @@ def stop_milp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
     0) + h^2 A / 2] (the partial RK4 step to the stop, A of :func:`acceleration_bound`). The
     forward loop is exact up to the stop, so these are the final angles of the class up to
     that last partial step.
+
+    ``residual`` adds the residual tip (an approximation, not a certificate): |tip| <= t
+    tip_target at the ticks while the hub still slides (exact), and the clamped ring from the
+    state at the start of the stop step within a 16-gon (the stop state itself is up to one
+    RK4 step later); the tip stays within ``tip_cap`` over the window (its big-M).
     """
     from scipy import sparse
 
@@ -487,6 +493,26 @@ def stop_milp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
             add(-th[m], {iTh + p: 1.0, zc[i]: -big}, fth[m] - big, np.inf)
             add(-(th[m] + h * w[m]), {iTh + p: 1.0, zc[i]: big}, -np.inf,
                 fth[m] + h * fw[m] + half + big)
+        if residual:
+            tip = loop.phi_L[p] * (loop.E[p, :, 1] @ S); ftip = loop.phi_L[p] * loop.f[p, :, 1]
+            tipr = loop.phi_L[p] * (loop.E[p, :, 3] @ S); ftipr = loop.phi_L[p] * loop.f[p, :, 3]
+            om = loop.clamped_frequency[p]
+            big = 4 * tip_cap
+            for i in range(nI + 1):
+                m = m_tf + i
+                add(tip[m], {}, -tip_cap - ftip[m], tip_cap - ftip[m])
+                if i % loop.ns == 0:
+                    # a tick while still sliding (no stop in an earlier step)
+                    for sg in (1.0, -1.0):
+                        add(sg * tip[m], {it: -tip_target, **{c: -big for c in zc[:i]}},
+                            -np.inf, -sg * ftip[m])
+                if i == nI:
+                    continue
+                for ang in np.arange(16) * math.pi / 16:
+                    a = math.cos(ang) * tip[m] + math.sin(ang) / om * tipr[m]
+                    a0 = math.cos(ang) * ftip[m] + math.sin(ang) / om * ftipr[m]
+                    for sg in (1.0, -1.0):
+                        add(sg * a, {it: -tip_target, zc[i]: big}, -np.inf, big - sg * a0)
         add(zero, {iTh + p: 1.0, it: error_target}, target, np.inf)
         add(zero, {iTh + p: 1.0, it: -error_target}, -np.inf, target)
     cmd = np.array([d[0] for d in data])

@@ -15,9 +15,9 @@ the widest stiction band):
 * t* of the clamped mode's amplitude at tf / 1.5 mm, and of both figures together, on the 27;
 * t* of the residual-tip condition that holds whatever the hub does after tf, on the 27;
 * the MILP bound on the final error when each plant's hub slides on to one stop within
-  0.5 s after tf (the Coulomb pair; start ticks 0..--milp-starts);
-* the joint LP's command played on the stick-slip plant (the testbed's, Lagrangian form,
-  centrifugal term, event-located stick-slip) over the whole 153-plant grid.
+  0.5 s after tf (the Coulomb pair; the start ticks of --milp-starts);
+* the joint LP's and the MILPs' commands played on the stick-slip plant (the testbed's:
+  Lagrangian form, centrifugal term, event-located stick-slip) over the 153-plant grid.
 
 t* > 1 means no command of the class meets that target on those plants; the text of
 docs/optimization.md states the class. Torque bounds are multiples of the 2 s paper design's
@@ -61,8 +61,23 @@ def best_over_starts(fn, starts) -> dict:
     return best
 
 
+def play(params, theta_c, tf: float, paper_peak: float) -> dict:
+    """A command on the stick-slip plant: the whole 153-plant grid and the Coulomb triple."""
+    cmd = np.r_[theta_c, TARGET]
+    g = robustness_grid(params, cmd, TARGET, tf)
+    w = g.worst()
+    peak = float(np.max(np.abs(simulate_batch(params, cmd, tf + 4.0).tau)))
+    triple = robustness_grid(params, cmd, TARGET, tf, frequency_errors=(0.0,),
+                             tip_mass_errors=(0.0,))
+    return {"grid_tip_mm": 1000 * w["grid_tip_m"],
+            "grid_error_deg": math.degrees(w["grid_error_rad"]),
+            "coulomb_triple_error_deg": np.degrees(triple.final_error_rad).ravel().tolist(),
+            "coulomb_triple_tip_mm": (1000 * triple.residual_tip_max_m).ravel().tolist(),
+            "peak_torque_ratio": peak / paper_peak, "theta_c": cmd.tolist()}
+
+
 def run_case(params, tf: float, ratio: float, paper_peak: float, starts,
-             milp_first: int | None, headline: bool, milp_time: float) -> dict:
+             milp_starts: list, headline: bool, milp_time: float) -> dict:
     """One move time and torque bound: the bounds, each minimised over its start ticks."""
     bound = ratio * paper_peak
     n = int(round(tf * params.servo.rate))
@@ -90,28 +105,19 @@ def run_case(params, tf: float, ratio: float, paper_peak: float, starts,
         row[key] = r.bound
         row[key + "_start"] = r.start
         row[key + "_starts"] = "all" if ks is starts else "every 10th"
-    if milp_first is not None:
-        # start ticks 0..milp_first and the pair LP's best start; a MILP stopped by its time
-        # limit reports HiGHS's dual bound, still a valid lower bound
-        k = best["hub_error_pair"].start
-        near = {k}
-        ks = sorted(set(range(min(milp_first, n - 1) + 1)) | (near & set(range(n))))
-        r = best_over_starts(lambda j: stop_milp(params, tf, TARGET, bound, start=j,
-                                                 time_limit=milp_time, **PAIR), ks)
-        row["milp_starts"] = ks
-        row["stop_milp_pair"] = r.bound
-        row["stop_milp_pair_start"] = r.start
-        row["stop_milp_status"] = r.status
-        row["stop_milp_stops_s"] = r.stop_times_s
+    for k in milp_starts:
+        # each start on its own: a MILP stopped by its time limit reports HiGHS's dual
+        # bound, still a valid lower bound
+        if k >= n:
+            continue
+        r = stop_milp(params, tf, TARGET, bound, start=k, time_limit=milp_time, **PAIR)
+        row.setdefault("stop_milp_pair", []).append(
+            {"start": k, "bound": r.bound, "status": r.status, "stops_s": r.stop_times_s,
+             "played": (play(params, r.theta_c, tf, paper_peak)
+                        if np.all(np.isfinite(r.theta_c)) else None)})
     if headline and math.isfinite(best["joint_27"].bound):
         # the joint optimum played on the stick-slip plant's whole grid
-        cmd = np.r_[best["joint_27"].theta_c, TARGET]
-        g = robustness_grid(params, cmd, TARGET, tf)
-        w = g.worst()
-        peak = float(np.max(np.abs(simulate_batch(params, cmd, tf + 4.0).tau)))
-        row["played"] = {"lp": "joint_27", "grid_tip_mm": 1000 * w["grid_tip_m"],
-                         "grid_error_deg": math.degrees(w["grid_error_rad"]),
-                         "peak_torque_ratio": peak / paper_peak, "theta_c": cmd.tolist()}
+        row["played"] = play(params, best["joint_27"].theta_c, tf, paper_peak)
     row["wall_s"] = time.perf_counter() - t0
     print(f"  tf {tf:g} s, {ratio:g}x: " + ", ".join(
         f"{k} {row[k]:.3f}" for k in row if isinstance(row[k], float)
@@ -120,36 +126,46 @@ def run_case(params, tf: float, ratio: float, paper_peak: float, starts,
     return row
 
 
-def _ranges(ks) -> str:
-    """'0-10, 20-30' for a sorted list of ticks."""
-    out, a = [], None
-    for i, k in enumerate(ks):
-        if a is None:
-            a = k
-        if i == len(ks) - 1 or ks[i + 1] != k + 1:
-            out.append(f"{a}-{k}" if k > a else f"{a}")
-            a = None
-    return "starts " + ", ".join(out)
-
-
 def markdown(rows: list[dict]) -> str:
-    out = ["| tf s | torque / paper's | hub error at tf, Coulomb pair | hub error at tf, 27 plants "
-           "| amplitude at tf, 27 | both at tf, 27 | residual, any hub motion after tf, 27 | "
-           "final error after one stop <= 0.5 s after tf, Coulomb pair (MILP) | "
-           "joint LP's command on the stick-slip plant, 153 plants: tip mm / error deg / "
-           "torque ratio |",
-           "|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    """The headline case's bounds, then the sweep over move time and torque."""
+    out = ["| bound (2 s, 1.3x the paper design's torque) | plants | start ticks searched | t* "
+           "| best start |", "|---|---|---|---:|---:|"]
+    head = next((r for r in rows if (r["tf_s"], r["torque_ratio"]) == (2.0, 1.3)), None)
+    labels = (("hub_error_pair", "hub error at tf", "Coulomb pair"),
+              ("hub_error_27", "hub error at tf", "27"),
+              ("amplitude_27", "clamped amplitude at tf", "27"),
+              ("joint_27", "both at tf", "27"),
+              ("residual_any_27", "residual, any hub motion after tf", "27"))
+    if head:
+        for key, label, plants in labels:
+            if key not in head:
+                continue
+            searched = head.get(key + "_starts", "")
+            out.append(f"| {label} | {plants} | {searched} | {head[key]:.3f} | "
+                       f"{head[key + '_start']} |")
+        for m in head.get("stop_milp_pair", []):
+            out.append(f"| final error after one stop <= 0.5 s after tf (MILP) | Coulomb pair "
+                       f"| {m['start']} | {m['bound']:.3f} | {m['start']} |")
+        out.append("")
+        out.append("| command played on the stick-slip plant | worst residual tip mm, 153 plants "
+                   "| worst final error deg, 153 | final error deg, cd -30/0/+30 % | residual "
+                   "tip mm, same | peak torque / paper's |")
+        out.append("|---|---:|---:|---|---|---:|")
+        played = [("joint LP (both at tf)", head.get("played"))] + [
+            (f"stop MILP, start {m['start']}", m["played"]) for m in head.get("stop_milp_pair", [])]
+        for label, pl in played:
+            if pl:
+                out.append(f"| {label} | {pl['grid_tip_mm']:.2f} | {pl['grid_error_deg']:.3f} | "
+                           + ", ".join(f"{e:+.3f}" for e in pl["coulomb_triple_error_deg"])
+                           + " | " + ", ".join(f"{e:.2f}" for e in pl["coulomb_triple_tip_mm"])
+                           + f" | {pl['peak_torque_ratio']:.2f} |")
+        out.append("")
+    out.append("| tf s | torque / paper's | t*, hub error at tf, Coulomb pair (every start) "
+               "| best start tick |")
+    out.append("|---:|---:|---:|---:|")
     for r in rows:
-        milp = (f"{r['stop_milp_pair']:.2f} ({_ranges(r['milp_starts'])})"
-                if "stop_milp_pair" in r else "")
-        opt = {k: f"{r[k]:.2f}" if k in r else "" for k in ("hub_error_27", "amplitude_27",
-                                                             "joint_27", "residual_any_27")}
-        pl = r.get("played")
-        played = (f"{pl['grid_tip_mm']:.2f} / {pl['grid_error_deg']:.3f} / "
-                  f"{pl['peak_torque_ratio']:.2f}" if pl else "")
-        out.append(f"| {r['tf_s']:g} | {r['torque_ratio']:g} | {r['hub_error_pair']:.2f} | "
-                   f"{opt['hub_error_27']} | {opt['amplitude_27']} | {opt['joint_27']} | "
-                   f"{opt['residual_any_27']} | {milp} | {played} |")
+        out.append(f"| {r['tf_s']:g} | {r['torque_ratio']:g} | {r['hub_error_pair']:.3f} | "
+                   f"{r['hub_error_pair_start']} |")
     return "\n".join(out)
 
 
@@ -158,12 +174,12 @@ def main(argv=None) -> int:
     ap.add_argument("--json", metavar="FILE", help="also write every number as JSON")
     ap.add_argument("--quick", action="store_true",
                     help="every 10th start tick, the 2 s / 1.3x case only (a check, not a proof)")
-    ap.add_argument("--milp-starts", type=int, default=0, metavar="K",
-                    help="MILP start ticks 0..K and the pair LP's best start for 2 s / 1.3x, "
-                         "the best start alone elsewhere (default 0; -2: no MILP)")
+    ap.add_argument("--milp-starts", type=int, nargs="*", default=[0, 25], metavar="K",
+                    help="start ticks of the stop MILP, 2 s / 1.3x case (default 0 25)")
     ap.add_argument("--milp-time", type=float, default=60.0, metavar="S",
                     help="time limit of each MILP, s (then its dual bound is reported)")
-    ap.add_argument("--tf", type=float, nargs="*", default=[2.0, 2.25, 2.5, 3.0])
+    ap.add_argument("--tf", type=float, nargs="*", default=[2.0, 2.24, 2.5, 3.0],
+                    help="move times, s (whole servo periods: 2.24, not 2.25)")
     ap.add_argument("--torque", type=float, nargs="*", default=[1.3, 2.0, 3.0],
                     help="torque bounds as multiples of the paper design's peak")
     args = ap.parse_args(argv)
@@ -176,7 +192,7 @@ def main(argv=None) -> int:
     with single_blas_thread():
         for tf, r in cases:
             head = (tf, r) == (2.0, 1.3)
-            milp = None if args.milp_starts < -1 else (args.milp_starts if head else -1)
+            milp = args.milp_starts if head else []
             rows.append(run_case(params, tf, r, paper_peak, starts, milp, head,
                                  args.milp_time))
     wall = time.perf_counter() - start
