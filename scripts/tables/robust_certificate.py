@@ -126,6 +126,21 @@ def run_case(params, tf: float, ratio: float, paper_peak: float, starts,
     return row
 
 
+def model_gap(params) -> dict:
+    """The paper design on the stick-slip plant vs the linear design model at tf: the largest
+    differences in hub angle (deg) and tip (mm) over cd -30/0/+30 % x frequency -20/0/+20 %."""
+    from flexlink_ros.optimization.certificate import linear_design_params
+
+    d = optimize(params, SlewProblem(), play=False)
+    C, F = (a.ravel() for a in np.meshgrid([0.7, 1.0, 1.3], [0.8, 1.0, 1.2], indexing="ij"))
+    values = {"actuator.coulomb": params.actuator.coulomb * C,
+              "link.stiffness_scale": params.link.stiffness_scale * F ** 2}
+    a = simulate_batch(params, d.theta_c, d.tf, values=values)
+    b = simulate_batch(linear_design_params(params), d.theta_c, d.tf, values=values)
+    return {"hub_deg": float(np.degrees(np.max(np.abs(a.theta[:, -1] - b.theta[:, -1])))),
+            "tip_mm": float(1000 * np.max(np.abs(a.tip[:, -1] - b.tip[:, -1])))}
+
+
 def markdown(rows: list[dict]) -> str:
     """The headline case's bounds, then the sweep over move time and torque."""
     out = ["| bound (2 s, 1.3x the paper design's torque) | plants | start ticks searched | t* "
@@ -196,11 +211,15 @@ def main(argv=None) -> int:
             rows.append(run_case(params, tf, r, paper_peak, starts, milp, head,
                                  args.milp_time))
     wall = time.perf_counter() - start
+    gap = model_gap(params)
     print(markdown(rows))
+    print(f"\nstick-slip plant vs linear design model, paper design at tf: hub "
+          f"{gap['hub_deg']:.4f} deg, tip {gap['tip_mm']:.3f} mm at most")
     print(f"\npaper design's peak torque {paper_peak:.4f} N m; {platform.machine()}, "
           f"{platform.python_version()}, {wall:.0f} s wall")
     if args.json:
         write_json(args.json, {"paper_peak_torque_nm": paper_peak, "rows": rows,
+                               "model_gap_paper_design": gap,
                                "wall_s": wall, "machine": platform.machine()})
     return 0
 
