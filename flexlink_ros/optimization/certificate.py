@@ -8,24 +8,23 @@ torque -cd, so from break-away to the first stop each plant's state at every RK4
 affine function of the command: :class:`ForwardSlidingLoop` builds those maps, the plant's own
 scheme (classical RK4, ``model.substeps`` steps per servo period, torque held), exactly.
 
-:func:`certificate_lp` then bounds, by one linear programme (HiGHS), the best a command of the
-class below can do on a grid of plants (frequency, Coulomb level, tip mass):
+:func:`certificate_lp` (a linear programme) and :func:`stop_milp` (a mixed-integer one, for
+hubs that stop at times of their own after tf), both solved by HiGHS, then bound the best a
+command of the class below can do on a grid of plants (frequency, Coulomb level, tip mass):
 
-    t* = min over commands of max over plants p of max(residual_p / tip_target,
-                                                      |final error_p| / error_target)
+    t* = min over commands of max over plants p of figure_p / target
 
-with the figures replaced by necessary conditions that are linear in the command (docstring of
-:func:`certificate_lp`). t* > 1 is a certificate: no command of the class meets both targets
-on that grid of the linear design model. t* <= 1 is not a design: the LP's command is played
-on the stick-slip plant to see what it does there.
+with each figure a necessary condition linear in the command (their docstrings). t* > 1 is a
+certificate: no command of the class meets that target on those plants of the linear design
+model. Dropping plants or conditions only lowers t*, so a subset of the grid is a valid bound.
 
-The class (every grid plant, the linear design model): the hub stays at rest until the
-command first exceeds its stiction band cd / Kp, which happens at tick ``start`` for the
-widest band on the grid; samples before lie in [-band_lo, band_max]; afterwards the command
-stays above the widest band; from break-away to tf the hub slides forward (theta_dot >= 0 at
-every RK4 point); after tf it slides forward to one stop within ``stop_window`` s and stays
-there (no reversal, no second break-away), with |tau| <= the torque bound and the stage
-accelerations below ``acc_bound``.
+The class (every plant considered): the command first exceeds the widest stiction band at
+tick ``start`` (callers minimise over it), lies in [-band_lo, band_max] before and stays above
+the widest band after; each hub stays at rest until the command leaves its own band cd / Kp
+and slides forward (theta_dot >= 0 at every RK4 point) from then to tf; |tau| <= the torque
+bound on the nominal plant over [0, tf). Before ``start`` the effective command of each band
+is only known to lie between max(c_k, band) and its chord (a relaxation). docs/optimization.md
+states what the bounds prove and what they do not.
 """
 from __future__ import annotations
 
@@ -436,7 +435,8 @@ def stop_milp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
               torque_bound: float = 0.25, *, frequency_errors=(0.0,), coulomb_errors=(0.0,),
               tip_mass_errors=(0.0,), start: int = 0, error_target: float = ERROR_TARGET_RAD,
               stop_window: float = 0.5, tip_cap: float = 0.02, rate_cap: float = 2.0,
-              angle_cap: float = 0.2, time_limit: float = 600.0) -> CertificateResult:
+              angle_cap: float = 0.2, time_limit: float = 600.0,
+              residual: bool = False, tip_target: float = TIP_TARGET_M) -> CertificateResult:
     """t* = min over the class of max over plants of |final error| / error_target, a MILP.
 
     The class is :func:`certificate_lp`'s, and after tf each plant's hub slides forward to one
@@ -448,6 +448,11 @@ def stop_milp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
     0) + h^2 A / 2] (the partial RK4 step to the stop, A of :func:`acceleration_bound`). The
     forward loop is exact up to the stop, so these are the final angles of the class up to
     that last partial step.
+
+    ``residual`` adds the residual tip (an approximation, not a certificate): |tip| <= t
+    tip_target at the ticks while the hub still slides (exact), and the clamped ring from the
+    state at the start of the stop step within a 16-gon (the stop state itself is up to one
+    RK4 step later); the tip stays within ``tip_cap`` over the window (its big-M).
     """
     from scipy import sparse
 
@@ -488,6 +493,26 @@ def stop_milp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
             add(-th[m], {iTh + p: 1.0, zc[i]: -big}, fth[m] - big, np.inf)
             add(-(th[m] + h * w[m]), {iTh + p: 1.0, zc[i]: big}, -np.inf,
                 fth[m] + h * fw[m] + half + big)
+        if residual:
+            tip = loop.phi_L[p] * (loop.E[p, :, 1] @ S); ftip = loop.phi_L[p] * loop.f[p, :, 1]
+            tipr = loop.phi_L[p] * (loop.E[p, :, 3] @ S); ftipr = loop.phi_L[p] * loop.f[p, :, 3]
+            om = loop.clamped_frequency[p]
+            big = 4 * tip_cap
+            for i in range(nI + 1):
+                m = m_tf + i
+                add(tip[m], {}, -tip_cap - ftip[m], tip_cap - ftip[m])
+                if i % loop.ns == 0:
+                    # a tick while still sliding (no stop in an earlier step)
+                    for sg in (1.0, -1.0):
+                        add(sg * tip[m], {it: -tip_target, **{c: -big for c in zc[:i]}},
+                            -np.inf, -sg * ftip[m])
+                if i == nI:
+                    continue
+                for ang in np.arange(16) * math.pi / 16:
+                    a = math.cos(ang) * tip[m] + math.sin(ang) / om * tipr[m]
+                    a0 = math.cos(ang) * ftip[m] + math.sin(ang) / om * ftipr[m]
+                    for sg in (1.0, -1.0):
+                        add(sg * a, {it: -tip_target, zc[i]: big}, -np.inf, big - sg * a0)
         add(zero, {iTh + p: 1.0, it: error_target}, target, np.inf)
         add(zero, {iTh + p: 1.0, it: -error_target}, -np.inf, target)
     cmd = np.array([d[0] for d in data])
