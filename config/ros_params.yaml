@@ -27,6 +27,7 @@
     # kp: 1.2579              # N m/rad, > 0
     # kd: 0.08551             # N m s/rad
     # rate: 50.0              # Hz (real time; in lockstep it must be the file's servo.rate)
+    wait_for_observers: 0     # lockstep: recorders the first torques wait for (at most 2 s)
 
 /**/player:
   ros__parameters:
@@ -36,6 +37,7 @@
     autostart: false          # play as soon as a trajectory is loaded (else call ~/start)
     hold_position: 0.0        # rad, held while no trajectory is loaded
     wait_for_trajectory: false  # publish nothing until a trajectory is loaded
+    wait_for_observers: 0     # lockstep: recorders the first commands wait for (at most 2 s)
 
 /**/optimizer:
   ros__parameters:

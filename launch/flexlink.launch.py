@@ -28,9 +28,10 @@ def generate_launch_description():
             executable=name,
             name=name,
             namespace=namespace,
-            # the plant waits for the recorder this launch starts (a lockstep run would
+            # the loop waits for the recorder this launch starts (a lockstep run would
             # otherwise start before it records)
-            parameters=[params] + ([{'wait_for_observers': 1}] if name == 'plant' else []),
+            parameters=[params] + ([{'wait_for_observers': 1}]
+                                   if name in ('plant', 'servo', 'player') else []),
             output='screen',
             emulate_tty=True,
         )

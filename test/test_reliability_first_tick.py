@@ -129,3 +129,26 @@ def test_an_unanswered_t0_is_published_again_and_the_run_goes_on(spawn, ros_cont
     finally:
         executor.shutdown()
         stand_in.destroy_node()
+
+
+def test_gate_waits_for_an_expected_reader_it_has_not_discovered_yet(two_nodes):
+    """``expected``: a recorder the plant already sees may not be in this node's view of the
+    graph yet; the first messages wait for it, so a reader created after they were published
+    still gets them all, in order."""
+    from sensor_msgs.msg import JointState
+
+    from flexlink_ros.nodes.common import DATA_QOS, INPUT_QOS, MatchGate, joint_state
+
+    writer, reader, executor = two_nodes
+    pub = writer.create_publisher(JointState, "/gate_test", DATA_QOS)
+    gate = MatchGate(writer, pub, patience_s=10.0, expected=1)
+    for k in range(5):
+        gate.publish(joint_state(k, ["hub"], [0.0], [], []))
+    executor.spin_once(timeout_sec=0.1)
+    assert not gate.open   # no reader anywhere yet: held
+    got: list[int] = []
+    reader.create_subscription(JointState, "/gate_test",
+                               lambda m: got.append(m.header.stamp.nanosec), INPUT_QOS)
+    assert _spin_until(executor, lambda: len(got) == 5, 10.0), got
+    assert got == [0, 1, 2, 3, 4]
+    assert gate.open

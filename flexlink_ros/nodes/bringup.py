@@ -192,11 +192,12 @@ def make_plan(args, environ: dict | None = None) -> Plan:
     namespace = args.namespace if args.namespace.startswith("/") else "/" + args.namespace
     mode = "realtime" if args.realtime else "lockstep"
     common = {"params_file": params_path, "mode": mode, "use_sim_time": mode == "lockstep"}
+    observers = int(args.wait_for_observers + (1 if args.record else 0))
     plant = {**common, "duration": float(duration), "publish_state": not args.no_state,
-             "wait_for_observers": int(args.wait_for_observers + (1 if args.record else 0))}
+             "wait_for_observers": observers}
     if args.sensor_rate:
         plant["sensor_rate"] = float(args.sensor_rate)
-    player = {**common, "autostart": not args.no_autostart}
+    player = {**common, "autostart": not args.no_autostart, "wait_for_observers": observers}
     if mode == "realtime":
         player["join_wait"] = 0.0   # a fresh graph: no running loop to join
     if trajectory_file:
@@ -204,7 +205,8 @@ def make_plan(args, environ: dict | None = None) -> Plan:
     if optimizing:
         player["wait_for_trajectory"] = True
     plan = Plan(mode=mode, namespace=namespace, duration=float(duration), params_path=params_path,
-                parameters={"plant": plant, "servo": dict(common), "player": player},
+                parameters={"plant": plant, "servo": {**common, "wait_for_observers": observers},
+                            "player": player},
                 run_dir=run_dir, nodes=only)
     ros_tail = ["--ros-args", "-r", f"__ns:={namespace}",
                 "-p", f"use_sim_time:={str(mode == 'lockstep').lower()}", *_user_ros_args(args)]

@@ -314,16 +314,20 @@ def unmatched_subscribers(node: Node, publisher) -> int:
 
 class MatchGate:
     """Holds a lockstep writer's first messages (in order) until it has matched every
-    subscription the graph lists, or ``patience_s`` passed; then it stays open.
+    subscription the graph lists, and at least ``expected`` in all, or ``patience_s`` passed;
+    then it stays open.
 
     Without it a recorder that subscribed a moment before t = 0 loses the start of the run
-    (its reader is listed but the servo's writer does not send to it yet).
+    (its reader is listed but the servo's writer does not send to it yet). ``expected`` covers
+    a recorder this node has not even discovered yet: the plant starts t = 0 when *its* view
+    of the graph holds the recorder, and another node's view may lag behind it.
     """
 
     def __init__(self, node: Node, publisher, patience_s: float = MATCH_PATIENCE_S,
-                 poll_s: float = 0.005):
+                 poll_s: float = 0.005, expected: int = 0):
         self.node = node
         self.publisher = publisher
+        self.expected = expected
         self.patience_s = patience_s
         self.poll_s = poll_s
         self.open = False
@@ -341,7 +345,8 @@ class MatchGate:
         self._check()
 
     def _check(self) -> None:
-        missing = unmatched_subscribers(self.node, self.publisher)
+        missing = max(unmatched_subscribers(self.node, self.publisher),
+                      self.expected - self.publisher.get_subscription_count())
         waited = time.monotonic() - self._since
         if missing and waited < self.patience_s:
             if self._timer is None:
@@ -360,6 +365,13 @@ class MatchGate:
         held, self._held = self._held, []
         for msg in held:
             self.publisher.publish(msg)
+
+
+def observers_parameter(topic: str) -> RosParam:
+    """The servo's and the player's ``wait_for_observers`` (flexlink-bringup passes the plant's)."""
+    return RosParam("wait_for_observers", 0, f"lockstep: nodes besides the loop's own (recorders) "
+                    f"whose subscription of {topic} the first messages wait for (at most "
+                    f"{MATCH_PATIENCE_S:g} s)", 0, 100, read_only=True)
 
 
 #: How long a lockstep plant waits, per publisher, for observers to acknowledge its samples.

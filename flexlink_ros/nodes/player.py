@@ -39,8 +39,8 @@ from ..errors import ParameterError
 from .common import (CLOCK, COMMAND, DATA_QOS, HUB, INPUT_QOS, TRAJECTORY_INPUT_QOS, JOINT_STATES, MODE,
                      LAST_SETPOINT, PARAMS_FILE, TRAJECTORY, TRAJECTORY_QOS, FlexlinkNode,
                      InputMonitor, MatchGate, RosParam, check_parameter_update, declare_parameters,
-                     joint_state, load_node_params, msg_stamp_ns, node_main, steady_clock,
-                     apply_time_rules)
+                     joint_state, load_node_params, msg_stamp_ns, node_main, observers_parameter,
+                     steady_clock, apply_time_rules)
 from ..loop.cores import (BadMessage, PlayerCore, check_trajectory, joint_values,
                           load_trajectory_file, period_ns, stamp_ns, trajectory_from_samples)
 
@@ -68,6 +68,7 @@ PARAMETERS = [
     RosParam("rate", lambda p: float(p.servo.rate), "command rate, Hz (real time; in lockstep "
              "it must equal the params file's servo.rate)", 1.0, 1000.0, read_only=True,
              default_text="params file servo.rate"),
+    observers_parameter(COMMAND),
 ]
 
 
@@ -136,6 +137,7 @@ class PlayerNode(FlexlinkNode):
         self.tick_ns = period_ns(self.rate)
         self.autostart = v["autostart"]
         self.wait_for_trajectory = v["wait_for_trajectory"]
+        self.wait_for_observers = v["wait_for_observers"]   # the servo, then these: the gate
         self.core = PlayerCore(v["hold_position"])
         self.cmd_pub = None
         self.local = local
@@ -201,7 +203,8 @@ class PlayerNode(FlexlinkNode):
         if self.cmd_pub is None and (self.core.traj is not None or not self.wait_for_trajectory):
             self.cmd_pub = self.create_publisher(JointState, COMMAND, DATA_QOS)
             if self.lockstep and not self.local:
-                self._cmd_gate = MatchGate(self, self.cmd_pub)
+                self._cmd_gate = MatchGate(self, self.cmd_pub,
+                                           expected=1 + self.wait_for_observers)
 
     def on_trajectory(self, msg: JointTrajectory, info: dict | None = None) -> None:
         if info is not None:   # the same sample through both subscriptions: take it once

@@ -24,6 +24,7 @@ from std_srvs.srv import Trigger
 from .common import (COMMAND, DATA_QOS, INPUT_QOS, EFFORT_COMMAND, HUB, JOINT_STATES, MODE, PARAMS_FILE,
                      FlexlinkNode, InputMonitor, RosParam, check_parameter_update,
                      declare_parameters, joint_state, MatchGate, load_node_params, msg_stamp_ns, node_main,
+                     observers_parameter,
                      steady_clock, apply_time_rules)
 from ..loop.cores import BadMessage, PeriodStats, ServoCore, joint_values, period_ns
 from ..contract import check_command
@@ -39,6 +40,7 @@ PARAMETERS = [
     RosParam("rate", lambda p: float(p.servo.rate), "PD update rate, Hz (real time; in lockstep "
              "it must equal the params file's servo.rate, whose ticks the plant keeps)",
              1.0, 1000.0, default_text="params file servo.rate"),
+    observers_parameter(EFFORT_COMMAND),
 ]
 
 
@@ -65,7 +67,8 @@ class ServoNode(FlexlinkNode):
         apply_time_rules(self, self.mode)
         self.effort_pub = self.create_publisher(JointState, EFFORT_COMMAND, DATA_QOS)
         # lockstep: the first torques wait until every listed reader (plant, recorders) is matched
-        self._gate = MatchGate(self, self.effort_pub) if self.lockstep and not local else None
+        self._gate = MatchGate(self, self.effort_pub, expected=1 + v["wait_for_observers"]) \
+            if self.lockstep and not local else None
         self._last_effort: JointState | None = None
         self._setpoint_stamp: int | None = None
         self.create_service(Trigger, "~/last_setpoint", self._srv_last_setpoint)
