@@ -89,8 +89,10 @@ CASE_BANDS = {"stiction": (0.02, 0.04), "backlash": (0.01, 0.03), "input_delay":
 #: The grid ``--calibrate`` runs the standard arm on (smallest first).
 CALIBRATION_BANDS = {"stiction": ((0.02, 0.04), (0.04, 0.07), (0.07, 0.10)),
                      "backlash": ((0.002, 0.004), (0.004, 0.007), (0.007, 0.01)),
-                     "input_delay": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4)),
-                     "gravity": ((5e-5, 1e-4), (1e-4, 2e-4)),
+                     "input_delay": ((5e-5, 1e-4), (1e-4, 1.5e-4), (1.5e-4, 2e-4),
+                                     (2e-4, 3e-4)),
+                     "gravity": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4), (3e-4, 5e-4),
+                                 (5e-4, 1e-3)),
                      "cogging": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4))}
 
 
@@ -281,11 +283,29 @@ def run_case(case: dict) -> dict:
                                    for e in EQUIVALENT.get(case["kind"], ())]
         out["arms"][arm] = {"named": named, "verdict": rep.verdict,
                             "right": rep.verdict == "missing_physics" and named in right,
-                            "diagnose_s": time.perf_counter() - t0}
+                            "diagnose_s": time.perf_counter() - t0,
+                            "missed": _missed_rows(rep, kinds, named)}
         if arm.startswith("oracle:"):
             out["arms"][arm].update(case["oracle_model"].get(arm.split(":", 1)[1], {}))
         print(f"{case['label']} {arm}: {rep.verdict} {named} "
               f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+    return out
+
+
+def _missed_rows(rep, kinds, named) -> dict:
+    """For each effect of the case's set the finder did not name: its candidate row of the
+    last round it was scored in (why it was not accepted: delta BIC, held-out, share)."""
+    rows = [r for r in rep.to_dict().get("candidates", []) if isinstance(r, dict)]
+    out = {}
+    for e in kinds:
+        if e in named:
+            continue
+        mine = [r for r in rows if r.get("effect") == e]
+        if mine:
+            r = max(mine, key=lambda r: int(r.get("round", 0)))
+            out[e] = {k: r.get(k) for k in ("round", "applicable", "screened_delta_bic",
+                                            "delta_bic", "heldout_improvement",
+                                            "explained_share", "accepted")}
     return out
 
 
@@ -399,7 +419,8 @@ def main(argv=None) -> int:
         return 2
     if args.calibrate:
         return calibrate(seeds, [k for k in kinds if k in CALIBRATION_BANDS], args)
-    from flexlink_ros.experiment import (ExperimentProblem, default_hypotheses, design_experiment,
+    from flexlink_ros.experiment import (ExperimentProblem, conditional_hypotheses,
+                                         default_hypotheses, design_experiment,
                                          magnitude_prior, undetected_hypotheses)
     from flexlink_ros.simulation import min_jerk, simulate, step
     duration, n_null = 6.0, args.n_null
@@ -429,6 +450,8 @@ def main(argv=None) -> int:
     # families over their shapes and a magnitude prior around those (a Bayesian design)
     t0 = time.perf_counter()
     hyps_u, undetected = undetected_hypotheses(hyps, noise, problem, prior)
+    if args.criterion == "detection":   # the mode shape once a second mode is accepted
+        hyps_u = conditional_hypotheses(hyps_u)
     if args.magnitudes == "prior":
         hyps_u = magnitude_prior(hyps_u)
     design = design_experiment(hyps_u, {**noise, "theta_dot": NOISE["sensor.noise_theta_dot"]},
