@@ -14,12 +14,13 @@ from .design import (CRITERIA, DEFAULT_NOISE, NUISANCE, CommandScore, Experiment
                      ExperimentProblem, ExperimentResult, chirp, design_experiment,
                      magnitude_prior, prbs, primitive_commands, standard_commands,
                      undetected_hypotheses, undetected_level)
-from .hypotheses import (ExperimentError, Hypothesis, default_effect_values, default_hypotheses,
-                         hypotheses_from_report, scaled_effect_values)
+from .hypotheses import (CONDITIONAL, ExperimentError, Hypothesis, conditional_hypotheses,
+                         default_effect_values, default_hypotheses, hypotheses_from_report,
+                         scaled_effect_values)
 from .sources import (load_hypotheses, load_slew, parse_effects, parse_paths, prepare_hypotheses,
                       prior_commands, read_json, weak_parameters)
 
-__all__ = ["CRITERIA", "CommandScore", "DEFAULT_NOISE", "ExperimentDesign", "ExperimentError",
+__all__ = ["CONDITIONAL", "CRITERIA", "CommandScore", "conditional_hypotheses", "DEFAULT_NOISE", "ExperimentDesign", "ExperimentError",
            "ExperimentProblem", "ExperimentResult", "Hypothesis", "NUISANCE", "chirp",
            "default_effect_values", "default_hypotheses", "design_experiment",
            "magnitude_prior", "primitive_commands",

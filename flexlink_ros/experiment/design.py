@@ -75,6 +75,9 @@ NUISANCE = ("actuator.inertia", "actuator.viscous", "link.stiffness_scale",
 #: Sensor noise used when neither the report nor the parameter file gives any (rad, m).
 DEFAULT_NOISE = {"theta": 3e-4, "tip": 2e-4}
 SIGNALS = ("theta", "tip")
+#: Relative step of the finite-difference sensitivities of a reference model's refitted fields
+#: (Hypothesis.refit; small: a mode's frequency shifts its phase over the whole record)
+REFIT_STEP = 1e-3
 #: A torque-saturation hypothesis with its limit above (1 - this) x the torque budget cannot be
 #: told from the base within the budget (ExperimentDesign sets it aside).
 SATURATION_MARGIN = 0.02
@@ -448,6 +451,33 @@ class ExperimentDesign:
         self._flat_pairs = [[(i, j) for i in range(len(self.flat)) for j in range(len(self.flat))
                              if self.family[i] == a and self.family[j] == b]
                             for a, b in self.pairs]
+        # detection against a reference model (Hypothesis.reference): the reference and its
+        # refitted fields' perturbations are simulated too (family -1: in no pair of their
+        # own); pair -> (reference's flat index, [(perturbed flat index, step)])
+        self._conditional: dict[int, tuple[int, list[tuple[int, float]]]] = {}
+        for p, (a, b) in enumerate(self.pairs):
+            h = hypotheses[b]
+            if h.reference is None:
+                continue
+            if not self.detection:
+                raise ExperimentError(f"hypothesis {h.name}: a reference model needs the "
+                                      "detection criterion")
+            ref = h.reference
+            k0 = len(self.flat)
+            self.flat.append(Hypothesis(ref.name, ref.params, ref.effect, ref.values))
+            self.family.append(-1)
+            perturbed = []
+            for f in h.refit:
+                v = float(ref.params.get(f))
+                step = REFIT_STEP * v if v != 0 else REFIT_STEP
+                self.flat.append(Hypothesis(ref.name, ref.params.replace({f: v + step}),
+                                            ref.effect, ref.values))
+                self.family.append(-1)
+                perturbed.append((len(self.flat) - 1, step))
+            self._conditional[p] = (k0, perturbed)
+            names = [x.name for x in hypotheses]
+            if ref.name in names:   # named against its reference's family
+                self.pairs[p] = (names.index(ref.name), b)
         # the recordings already made (their commands, fitted to the design's length): a
         # command's D is then that of all of them together with it, the nuisance refitted
         # jointly, as the diagnosis of every recording sees it
@@ -625,6 +655,9 @@ class ExperimentDesign:
         if not self.prior:
             return np.zeros(len(self.pairs))
         Yp, Sp = self._prior_outputs()
+        if self._conditional:   # a pair against a reference model: as the criterion sees it
+            return self._detection(Yp[:, None, :], None if Sp is None else Sp[None],
+                                   joint=False)[1][0]
         return self._distances(Yp[:, None, :], None if Sp is None else Sp[None], joint=False)[0]
 
     def _distances(self, Y, S, joint: bool = True) -> np.ndarray:
@@ -652,7 +685,7 @@ class ExperimentDesign:
             D[:, p] = acc / len(members)
         return D
 
-    def _detection(self, Y, S) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _detection(self, Y, S, joint: bool = True) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Expected detection (M,), D per pair (M, pairs), detection probability per pair.
 
         Each effect member k (a shape or a magnitude of the prior; its family f) is accepted
@@ -661,11 +694,14 @@ class ExperimentDesign:
         standard normal (the noise's projection on the difference). The criterion is the
         mean over families of the mean P over their members: the expected share of the
         effects the recordings let the finder name (a Bayesian design over the magnitude
-        and shape prior the members stand for).
+        and shape prior the members stand for). A hypothesis with a reference model
+        (:func:`~flexlink_ros.experiment.hypotheses.conditional_hypotheses`) has D_k against
+        that reference, with the reference's refitted fields projected out beside the
+        nuisance (finite-difference sensitivities, relative step REFIT_STEP).
         """
         from scipy.special import ndtr
         M = Y.shape[1]
-        if self.prior:
+        if joint and self.prior:
             Yp, Sp = self._prior_outputs()
             Y = np.concatenate([np.repeat(Yp[:, None, :], M, axis=1), Y], axis=2)
             S = None if S is None or Sp is None else \
@@ -677,11 +713,17 @@ class ExperimentDesign:
         for p, members in enumerate(self._flat_pairs):
             base_members = sorted({i for i, _ in members})
             i0 = base_members[0]
+            Qp = Q
+            if p in self._conditional:   # against the reference, its fields refitted too
+                i0, perturbed = self._conditional[p]
+                extra = np.stack([(Y[k] - Y[i0]) / st for k, st in perturbed], axis=-1)
+                Sp = extra if S is None else np.concatenate([S, extra], axis=2)
+                Qp = [np.linalg.qr(Sp[m])[0] for m in range(M)]
             ks = sorted({j for _, j in members})
             for j in ks:
                 d = Y[j] - Y[i0]
-                if Q is not None:
-                    d = np.stack([d[m] - Q[m] @ (Q[m].T @ d[m]) for m in range(M)])
+                if Qp is not None:
+                    d = np.stack([d[m] - Qp[m] @ (Qp[m].T @ d[m]) for m in range(M)])
                 Dk = np.sum(d * d, axis=1)
                 D[:, p] += Dk / len(ks)
                 P[:, p] += ndtr((Dk - L) / (2 * np.sqrt(np.maximum(Dk, 1e-12)))) / len(ks)

@@ -42,11 +42,20 @@ class Hypothesis:
     #: other Hypotheses of the same effect (shapes it may have: a family); the design
     #: scores the mean D over the members
     alternatives: list = field(default_factory=list)
+    #: detection criterion: the model this one is detected against (None: the base), e.g.
+    #: the mode shape once a second mode is in the model (:func:`conditional_hypotheses`)
+    reference: "Hypothesis | None" = None
+    #: dotted fields of ``reference`` refitted with the nuisance when detecting against it
+    #: (the finder refits an accepted effect's parameters with every later candidate)
+    refit: tuple = ()
 
     def as_dict(self) -> dict:
         d = {"name": self.name, "effect": self.effect, "values": dict(self.values)}
         if self.alternatives:
             d["alternatives"] = [dict(a.values) for a in self.alternatives]
+        if self.reference is not None:
+            d["reference"] = self.reference.name
+            d["refit"] = list(self.refit)
         return d
 
 
@@ -187,3 +196,48 @@ def hypotheses_from_report(report: dict, params: Params | None = None,
     if len(out) < 2:
         return default_hypotheses(base)
     return out
+
+
+#: Effects the finder names together, and may lose one of once the other is accepted: effect
+#: -> (the effect detected against it, the values that switch that on, the fields of the
+#: first refitted with it). A clamped-free link has both a second mode and the clamped-free
+#: first mode shape; once ``second_mode`` is accepted its free frequency, coupling, damping and
+#: tip gain are refitted with every later candidate, and can take up part of what the mode
+#: shape changes.
+CONDITIONAL = {"second_mode": ("mode_shape", {"model.mode_shape": "clamped_free"},
+                               tuple(f"effects.second_mode.{k}" for k in
+                                     ("frequency", "coupling", "damping", "tip_gain")))}
+
+
+def conditional_hypotheses(hypotheses: list[Hypothesis]) -> list[Hypothesis]:
+    """``hypotheses`` plus, for each effect of :data:`CONDITIONAL` among them, the effect that
+    is detected against it: "B|A" = base + A + B against base + A (A's default member, B at
+    its values), A's fields refitted with the nuisance (detection criterion only). The design
+    then values a command that keeps B detectable once A is in the model, not only each
+    effect against the base. Effects the base already has are not added.
+    """
+    base = hypotheses[0]
+    out = list(hypotheses)
+    names = {h.name for h in hypotheses}
+    for h in hypotheses[1:]:
+        if h.effect not in CONDITIONAL or h.reference is not None:
+            continue
+        other, values, refit = CONDITIONAL[h.effect]
+        name = f"{other}|{h.name}"
+        if name in names or all(_has_value(base.params, k, v) for k, v in values.items()):
+            continue
+        ref = Hypothesis(h.name, h.params, h.effect, dict(h.values))
+        try:
+            p = apply_values(h.params, values)
+        except ParameterError as exc:
+            raise ExperimentError(f"hypothesis {name}: {exc}") from None
+        out.append(Hypothesis(name, p, other, {**h.values, **values}, reference=ref,
+                              refit=refit))
+    return out
+
+
+def _has_value(params: Params, key: str, value) -> bool:
+    try:
+        return params.get(key) == value
+    except (KeyError, AttributeError, ParameterError):
+        return False
