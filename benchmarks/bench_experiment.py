@@ -295,7 +295,10 @@ def run_case(case: dict) -> dict:
 def _missed_rows(rep, kinds, named) -> dict:
     """For each effect of the case's set the finder did not name: its candidate row of the
     last round it was scored in (why it was not accepted: delta BIC, held-out, share)."""
-    rows = [r for r in rep.to_dict().get("candidates", []) if isinstance(r, dict)]
+    d = rep.to_dict()
+    rows = [r for r in d.get("candidates", []) if isinstance(r, dict)]
+    thresholds = {n.get("round"): n.get("threshold")
+                  for n in ((d.get("null") or {}).get("rounds") or []) if isinstance(n, dict)}
     out = {}
     for e in kinds:
         if e in named:
@@ -306,6 +309,8 @@ def _missed_rows(rep, kinds, named) -> dict:
             out[e] = {k: r.get(k) for k in ("round", "applicable", "screened_delta_bic",
                                             "delta_bic", "heldout_improvement",
                                             "explained_share", "accepted")}
+            # the round's acceptance threshold on delta BIC (BIC and the screening's null)
+            out[e]["threshold"] = thresholds.get(r.get("round"))
     return out
 
 
@@ -401,6 +406,10 @@ def main(argv=None) -> int:
     ap.add_argument("--magnitudes", choices=("prior", "point"), default="prior",
                     help="the designed arm's magnitudes: a prior around the undecided ones "
                     "(magnitude_prior) or those alone (default %(default)s)")
+    ap.add_argument("--conditional-level", type=float, default=1.0, metavar="F",
+                    help="the designed arm's level for the mode shape against the second "
+                    "mode, in units of the design's detection level (default %(default)s; "
+                    "the finder's second-round null threshold is about 4 x it)")
     ap.add_argument("--calibrate", action="store_true",
                     help="the standard arm alone on every band of CALIBRATION_BANDS: which "
                     "magnitudes it misses (how CASE_BANDS are chosen)")
@@ -416,6 +425,10 @@ def main(argv=None) -> int:
     bad = [k for k in kinds if k not in KINDS] + [a for a in arms if a not in ARMS]
     if bad or args.workers < 1:
         print(f"error: unknown kinds/arms {bad} or --workers < 1", file=sys.stderr)
+        return 2
+    if not (math.isfinite(args.conditional_level) and args.conditional_level > 0):
+        print(f"error: --conditional-level {args.conditional_level}: must be > 0",
+              file=sys.stderr)
         return 2
     if args.calibrate:
         return calibrate(seeds, [k for k in kinds if k in CALIBRATION_BANDS], args)
@@ -451,7 +464,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     hyps_u, undetected = undetected_hypotheses(hyps, noise, problem, prior)
     if args.criterion == "detection":   # the mode shape once a second mode is accepted
-        hyps_u = conditional_hypotheses(hyps_u)
+        hyps_u = conditional_hypotheses(hyps_u, args.conditional_level)
     if args.magnitudes == "prior":
         hyps_u = magnitude_prior(hyps_u)
     design = design_experiment(hyps_u, {**noise, "theta_dot": NOISE["sensor.noise_theta_dot"]},
@@ -519,6 +532,7 @@ def main(argv=None) -> int:
                                     for n, c in v.items()} for k, v in oracle.items()} or None,
                "standard_weak_kinds": weak, "designed_right_where_standard_weak": designed_weak,
                "design": {"criterion_name": args.criterion, "magnitudes": args.magnitudes,
+                          "conditional_level": args.conditional_level,
                           "loop_noise_draws": args.loop_noise,
                           "criterion": design.score.criterion,
                           "detection_probability": design.score.detection,

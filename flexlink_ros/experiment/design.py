@@ -713,7 +713,7 @@ class ExperimentDesign:
         for p, members in enumerate(self._flat_pairs):
             base_members = sorted({i for i, _ in members})
             i0 = base_members[0]
-            Qp = Q
+            Qp, Lp = Q, L * self.hyps[self.pairs[p][1]].level_factor
             if p in self._conditional:   # against the reference, its fields refitted too
                 i0, perturbed = self._conditional[p]
                 extra = np.stack([(Y[k] - Y[i0]) / st for k, st in perturbed], axis=-1)
@@ -726,7 +726,7 @@ class ExperimentDesign:
                     d = np.stack([d[m] - Qp[m] @ (Qp[m].T @ d[m]) for m in range(M)])
                 Dk = np.sum(d * d, axis=1)
                 D[:, p] += Dk / len(ks)
-                P[:, p] += ndtr((Dk - L) / (2 * np.sqrt(np.maximum(Dk, 1e-12)))) / len(ks)
+                P[:, p] += ndtr((Dk - Lp) / (2 * np.sqrt(np.maximum(Dk, 1e-12)))) / len(ks)
         return P.mean(axis=1), D, P
 
     def _softmin(self, D: np.ndarray) -> np.ndarray:

@@ -48,6 +48,9 @@ class Hypothesis:
     #: dotted fields of ``reference`` refitted with the nuisance when detecting against it
     #: (the finder refits an accepted effect's parameters with every later candidate)
     refit: tuple = ()
+    #: detection criterion: its acceptance level in units of the design's (the finder's
+    #: threshold can be higher in a later round: its null's look-elsewhere cost)
+    level_factor: float = 1.0
 
     def as_dict(self) -> dict:
         d = {"name": self.name, "effect": self.effect, "values": dict(self.values)}
@@ -209,12 +212,14 @@ CONDITIONAL = {"second_mode": ("mode_shape", {"model.mode_shape": "clamped_free"
                                      ("frequency", "coupling", "damping", "tip_gain")))}
 
 
-def conditional_hypotheses(hypotheses: list[Hypothesis]) -> list[Hypothesis]:
+def conditional_hypotheses(hypotheses: list[Hypothesis], level_factor: float = 1.0
+                           ) -> list[Hypothesis]:
     """``hypotheses`` plus, for each effect of :data:`CONDITIONAL` among them, the effect that
     is detected against it: "B|A" = base + A + B against base + A (A's default member, B at
     its values), A's fields refitted with the nuisance (detection criterion only). The design
     then values a command that keeps B detectable once A is in the model, not only each
-    effect against the base. Effects the base already has are not added.
+    effect against the base. Effects the base already has are not added. ``level_factor``:
+    the added hypotheses' acceptance level in units of the design's (Hypothesis.level_factor).
     """
     base = hypotheses[0]
     out = list(hypotheses)
@@ -232,7 +237,7 @@ def conditional_hypotheses(hypotheses: list[Hypothesis]) -> list[Hypothesis]:
         except ParameterError as exc:
             raise ExperimentError(f"hypothesis {name}: {exc}") from None
         out.append(Hypothesis(name, p, other, {**h.values, **values}, reference=ref,
-                              refit=refit))
+                              refit=refit, level_factor=float(level_factor)))
     return out
 
 
