@@ -92,3 +92,13 @@ def test_a_reference_needs_the_detection_criterion():
     hyps = conditional_hypotheses(default_hypotheses(testbed_params(), ["second_mode"]))
     with pytest.raises(ExperimentError, match="detection criterion"):
         ExperimentDesign(hyps, NOISE, ExperimentProblem(duration=DURATION, intervals=4))
+
+
+def test_a_higher_level_of_its_own_lowers_its_detection_only():
+    hyps = default_hypotheses(testbed_params(), ["second_mode"])
+    at1 = ExperimentDesign(conditional_hypotheses(hyps), NOISE, PROBLEM).score("c", _command())
+    at4 = ExperimentDesign(conditional_hypotheses(hyps, level_factor=4.0), NOISE,
+                           PROBLEM).score("c", _command())
+    assert at4.detection["second_mode"] == pytest.approx(at1.detection["second_mode"])
+    assert at4.detection["mode_shape|second_mode"] < at1.detection["mode_shape|second_mode"]
+    assert at4.distances == pytest.approx(at1.distances)

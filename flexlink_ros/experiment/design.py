@@ -716,9 +716,10 @@ class ExperimentDesign:
             Qp, Lp = Q, L * self.hyps[self.pairs[p][1]].level_factor
             if p in self._conditional:   # against the reference, its fields refitted too
                 i0, perturbed = self._conditional[p]
-                extra = np.stack([(Y[k] - Y[i0]) / st for k, st in perturbed], axis=-1)
-                Sp = extra if S is None else np.concatenate([S, extra], axis=2)
-                Qp = [np.linalg.qr(Sp[m])[0] for m in range(M)]
+                if perturbed:
+                    extra = np.stack([(Y[k] - Y[i0]) / st for k, st in perturbed], axis=-1)
+                    Sp = extra if S is None else np.concatenate([S, extra], axis=2)
+                    Qp = [np.linalg.qr(Sp[m])[0] for m in range(M)]
             ks = sorted({j for _, j in members})
             for j in ks:
                 d = Y[j] - Y[i0]
