@@ -19,8 +19,10 @@ step's peak torque; tip: ``--budget``), the arms add a fourth recording to the s
 * ``designed``: `flexlink_ros.experiment.design_experiment` from the nominal model after the
   standard three (``prior``: their commands), the library effects at the magnitudes those
   leave undecided (`undetected_hypotheses`), each a family over its shapes and a magnitude
-  prior around that (`magnitude_prior`), the criterion the expected share of the effects the
-  finder names (``detection``); nothing of a case is seen,
+  prior around that (`magnitude_prior`), and the mode shape detected against the second mode
+  (`conditional_hypotheses`, its level ``--conditional-level`` x the design's), the
+  criterion the expected share of the effects the finder names (``detection``); nothing of
+  a case is seen,
 * ``designed_softmin``: the same hypotheses as points (one shape, one magnitude), the
   soft-min discrimination criterion, the same structured starts,
 * ``designed_fixed``: the same from the library's fixed default magnitudes, scored alone,
