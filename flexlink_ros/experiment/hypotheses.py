@@ -49,7 +49,8 @@ class Hypothesis:
     #: (the finder refits an accepted effect's parameters with every later candidate)
     refit: tuple = ()
     #: detection criterion: its acceptance level in units of the design's (the finder's
-    #: threshold can be higher in a later round: its null's look-elsewhere cost)
+    #: threshold can be higher: its screening null's look-elsewhere cost grows with the
+    #: command's high-frequency content)
     level_factor: float = 1.0
 
     def as_dict(self) -> dict:
