@@ -19,8 +19,10 @@ step's peak torque; tip: ``--budget``), the arms add a fourth recording to the s
 * ``designed``: `flexlink_ros.experiment.design_experiment` from the nominal model after the
   standard three (``prior``: their commands), the library effects at the magnitudes those
   leave undecided (`undetected_hypotheses`), each a family over its shapes and a magnitude
-  prior around that (`magnitude_prior`), the criterion the expected share of the effects the
-  finder names (``detection``); nothing of a case is seen,
+  prior around that (`magnitude_prior`), and the mode shape detected against the second mode
+  (`conditional_hypotheses`, its level ``--conditional-level`` x the design's), the
+  criterion the expected share of the effects the finder names (``detection``); nothing of
+  a case is seen,
 * ``designed_softmin``: the same hypotheses as points (one shape, one magnitude), the
   soft-min discrimination criterion, the same structured starts,
 * ``designed_fixed``: the same from the library's fixed default magnitudes, scored alone,
@@ -89,8 +91,10 @@ CASE_BANDS = {"stiction": (0.02, 0.04), "backlash": (0.01, 0.03), "input_delay":
 #: The grid ``--calibrate`` runs the standard arm on (smallest first).
 CALIBRATION_BANDS = {"stiction": ((0.02, 0.04), (0.04, 0.07), (0.07, 0.10)),
                      "backlash": ((0.002, 0.004), (0.004, 0.007), (0.007, 0.01)),
-                     "input_delay": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4)),
-                     "gravity": ((5e-5, 1e-4), (1e-4, 2e-4)),
+                     "input_delay": ((5e-5, 1e-4), (1e-4, 1.5e-4), (1.5e-4, 2e-4),
+                                     (2e-4, 3e-4)),
+                     "gravity": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4), (3e-4, 5e-4),
+                                 (5e-4, 1e-3)),
                      "cogging": ((5e-5, 1e-4), (1e-4, 2e-4), (2e-4, 3e-4))}
 
 
@@ -281,11 +285,34 @@ def run_case(case: dict) -> dict:
                                    for e in EQUIVALENT.get(case["kind"], ())]
         out["arms"][arm] = {"named": named, "verdict": rep.verdict,
                             "right": rep.verdict == "missing_physics" and named in right,
-                            "diagnose_s": time.perf_counter() - t0}
+                            "diagnose_s": time.perf_counter() - t0,
+                            "missed": _missed_rows(rep, kinds, named)}
         if arm.startswith("oracle:"):
             out["arms"][arm].update(case["oracle_model"].get(arm.split(":", 1)[1], {}))
         print(f"{case['label']} {arm}: {rep.verdict} {named} "
               f"({time.perf_counter() - t0:.0f} s)", file=sys.stderr, flush=True)
+    return out
+
+
+def _missed_rows(rep, kinds, named) -> dict:
+    """For each effect of the case's set the finder did not name: its candidate row of the
+    last round it was scored in (why it was not accepted: delta BIC, held-out, share)."""
+    d = rep.to_dict()
+    rows = [r for r in d.get("candidates", []) if isinstance(r, dict)]
+    thresholds = {n.get("round"): n.get("threshold")
+                  for n in ((d.get("null") or {}).get("rounds") or []) if isinstance(n, dict)}
+    out = {}
+    for e in kinds:
+        if e in named:
+            continue
+        mine = [r for r in rows if r.get("effect") == e]
+        if mine:
+            r = max(mine, key=lambda r: int(r.get("round", 0)))
+            out[e] = {k: r.get(k) for k in ("round", "applicable", "screened_delta_bic",
+                                            "delta_bic", "heldout_improvement",
+                                            "explained_share", "accepted")}
+            # the round's acceptance threshold on delta BIC (BIC and the screening's null)
+            out[e]["threshold"] = thresholds.get(r.get("round"))
     return out
 
 
@@ -381,6 +408,10 @@ def main(argv=None) -> int:
     ap.add_argument("--magnitudes", choices=("prior", "point"), default="prior",
                     help="the designed arm's magnitudes: a prior around the undecided ones "
                     "(magnitude_prior) or those alone (default %(default)s)")
+    ap.add_argument("--conditional-level", type=float, default=1.0, metavar="F",
+                    help="the designed arm's level for the mode shape against the second "
+                    "mode, in units of the design's detection level (default %(default)s; "
+                    "the finder's second-round null threshold is about 4 x it)")
     ap.add_argument("--calibrate", action="store_true",
                     help="the standard arm alone on every band of CALIBRATION_BANDS: which "
                     "magnitudes it misses (how CASE_BANDS are chosen)")
@@ -397,9 +428,14 @@ def main(argv=None) -> int:
     if bad or args.workers < 1:
         print(f"error: unknown kinds/arms {bad} or --workers < 1", file=sys.stderr)
         return 2
+    if not (math.isfinite(args.conditional_level) and args.conditional_level > 0):
+        print(f"error: --conditional-level {args.conditional_level}: must be > 0",
+              file=sys.stderr)
+        return 2
     if args.calibrate:
         return calibrate(seeds, [k for k in kinds if k in CALIBRATION_BANDS], args)
-    from flexlink_ros.experiment import (ExperimentProblem, default_hypotheses, design_experiment,
+    from flexlink_ros.experiment import (ExperimentProblem, conditional_hypotheses,
+                                         default_hypotheses, design_experiment,
                                          magnitude_prior, undetected_hypotheses)
     from flexlink_ros.simulation import min_jerk, simulate, step
     duration, n_null = 6.0, args.n_null
@@ -429,6 +465,8 @@ def main(argv=None) -> int:
     # families over their shapes and a magnitude prior around those (a Bayesian design)
     t0 = time.perf_counter()
     hyps_u, undetected = undetected_hypotheses(hyps, noise, problem, prior)
+    if args.criterion == "detection":   # the mode shape once a second mode is accepted
+        hyps_u = conditional_hypotheses(hyps_u, args.conditional_level)
     if args.magnitudes == "prior":
         hyps_u = magnitude_prior(hyps_u)
     design = design_experiment(hyps_u, {**noise, "theta_dot": NOISE["sensor.noise_theta_dot"]},
@@ -496,6 +534,7 @@ def main(argv=None) -> int:
                                     for n, c in v.items()} for k, v in oracle.items()} or None,
                "standard_weak_kinds": weak, "designed_right_where_standard_weak": designed_weak,
                "design": {"criterion_name": args.criterion, "magnitudes": args.magnitudes,
+                          "conditional_level": args.conditional_level,
                           "loop_noise_draws": args.loop_noise,
                           "criterion": design.score.criterion,
                           "detection_probability": design.score.detection,
