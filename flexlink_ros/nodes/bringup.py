@@ -83,8 +83,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-autostart", action="store_true",
                    help="load the trajectory but wait for the player's ~/start service")
     p.add_argument("--wait-for-observers", type=int, default=0, metavar="N",
-                   help="lockstep: also wait for N other subscribers (besides a --record "
-                   "recorder) on joint_states before t = 0")
+                   help="lockstep: N recorders besides a --record one: the plant waits for "
+                   "them before t = 0, the servo and the player before their first messages")
     p.add_argument("--only", metavar="NODES",
                    help="start only these nodes (comma-separated: plant, servo, player, recorder, "
                    "optimizer), one machine's share of a split graph; 'optimizer' makes the "
