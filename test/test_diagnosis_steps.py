@@ -58,13 +58,21 @@ def test_settings_defaults_are_diagnoses_and_every_option_is_documented():
     ("block_s", float("nan"), r"block_s must be a finite number > 0 \(got nan\)"),
     ("n_null", 2.5, r"n_null must be an integer >= 0 \(got 2.5\)"),
     ("whiten", "yes", r"whiten must be True or False \(got 'yes'\)"),
-    ("candidates", ["warp_drive"], r"unknown candidate effect\(s\) warp_drive"),
+    ("candidates", ["warp_drive"], r"candidates: unknown effect\(s\) warp_drive"),
+    ("min_share", -5.0, r"min_share must be a finite number in \[0, 1\] \(got -5.0\)"),
     ("free", "inertia", r"free must be a sequence of names, not the string 'inertia'"),
 ])
 def test_a_bad_setting_is_a_one_line_error_naming_option_and_value(option, value, message):
     with pytest.raises(DiagnosisError, match=message) as err:
         DiagnosisSettings(**{option: value})
     assert "\n" not in str(err.value)
+
+
+def test_whitening_without_null_replicas_is_refused():
+    """The whitening filters come from the null's replicas: without them it would be skipped
+    silently and the report would look whitened."""
+    with pytest.raises(DiagnosisError, match=r"whiten needs n_null >= 3 \(got n_null=0\)"):
+        DiagnosisSettings(whiten=True, n_null=0)
 
 
 def test_settings_are_frozen_and_sequences_become_tuples():

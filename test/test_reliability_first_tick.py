@@ -152,3 +152,17 @@ def test_gate_waits_for_an_expected_reader_it_has_not_discovered_yet(two_nodes):
     assert _spin_until(executor, lambda: len(got) == 5, 10.0), got
     assert got == [0, 1, 2, 3, 4]
     assert gate.open
+
+
+def test_gate_of_a_node_joining_a_running_loop_does_not_wait_for_expected_readers(two_nodes):
+    """A restarted servo or player answers a tick after t = 0: it must answer within the
+    plant's lockstep_timeout, so only listed readers are waited for, not expected ones."""
+    from sensor_msgs.msg import JointState
+
+    from flexlink_ros.nodes.common import DATA_QOS, MatchGate, joint_state
+
+    writer, _, executor = two_nodes
+    pub = writer.create_publisher(JointState, "/gate_test", DATA_QOS)
+    gate = MatchGate(writer, pub, patience_s=10.0, expected=1)
+    gate.publish(joint_state(2_000_000_000, ["hub"], [0.0], [], []))   # t = 2 s
+    assert gate.open

@@ -76,13 +76,13 @@ class DiagnosisSettings:
         if self.candidates is not None:
             unknown = [n for n in self.candidates if n not in CANDIDATE_NAMES]
             if unknown:
-                raise DiagnosisError(f"unknown candidate effect(s) {', '.join(unknown)}; known: "
+                raise DiagnosisError(f"candidates: unknown effect(s) {', '.join(unknown)}; known: "
                                      f"{', '.join(CANDIDATE_NAMES)}")
         _number(self, "block_s", lambda v: v > 0, "> 0")
         _integer(self, "max_effects", 0)
         _number(self, "bic_threshold", lambda v: v >= 0, ">= 0")
-        _number(self, "min_heldout", lambda v: v < 1, "< 1")
-        _number(self, "min_share", lambda v: v <= 1, "<= 1")
+        _number(self, "min_heldout", lambda v: 0 <= v < 1, "in [0, 1)")
+        _number(self, "min_share", lambda v: 0 <= v <= 1, "in [0, 1]")
         _integer(self, "screen_top", 1)
         _integer(self, "max_iter", 1)
         _integer(self, "candidate_iter", 1)
@@ -97,6 +97,8 @@ class DiagnosisSettings:
                     object.__setattr__(self, name, bool(v))
                 else:
                     raise DiagnosisError(f"{name} must be True or False (got {v!r})")
+        if self.whiten and self.n_null < 3:   # the whitening filters come from the null's replicas
+            raise DiagnosisError(f"whiten needs n_null >= 3 (got n_null={self.n_null})")
 
     @classmethod
     def describe(cls) -> str:

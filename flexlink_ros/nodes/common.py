@@ -320,7 +320,10 @@ class MatchGate:
     Without it a recorder that subscribed a moment before t = 0 loses the start of the run
     (its reader is listed but the servo's writer does not send to it yet). ``expected`` covers
     a recorder this node has not even discovered yet: the plant starts t = 0 when *its* view
-    of the graph holds the recorder, and another node's view may lag behind it.
+    of the graph holds the recorder, and another node's view may lag behind it. It counts
+    every matched reader (a ``ros2 topic echo`` counts too), and only for a run's start: a
+    node joining a running loop (first stamp after t = 0) waits for listed readers alone, so
+    that its first answer comes within the plant's lockstep_timeout.
     """
 
     def __init__(self, node: Node, publisher, patience_s: float = MATCH_PATIENCE_S,
@@ -342,6 +345,9 @@ class MatchGate:
         self._held.append(msg)
         if self._since is None:
             self._since = time.monotonic()
+            stamp = msg.header.stamp
+            if stamp.sec or stamp.nanosec:   # joining a running loop, not starting one
+                self.expected = 0
         self._check()
 
     def _check(self) -> None:
@@ -354,10 +360,13 @@ class MatchGate:
                                                      clock=steady_clock())
             return
         if missing:
+            listed = unmatched_subscribers(self.node, self.publisher)
+            why = (f"{listed} listed subscription(s) not matched after {waited:.1f} s (an "
+                   "incompatible QoS, or across a link)" if listed else
+                   f"{missing} of the {self.expected} expected subscription(s) (servo or plant, "
+                   f"and wait_for_observers recorders) not found after {waited:.1f} s")
             self.node.get_logger().warning(
-                f"{self.publisher.topic_name}: {missing} listed subscription(s) not matched "
-                f"after {waited:.1f} s (an incompatible QoS, or across a link); publishing "
-                "anyway: they may miss the start")
+                f"{self.publisher.topic_name}: {why}; publishing anyway: they may miss the start")
         self.open = True
         if self._timer is not None:
             self.node.destroy_timer(self._timer)

@@ -425,10 +425,19 @@ def certificate_lp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
     lb = np.full(nc + 1, -np.inf); ub = np.full(nc + 1, np.inf); lb[it] = 0.0
     res, wall, shape = prog.solve(cost, extra, 1, bounds=(lb, ub))
     ok = res.x is not None and res.status == 0
+    _no_answer(res, ok, start, "LP")
     return CertificateResult(bound=float(res.fun) if ok else math.inf,
                              theta_c=res.x[:loop.n] if ok else np.full(loop.n, np.nan),
                              status=res.message, figures=tuple(figures), start=start,
                              plants=len(plist), shape=shape, solve_time_s=wall)
+
+
+def _no_answer(res, ok: bool, start: int, what: str) -> None:
+    """Only a proved infeasibility may become an infinite bound (no command of the class with
+    that start); a limit or a numerical failure is no certificate."""
+    if not ok and res.status != 2:
+        raise OptimizationError(f"{what} at start tick {start}: HiGHS gave no bound "
+                                f"(status {res.status}: {res.message})")
 
 
 def stop_milp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
@@ -538,6 +547,8 @@ def stop_milp(params: Params, tf: float = 2.0, target: float = math.pi / 2,
         for p in range(P):
             stops.append(float(np.argmax(x[nc + iz + p * nI: nc + iz + (p + 1) * nI]) * h))
     optimal = res.status == 0 and x is not None
+    if dual is None:
+        _no_answer(res, optimal, start, "MILP")
     return CertificateResult(
         bound=float(res.fun) if optimal else (float(dual) if dual is not None else math.inf),
         theta_c=x[:loop.n] if x is not None else np.full(loop.n, np.nan), status=res.message,
