@@ -186,7 +186,8 @@ def free_parameters(params: Params, free: Sequence[str],
 # --------------------------------------------------------------------------------------------
 def _physical_updates(params: Params, updates: dict[str, float]) -> dict[str, float]:
     """Keep the breakaway (stiction or Stribeck static) torque >= the sliding friction."""
-    for effect, level_field in (("stiction", "breakaway"), ("stribeck", "static")):
+    from .. import effects as _effects
+    for effect, level_field in ((n, e.excess_of) for n, e in _effects.ALL.items() if e.excess_of):
         name = f"effects.{effect}.{level_field}"
         if effect in params.effects and (name in updates or "actuator.coulomb" in updates):
             level = updates.get(name, params.effects[effect][level_field])

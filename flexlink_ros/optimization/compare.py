@@ -201,8 +201,10 @@ def compare(params: Params, problem: SlewProblem | None = None, rows=DEFAULT_ROW
         for d in designs:
             grids[d.model] = robustness_grid(params, d.theta_c, d.target, d.tf, grid_frequency,
                                              grid_coulomb, grid_tip_mass, window)
-    breakaway = max(params.actuator.coulomb,
-                    params.effects.get("stiction", {}).get("breakaway", 0.0))
+    from .. import effects as _effects
+    breakaway = max([params.actuator.coulomb] + [   # a stiction or Stribeck static level
+        params.effects[n][e.excess_of] for n, e in _effects.ALL.items()
+        if e.excess_of and n in params.effects])
     return Comparison(params_source=params.source, problem=problem, designs=designs,
                       curves=curves, grids=grids, wall_time_s=time.perf_counter() - start,
                       stiction_band_rad=breakaway / params.servo.kp)
