@@ -58,7 +58,7 @@ def test_settings_defaults_are_diagnoses_and_every_option_is_documented():
     ("block_s", float("nan"), r"block_s must be a finite number > 0 \(got nan\)"),
     ("n_null", 2.5, r"n_null must be an integer >= 0 \(got 2.5\)"),
     ("whiten", "yes", r"whiten must be True or False \(got 'yes'\)"),
-    ("candidates", ["warp_drive"], r"candidates: unknown effect\(s\) warp_drive"),
+    ("candidates", ["warp_drive"], r"candidates: unknown candidate effect\(s\) warp_drive"),
     ("min_share", -5.0, r"min_share must be a finite number in \[0, 1\] \(got -5.0\)"),
     ("free", "inertia", r"free must be a sequence of names, not the string 'inertia'"),
 ])

@@ -76,8 +76,8 @@ class DiagnosisSettings:
         if self.candidates is not None:
             unknown = [n for n in self.candidates if n not in CANDIDATE_NAMES]
             if unknown:
-                raise DiagnosisError(f"candidates: unknown effect(s) {', '.join(unknown)}; known: "
-                                     f"{', '.join(CANDIDATE_NAMES)}")
+                raise DiagnosisError(f"candidates: unknown candidate effect(s) "
+                                     f"{', '.join(unknown)}; known: {', '.join(CANDIDATE_NAMES)}")
         _number(self, "block_s", lambda v: v > 0, "> 0")
         _integer(self, "max_effects", 0)
         _number(self, "bic_threshold", lambda v: v >= 0, ">= 0")
