@@ -34,13 +34,14 @@ from typing import Callable, Sequence
 import numpy as np
 
 from .. import effects as _effects
+from ..effects import cogging as _cogging
 from ..model.flexible import FlexibleLinkModel
 from ..params import Params
 from ..recording import Recording
 from ..simulation import simulate
 from . import candidates as C
 from .data import (DiagnosisError, check_inputs, encoder_lattice, fold_masks, noise_levels,
-                   rate_is_difference, rest_groups, signals_of)
+                   rate_is_difference, rest_groups, rest_runs, signals_of)
 from .fitting import Budget, FitResult, FreeParam, Problem, fit_quality, jacobian_columns
 from .localisation import (Window, cogging_orders, locate, mode_resonances,
                            regressor_correlations, shared_regime, spectral_peaks, whiteness)
@@ -150,15 +151,63 @@ def _context(problem: Problem, stage: Stage, lattice, light: bool = False) -> C.
             peaks += spectral_peaks([res[i][s][problem.train[i]] for i in range(len(recs))],
                                     recs[0].rate)
     if p.model.type == "flexible" and "cogging" not in p.effects:
-        m = FlexibleLinkModel.from_params(p)
-        orders = cogging_orders(recs, res, problem.train, problem.sigma["theta"], m.J,
-                                p.servo.kp, p.servo.kd, p.actuator.viscous, top=8,
-                                prepare=lambda i, x: problem.normalised(
-                                    i, "theta", problem.without_rest_offsets(
-                                        i, {"theta": x})["theta"]))
+        orders = _cogging_screen(problem, stage)
     return C.Context(peak_tau=max(peak_tau, 1e-6), kp=p.servo.kp, theta_span=span,
                      first_mode=first, residual_peaks=peaks, lattice=lattice,
                      cogging_orders=orders, mode_resonances=resonances)
+
+
+def _cogging_screen(problem: Problem, stage: Stage) -> list[tuple[int, float, float]]:
+    """The cogging order screen (localisation.cogging_orders) on exact probe pairs.
+
+    Every order's pair is simulated through the reference plant like any probe (base
+    parameters projected out). A compliant mesh runs in the Python plant at 7-20 x the cost,
+    so its pairs are simulated with the same dead band rigid (the compiled kernel): the
+    cogging torque's first-order effect on the hub and tip is that of the closed loop, which a
+    300-500 rad/s mesh changes only at the contact events; the orders handed on are then
+    screened and refitted on the model itself.
+    """
+    p = stage.params
+    bl = p.effects.get("backlash")
+    model = p
+    if bl and float(bl.get("mesh_frequency", 0.0)) > 0.0:
+        model = C.apply_values(p, {"effects.backlash.mesh_frequency": 0.0})
+    proj = _Projector(stage.fit.jacobian)
+    r_cur = proj(problem.stacked(stage.fit.residuals))
+    theta0 = stage.fit.theta0
+    try:
+        r_model = r_cur if model is p else proj(problem.stacked(
+            problem.evaluate(model, theta0=theta0).residuals))
+    except Exception:  # noqa: BLE001 - a model the kernel cannot run
+        return []
+    a = _cogging.PROBE_AMPLITUDE
+
+    def pair_effect(n):
+        cols = []
+        for ph in (0.0, 0.5 * math.pi):
+            try:
+                ev = problem.evaluate(C.apply_values(model, {
+                    "effects.cogging.cycles_per_rev": n, "effects.cogging.amplitude": a,
+                    "effects.cogging.phase": ph}), theta0=theta0)
+            except Exception:  # noqa: BLE001
+                return None
+            cols.append(r_model - proj(problem.stacked(ev.residuals)))
+        return np.column_stack(cols)
+
+    return cogging_orders(r_cur, pair_effect, _stacked_rest_groups(problem), a)
+
+
+def _stacked_rest_groups(problem: Problem) -> list[np.ndarray]:
+    """The hub's rest runs (data.rest_runs) as index arrays into problem.stacked's training vector."""
+    out, offset = [], 0
+    for i, s in problem.series:
+        m = problem.train[i]
+        if s == "theta":
+            rec = problem.recordings[i]
+            lab = rest_runs(rec.theta, problem.sigma["theta"], rec.rate)[m]
+            out += [offset + np.flatnonzero(lab == r) for r in np.unique(lab[lab >= 0])]
+        offset += int(np.count_nonzero(m))
+    return out
 
 
 # -- screening ---------------------------------------------------------------------------

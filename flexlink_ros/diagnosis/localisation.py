@@ -349,63 +349,88 @@ def regressor_correlations(recordings: Sequence[Recording], residuals: Sequence[
     return out
 
 
-def closed_loop_filter(J: float, kp: float, kd: float, bv: float, rate: float):
-    """(b, a) of the sampled rigid closed loop from a torque disturbance to the hub angle."""
-    num = [1.0]
-    den = [J, kd + bv, kp]
-    b, a, _ = sps.cont2discrete((num, den), 1.0 / rate, method="zoh")
-    return np.ravel(b), np.ravel(a)
+#: cycles per revolution the cogging order screen tries (1 .. COGGING_MAX_ORDER)
+COGGING_MAX_ORDER = 72
+#: likelihood-ratio confidence level of the order set handed on (chi^2 with 2 degrees of freedom)
+COGGING_ORDER_CONFIDENCE = 0.95
 
 
-def cogging_orders(recordings: Sequence[Recording], residuals: Sequence[dict],
-                   masks: Sequence[np.ndarray], sigma_theta: float, J: float, kp: float,
-                   kd: float, bv: float, max_order: int = 72, top: int = 3,
-                   prepare: Callable[[int, np.ndarray], np.ndarray] | None = None
-                   ) -> list[tuple[int, float, float]]:
-    """Screen position-periodic torques: which cycles_per_rev explains the hub residual best.
+def cogging_orders(residual: np.ndarray, pair_effect: Callable[[int], np.ndarray | None],
+                   rest_groups: Sequence[np.ndarray], probe_amplitude: float,
+                   max_order: int = COGGING_MAX_ORDER, top: int = 6, alpha: float = 1e-3,
+                   level: float = COGGING_ORDER_CONFIDENCE) -> list[tuple[int, float, float]]:
+    """Screen position-periodic motor torques: which cycles_per_rev the data resolve.
 
-    For each order n the torques sin(n theta) and cos(n theta) along the measured angle are
-    passed through the rigid closed loop (a linear filter) and the residual is regressed on the
-    two responses. Returns [(n, amplitude N m, phase rad)] of the best orders whose fit is
-    significant (F-test at 99.9 %, Bonferroni over the orders tried), best first.
+    For each order n the first-order effect of the torque pair -a sin(n theta_m) and
+    -a cos(n theta_m) (a = probe_amplitude, N m) on the stacked training residual (hub and
+    tip, in noise units, base parameters projected out) is regressed out: chi^2_n is what the
+    pair removes. The hub's rest runs carry no order information: a cogging torque far below
+    the breakaway level cannot move a hub that friction holds, and where the hub stopped is
+    decided by the sensor noise in the loop as much as by the torque (a few rest runs at 0,
+    pi/4 and pi/2 are matched by some order among many, whatever the truth). So each rest
+    run's mean is removed from the residual and from both effects alike (one free offset per
+    run): the order is read from the hub while it moves and from the tip.
 
-    ``prepare(i, series)``, when given, maps recording i's whole hub series (residual and each
-    response alike, rad) to the units of the diagnosis' likelihood (its rest offsets removed,
-    normalised, whitened: fitting.Problem); default: divided by sigma_theta.
+    Parameters
+    ----------
+    residual : (N,) array
+        Stacked normalised training residual of the current model.
+    pair_effect : callable(n) -> (N, 2) array or None
+        The residual change of the phase-0 and phase-pi/2 probes of order n (exact simulation
+        of the model with the probe, same stacking and projection); None: not simulable.
+    rest_groups : sequence of index arrays into residual
+        The hub samples of each rest run (data.rest_runs).
+    probe_amplitude : float
+        a, N m.
+
+    Returns
+    -------
+    list of (n, amplitude N m, phase rad)
+        Empty unless the best order is significant (F(2, N - 2) test at alpha, Bonferroni
+        over the orders tried). Otherwise the likelihood-ratio confidence set of the order at
+        ``level``: every order whose chi^2 is within the chi^2_2 quantile (5.99 at 95 %) of
+        the best one's (the orders these recordings cannot tell apart), best first, at most
+        ``top``. The torque is -A sin(n theta_m + phase).
     """
-    b, a = closed_loop_filter(J, kp, kd, bv, recordings[0].rate)
-    if prepare is None:
-        def prepare(i, x):
-            return np.asarray(x, float) / sigma_theta
-    r_all = np.concatenate([prepare(i, res["theta"])[m]
-                            for i, (res, m) in enumerate(zip(residuals, masks))])
-    n_tot = r_all.size
+    r = np.array(residual, float, copy=True)
+    groups = [np.asarray(g, int) for g in rest_groups if len(g) >= 2]
+
+    def without_rest(x):
+        for g in groups:
+            x[g] -= x[g].mean(axis=0)
+        return x
+
+    r = without_rest(r)
+    n_tot = r.size
     if n_tot < 50:
         return []
-    rss0 = float(r_all @ r_all)
+    rss0 = float(r @ r)
     scored = []
     for n in range(1, max_order + 1):
-        cols = []
-        for i, (rec, m) in enumerate(zip(recordings, masks)):
-            th = np.asarray(rec.theta, float)
-            ys = prepare(i, sps.lfilter(b, a, -np.sin(n * th)))
-            yc = prepare(i, sps.lfilter(b, a, -np.cos(n * th)))
-            cols.append(np.column_stack([ys, yc])[m])
-        X = np.vstack(cols)
-        if not np.all(np.isfinite(X)) or np.linalg.norm(X) == 0:
+        D = pair_effect(n)
+        if D is None:
             continue
-        coef, *_ = np.linalg.lstsq(X, r_all, rcond=None)
-        e = r_all - X @ coef
-        rss = float(e @ e)
-        F = ((rss0 - rss) / 2) / max(rss / (n_tot - 2), 1e-300)
-        p = float(stats.f.sf(F, 2, n_tot - 2))
-        A = float(math.hypot(*coef))
-        # torque -A sin(n th + ph) = c_s (-sin n th) + c_c (-cos n th): c_s = A cos ph, c_c = A sin ph
+        D = without_rest(np.array(D, float, copy=True))
+        if not np.all(np.isfinite(D)) or np.linalg.norm(D) == 0:
+            continue
+        coef, *_ = np.linalg.lstsq(D, r, rcond=None)
+        e = r - D @ coef
+        gain = rss0 - float(e @ e)
+        A = probe_amplitude * float(math.hypot(*coef))
+        # -A sin(n th + ph) = A cos(ph) (-sin n th) + A sin(ph) (-cos n th)
         ph = float(math.atan2(coef[1], coef[0]))
-        scored.append((p, n, A, ph))
-    scored.sort()
-    alpha = 1e-3 / max(len(scored), 1)
-    return [(n, A, ph) for p, n, A, ph in scored[:top] if p < alpha]
+        scored.append((gain, float(e @ e), n, A, ph))
+    if not scored:
+        return []
+    scored.sort(key=lambda x: -x[0])
+    gain, rss, n, A, ph = scored[0]
+    F = (gain / 2) / max(rss / (n_tot - 2), 1e-300)
+    if float(stats.f.sf(F, 2, n_tot - 2)) >= alpha / len(scored):
+        return []
+    # chi^2 units: the residual is in noise units; the set uses the fitted noise variance
+    scale = max(rss / (n_tot - 2), 1e-300)
+    width = float(stats.chi2.ppf(level, 2)) * scale
+    return [(n, A, ph) for gain_n, _, n, A, ph in scored[:top] if gain_n >= gain - width]
 
 
 #: damping ratios the resonator screening tries (a light mode's basin in frequency is narrow)

@@ -14,6 +14,10 @@ import math
 from ..schema import Spec
 from ._base import Effect
 
+#: N m, amplitude of the order screen's probe pairs (diagnosis.core._cogging_screen): through
+#: Kp about 0.4 mrad, the hub noise's order, small against the 20 mN m Coulomb level
+PROBE_AMPLITUDE = 5e-4
+
 SCHEMA = {"amplitude": Spec("float", check="nonneg", unit="N m"),
           "cycles_per_rev": Spec("int", check="positive"),
           "phase": Spec("float", 0.0, unit="rad")}
@@ -26,9 +30,11 @@ def coefficients(body, cd, sin) -> dict:
 
 
 def candidate():
-    """Applies only when the regressor screening (ctx.cogging_orders) found a
-    position-periodic pattern; the order is fixed from it, amplitude and phase are free, and
-    the probes come in quadrature (phase 0 and pi/2) for up to six orders."""
+    """Applies only when the order screen (ctx.cogging_orders: localisation.cogging_orders
+    on exact probe pairs, the hub's rest offsets free) found a significant order; the probes
+    are pairs in quadrature (phase 0 and pi/2) for each order of its confidence set (up to
+    six), screened on the full likelihood, whose search the null replays; the order is fixed
+    from the best, amplitude and phase are free."""
     from ..diagnosis.candidates import Candidate, absent
     from ..diagnosis.fitting import FreeParam
 
