@@ -638,7 +638,7 @@ class Diagnosis:
             budget.say(f"round {rnd}: refitting {j}/{len(refit)} {cand.name} "
                        f"(screened delta BIC {dbic:+.0f})")
             st = _refit_candidate(problem, current, cand, ctx, probe, p_start,
-                                  s.candidate_iter)
+                                  s.candidate_iter, screened=dbic)
             if st is None:
                 continue
             d = st.bic - current.bic
@@ -839,8 +839,17 @@ def _encoder_stage(problem: Problem, current: Stage, lattice, results, budget):
 
 
 def _refit_candidate(problem: Problem, current: Stage, cand: C.Candidate, ctx: C.Context,
-                     probe: dict, p_start: Params, iters: int) -> Stage | None:
-    """Full refit of one candidate on top of the current model (effect + base parameters)."""
+                     probe: dict, p_start: Params, iters: int,
+                     screened: float | None = None) -> Stage | None:
+    """Full refit of one candidate on top of the current model (effect + base parameters).
+
+    The base parameters' Jacobian columns are reused from the current fit (a linearisation of
+    the model without the effect). When the refit ends short of the screening's first-order
+    prediction ``screened`` (delta BIC) by more than one parameter's BIC price, log n, those
+    columns were stale (a compliant mesh's contact events make them so) and the refit goes on
+    from where it ended with every column fresh, as a trust-region method refreshes its model
+    when the actual reduction falls short of the predicted one.
+    """
     if cand.name == "flexible_mode":
         free = C.base_free(p_start, ctx)
     else:
@@ -858,7 +867,18 @@ def _refit_candidate(problem: Problem, current: Stage, cand: C.Candidate, ctx: C
                       known_columns=known)
     if fit.failed:
         return None
-    return _score(problem, Stage(fit.params, free, fit, current.effects + [cand.name]))
+    st = _score(problem, Stage(fit.params, free, fit, current.effects + [cand.name]))
+    shortfall = math.log(max(_n(problem, "train"), 1))
+    if known is not None and screened is not None and st.bic - current.bic > screened + shortfall:
+        x1 = {f.name: C.current_value(st.params, f.name) for f in free}
+        fresh = problem.fit(st.params, free, apply=C.apply_values, x0=x1, max_iter=iters,
+                            final_jacobian=True, label=f"{cand.name} (fresh Jacobian)",
+                            theta0=fit.theta0)
+        if not fresh.failed:
+            st2 = _score(problem, Stage(fresh.params, free, fresh, current.effects + [cand.name]))
+            if st2.bic < st.bic:
+                st = st2
+    return st
 
 
 # -- the report -----------------------------------------------------------------------------------

@@ -1,6 +1,8 @@
 """Per-order cogging evidence on one case of the hardware suite (the tables of docs/diagnosis.md).
 
     PYTHONPATH=. .venv/bin/python scripts/tables/cogging_orders.py "s2 cogging" [--seed 2]
+    PYTHONPATH=. .venv/bin/python scripts/tables/cogging_orders.py "s2 backlash + cogging" \
+        --accept backlash --orders 9,10,11,18,31,32,33,39,64
 
 Builds the case's three recordings exactly as benchmarks/concealed_hardware_suite.py does
 (flexlink_ros.hardware, the suite's seeds), refits the nominal model as diagnose() does first,
@@ -13,10 +15,14 @@ and prints one JSON object:
   quadrature simulated through the reference plant, base parameters re-adjusted to first
   order): delta BIC with the rest offsets charged to the effect (``plain``) and with one free
   offset per rest run of the hub (``rest_free``, :func:`rest_runs`), and the chi^2 the pair
-  removes from the residual with the rest offsets removed (``moving_chi2``);
-* ``linear``: the significant orders of localisation.cogging_orders;
+  removes from the residual with the rest offsets removed (``moving_chi2``: the statistic of
+  the order screen, localisation.cogging_orders, on the model itself);
+* ``linear``: the orders the order screen hands on (its confidence set, best first);
 * ``true_order_refit``: the full refit of the true order started at the true values.
-Only cases with cogging in the hardware.
+Only cases with cogging in the hardware. ``--accept EFFECT`` first runs diagnose()'s selection
+with that candidate alone (n_null 0) and screens on top of the model it accepts (the combined
+case: the compliant backlash, whose Python plant makes each order's pair cost seconds, hence
+``--orders``).
 """
 from __future__ import annotations
 
@@ -78,7 +84,15 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("label")
     ap.add_argument("--seed", type=int, default=2)
+    ap.add_argument("--accept", metavar="EFFECT", help="accept this candidate first")
+    ap.add_argument("--orders", default="", help="comma-separated orders (default 1-72)")
     args = ap.parse_args(argv)
+    try:
+        order_list = [int(x) for x in args.orders.split(",") if x.strip()] or list(range(1, 73))
+    except ValueError:
+        print(f"error: --orders must be comma-separated integers, got {args.orders!r}",
+              file=sys.stderr)
+        return 2
     case = _case(args.label, args.seed)
     hw = case["hardware"]
     recs = suite.make_recordings(case)
@@ -98,6 +112,14 @@ def main(argv=None) -> int:
     fit0 = problem.fit(nominal, free0, apply=C.apply_values, max_iter=8, final_jacobian=True)
     problem.theta0 = list(fit0.theta0)
     base = K._score(problem, K.Stage(fit0.params, free0, fit0, []))
+    if args.accept:
+        from flexlink_ros.diagnosis import Diagnosis, DiagnosisSettings
+        d = Diagnosis(nominal, recs, DiagnosisSettings(candidates=[args.accept], n_null=0,
+                                                       max_effects=1))
+        d.select()
+        if args.accept not in d.current.effects:
+            raise SystemExit(f"error: {args.accept} was not accepted")
+        problem, base = d.problem, d.current
 
     signature = []
     for i, (r1, r0) in enumerate(zip(recs, recs0)):
@@ -118,7 +140,7 @@ def main(argv=None) -> int:
     ctx.cogging_orders = [(1, 5e-4, 0.0)]
     rr = without_rest_offsets(r_cur, groups)
     orders = []
-    for n in range(1, 73):
+    for n in order_list:
         cols = []
         for ph in (0.0, 0.5 * math.pi):
             probe = {"effects.cogging.cycles_per_rev": n, "effects.cogging.amplitude": 5e-4,
@@ -155,7 +177,7 @@ def main(argv=None) -> int:
         "linear": linear,
         "best_plain": sorted(orders, key=lambda r: r["plain"])[:5],
         "best_rest_free": sorted(orders, key=lambda r: r["rest_free"])[:5],
-        "true_order": orders[n_true - 1],
+        "true_order": next((r for r in orders if r["order"] == n_true), None),
         "true_order_refit": refit, "orders": orders}, default=float))
     return 0
 
