@@ -16,7 +16,7 @@ import sys
 
 from ..effects import LIBRARY_ORDER
 from ..errors import FlexlinkError
-from ..params import load_params
+from ..params import field_names, load_params
 from ._common import write_json
 
 
@@ -86,6 +86,7 @@ def run(args) -> int:
         raise DiagnosisError("no bags given: name at least one recording (BAG ...)")
     settings = settings_from_args(args)   # a bad option fails here, before any reading
     nominal = load_params(args.model)
+    check_free(nominal, settings.free)
     recordings = [_read(b) for b in args.bags]
     direct = []
     if args.sim:
@@ -132,6 +133,43 @@ def settings_from_args(args):
     if args.null_replicas is not None:
         options["n_null"] = args.null_replicas
     return DiagnosisSettings(**options)
+
+
+def check_free(nominal, names) -> None:
+    """--free checked against the nominal model before any bag is read: every name must be a
+    numeric parameter the refit can set (a dotted field of the schema, an effect the nominal
+    switches on, or a virtual ``effects.NAME.excess``: diagnosis.candidates.current_value),
+    listed once. DiagnosisError naming the option and the value."""
+    import math
+    from ..diagnosis.candidates import current_value
+    from ..diagnosis.data import DiagnosisError
+
+    if names is None:
+        return
+    if not names:
+        raise DiagnosisError("--free: no parameter named (leave the option out for the default "
+                             "list)")
+    twice = sorted({n for n in names if list(names).count(n) > 1})
+    if twice:
+        raise DiagnosisError(f"--free {','.join(names)}: {', '.join(twice)} listed twice")
+    numeric = set(field_names())
+    for name in names:
+        ok = name in numeric or (name.startswith("effects.") and name.endswith(".excess"))
+        try:
+            ok = ok and math.isfinite(current_value(nominal, name))
+        except (FlexlinkError, KeyError, TypeError, ValueError):
+            ok = False
+        effect = name.split(".")[1] if name.startswith("effects.") and "." in name[8:] else None
+        if not ok and effect in LIBRARY_ORDER and effect not in nominal.effects:
+            raise DiagnosisError(f"--free {name}: the effect {effect} is not switched on in "
+                                 f"{nominal.source or 'the nominal model'} (add it under "
+                                 f"effects: with a starting value, or leave it to the "
+                                 f"candidate {effect})")
+        if not ok:
+            raise DiagnosisError(
+                f"--free {name}: not a numeric parameter of {nominal.source or 'the model'} "
+                "(a dotted field such as actuator.coulomb, or effects.NAME.FIELD of an effect "
+                "it switches on; `flexlink identify --list-fields` lists them)")
 
 
 # -- the files of a diagnosis ------------------------------------------------------------------

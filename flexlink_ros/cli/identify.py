@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 import shlex
 
-from ..errors import IdentificationError
+from ..errors import FlexlinkError, IdentificationError
 from ..params import default_params_path, dump_params, field_names, load_params
 from ._choices import GREY_BOX_DEFAULT_FREE
 from ._common import add_params_argument, params_from_args, write_json
@@ -43,6 +43,22 @@ def _command_line(args) -> str:
     for b in args.bound or []:
         parts += ["--bound", b]
     return " ".join(shlex.quote(x) for x in parts)
+
+
+def check_free(params, free: list[str], bounds: dict) -> None:
+    """--free and --bound checked against the starting parameters before any bag is read (the
+    fitting layer's own rules, :func:`~flexlink_ros.identification.grey_box.free_parameters`):
+    IdentificationError naming the option and the value."""
+    from ..identification.grey_box import free_parameters
+    try:
+        free_parameters(params, free)
+    except FlexlinkError as exc:
+        raise IdentificationError(f"--free {','.join(free)}: {exc}") from None
+    if bounds:
+        try:
+            free_parameters(params, free, bounds)
+        except FlexlinkError as exc:
+            raise IdentificationError(f"--bound: {exc}") from None
 
 
 def _read_bags(paths: list[str]):
@@ -133,22 +149,26 @@ def run(args) -> int:
         print("\n".join(field_names()))
         return 0
     params = params_from_args(args)
+    if args.model == "second_order":
+        if args.free or args.bound:
+            raise IdentificationError("--free and --bound apply to --model high_fidelity; the "
+                                      "second-order model always estimates wn and zeta")
+    else:   # bad names fail now, not after every bag is read
+        free = _names(args.free) or list(DEFAULT_FREE)
+        bounds = _bounds(args.bound)
+        check_free(params, free, bounds)
     recordings = _read_bags(args.bags)
     t_window = tuple(args.t_window) if args.t_window else None
     command = _command_line(args)
     boot = None
     if args.model == "second_order":
-        if args.free or args.bound:
-            raise IdentificationError("--free and --bound apply to --model high_fidelity; the "
-                                      "second-order model always estimates wn and zeta")
         fit = fit_second_order(recordings, t_window, params=params)
         if args.quiet:
             print(f"wn {fit.wn:.6g} +- {fit.stderr['wn']:.3g} rad/s, zeta {fit.zeta:.6g} +- "
                   f"{fit.stderr['zeta']:.3g}")
     else:
-        free = _names(args.free) or list(DEFAULT_FREE)
         fit = fit_grey_box(params, recordings, free, signals=tuple(_names(args.signals)),
-                           bounds=_bounds(args.bound), max_nfev=args.max_nfev, t_window=t_window)
+                           bounds=bounds, max_nfev=args.max_nfev, t_window=t_window)
         if args.bootstrap:
             from ..identification.grey_box import bootstrap
             boot = bootstrap(fit, n=args.bootstrap)
@@ -200,8 +220,9 @@ def run_iterate(args) -> int:
     if truth.sensor.noise_tip == 0:
         updates["sensor.noise_tip"] = args.noise_tip
     truth = truth.replace(updates)
-    ident = _read_bags(args.step_bag) if args.step_bag else None
     free = _names(args.free) or list(DEFAULT_FREE)
+    check_free(start, free, {})
+    ident = _read_bags(args.step_bag) if args.step_bag else None
     result = iterate(start, SimulatedTestbed(truth), free=free,
                      target=math.radians(args.target_deg), tf=args.tf, intervals=args.intervals,
                      rounds=args.rounds, window=args.window, tol_param=args.tol_param,
