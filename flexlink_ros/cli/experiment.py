@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import math
 import shlex
+import sys
 from pathlib import Path
 
 from ..params import default_params_path, load_params
@@ -129,7 +130,8 @@ def run(args) -> int:
     if args.after_standard:
         from ..experiment import standard_commands
         prior = list(standard_commands(problem.duration, params.servo.rate, slew).values())
-    prior += prior_commands(bags, params.servo.rate)
+    prior += prior_commands(bags, params.servo.rate, hypotheses=hyps,
+                            warn=lambda line: print(f"warning: {line}", file=sys.stderr))
     hyps, undecided = prepare_hypotheses(hyps, noise, problem, prior, bool(args.report))
     prior = prior or None
     result = design_experiment(hyps, noise, problem, slew=slew, prior=prior)

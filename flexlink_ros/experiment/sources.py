@@ -113,11 +113,35 @@ def parse_paths(text: str | None) -> list[str]:
     return [p.strip() for p in (text or "").split(",") if p.strip()]
 
 
-def prior_commands(bags: list[str], rate: float, what: str = "--prior-bags"
-                   ) -> list[np.ndarray]:
+#: A prior bag starting further than this from theta = 0 (rad) is scored shifted (see
+#: :func:`prior_commands`): worth a warning when an absolute-angle effect is a hypothesis.
+SHIFT_WARN_RAD = 1e-3
+
+
+def absolute_angle_effects(hypotheses) -> list[str]:
+    """The effects among ``hypotheses`` (the ones they test, and those their models switch
+    on) whose term depends on the absolute hub angle (``Effect.absolute_angle``: gravity,
+    cogging), in library order."""
+    from .. import effects as _effects
+    named = set()
+    for h in hypotheses:
+        for alt in [h, *getattr(h, "alternatives", ())]:
+            named.add(alt.effect)
+            named.update(alt.params.effects)
+    return [n for n in _effects.LIBRARY_ORDER
+            if n in named and n in _effects.EFFECTS and _effects.EFFECTS[n].absolute_angle]
+
+
+def prior_commands(bags: list[str], rate: float, what: str = "--prior-bags", *,
+                   hypotheses=(), warn=None) -> list[np.ndarray]:
     """theta_c of each recorded bag (the ``command`` topic, on the servo tick grid), shifted
     to start at 0 (a design simulates every command from rest at 0; only gravity and cogging
     depend on the absolute angle, and those by a fraction of the travel).
+
+    With ``warn`` (a callable taking one line), a bag that starts away from 0 (more than
+    SHIFT_WARN_RAD) while an absolute-angle effect is among ``hypotheses`` is warned about,
+    naming the bag, its start and the effects: what they predict for the shifted command is
+    not what the recording saw.
 
     Raises ExperimentError naming the bag: unreadable, or recorded at another servo rate than
     ``rate`` (Hz, the model's).
@@ -135,7 +159,14 @@ def prior_commands(bags: list[str], rate: float, what: str = "--prior-bags"
                                   f"servo runs at {rate:g} Hz")
         if len(rec.theta_c) < 2:
             raise ExperimentError(f"{what} {b}: fewer than 2 command samples")
-        out.append(np.asarray(rec.theta_c, dtype=float) - float(rec.theta_c[0]))
+        start = float(rec.theta_c[0])
+        out.append(np.asarray(rec.theta_c, dtype=float) - start)
+        if warn is not None and abs(start) > SHIFT_WARN_RAD:
+            angle = absolute_angle_effects(hypotheses)
+            if angle:
+                warn(f"{what} {b}: starts at {math.degrees(start):.3g} deg and is scored "
+                     f"shifted to 0, so {' and '.join(angle)} (which depend on the absolute "
+                     "hub angle) predict for it what they would from 0, not what it recorded")
     return out
 
 
