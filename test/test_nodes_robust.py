@@ -30,6 +30,8 @@ from visualization_msgs.msg import Marker  # noqa: E402
 
 from test_nodes_graph import LOOP, Collector, _set, node_cmd, stamp  # noqa: E402
 
+from flexlink_ros.nodes.optimizer import KERNEL_READY  # noqa: E402
+
 LIMIT = testbed_params().actuator.torque_limit
 DEFAULT_QOS = 10   # rclpy's create_publisher(Msg, topic, 10): reliable, volatile, depth 10
 
@@ -216,6 +218,18 @@ def _call(col: Collector, service: str, timeout: float = 60.0):
     return future.result()
 
 
+#: Wall seconds the optimizer may take to load its simulation kernel: a one-off compile on the
+#: first use after an install (84 s seen with both cores busy), a second from numba's cache.
+#: Its length is no promise of the node (it says when the kernel is ready); the bound only
+#: catches a hang. Every request is timed after it.
+KERNEL_WAIT_S = 600.0
+
+
+def wait_for_kernel(col: Collector, spawn, opt) -> None:
+    assert col.spin_until(lambda: KERNEL_READY in Path(opt.stderr_path).read_text(),
+                          KERNEL_WAIT_S), spawn.output(opt)
+
+
 def test_three_optimized_moves_in_a_row_each_end_in_the_stiction_band(spawn, ros_context):
     params = testbed_params()
     band = params.actuator.coulomb / params.servo.kp
@@ -228,6 +242,9 @@ def test_three_optimized_moves_in_a_row_each_end_in_the_stiction_band(spawn, ros
     # spins away from the collector's executor
     user = rclpy.create_node("user", namespace="/flexlink")
     assert col.spin_until(lambda: len(col.raw["joint_states"]) > 10, 60)
+    # a design's playback runs the simulation kernel: without this wait a cold numba cache
+    # (a fresh checkout) made the first request take longer than _call's 60 s
+    wait_for_kernel(col, spawn, opt)
     for target_deg in (90.0, 0.0, -45.0):
         target = math.radians(target_deg)
         assert _set(user, "/flexlink/optimizer/set_parameters", target=target) == [(True, "")]
@@ -271,6 +288,7 @@ def test_idle_optimizer_uses_almost_no_cpu(spawn, ros_context):
     # measured once it is up (start-up work on a loaded machine takes seconds)
     assert col.spin_until(lambda: "ready:" in Path(opt.stderr_path).read_text(), 60), \
         spawn.output(opt)
+    wait_for_kernel(col, spawn, opt)   # its start-up load (or compile) is not idle time
     col.spin(2.0)
     assert opt.poll() is None, spawn.output(opt)
     hz = os.sysconf("SC_CLK_TCK")

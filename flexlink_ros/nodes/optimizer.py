@@ -14,6 +14,11 @@ iterations, wall time, playback figures), or success=false and the reason. The s
 its own callback group of a multi-threaded executor, so parameter services keep answering;
 a request while a solve is running is answered "busy".
 
+At start-up a background thread loads the simulation kernel every design's playback runs
+(compiling it on the first use after an install: a minute or more on a loaded machine), so the
+first request does not pay for it; the log line "simulation kernel ready: ..." says when it is
+loaded and whether it was compiled. A request before that waits for it (and says so).
+
 ``~/design_experiment`` (std_srvs/Trigger) runs :func:`flexlink_ros.experiment.design_experiment`
 with the ``experiment_*`` parameters (the model: ``params_file``; the hypotheses: a diagnosis
 report or the library; the criterion: discrimination, detection or d-optimal), shifted to start at the
@@ -167,6 +172,32 @@ PARAMETERS.update(EXPERIMENT_PARAMETERS)
 
 START_FROM = ("servo", "parameter")
 SETPOINT_WAIT_S = 1.0   # how long a request waits for the servo's last_setpoint service
+#: The log line that says the simulation kernel every design's playback runs is loaded.
+KERNEL_READY = "simulation kernel ready"
+
+
+def warm_kernel(params) -> tuple[bool, float, int]:
+    """Compile, or load from numba's on-disk cache, the simulation kernel that the playback of
+    every design runs (:func:`flexlink_ros.simulation.simulate` on ``params``).
+
+    The first call after an install (or after the kernel's sources changed) compiles: about a
+    minute on an idle core, more on a loaded machine; later processes load the cache in about a
+    second. Returns (whether the kernel covers ``params`` at all, wall seconds, functions
+    compiled rather than loaded from the cache).
+    """
+    from ..simulation import kernel, simulate
+    start = time.monotonic()
+    if not kernel.covers(params):   # numba missing, FLEXLINK_KERNEL=0, or effects it lacks
+        return False, time.monotonic() - start, 0
+    simulate(params, np.zeros(3))    # two servo ticks: every kernel function the loop calls
+    compiled = 0
+    try:
+        from ..simulation import _kernel_jit as kj
+        compiled = sum(sum(getattr(f, "stats").cache_misses.values()) for f in vars(kj).values()
+                       if hasattr(f, "stats") and hasattr(f.stats, "cache_misses"))
+    except Exception:  # noqa: BLE001 - the count is for the log only
+        compiled = 0
+    return True, time.monotonic() - start, compiled
 
 
 def problem_from_values(values: dict, start: float | None = None):
@@ -236,7 +267,7 @@ def _experiment_problem(values: dict, parameters: tuple[str, ...]):
     return problem
 
 
-def experiment_from_values(values: dict, load: bool = True):
+def experiment_from_values(values: dict, load: bool = True, warn=None):
     """(Params, hypotheses, noise, ExperimentProblem, slew, prior) from parameter values;
     raises FlexlinkError naming the parameter. ``prior``: the commands of the recordings
     already made (experiment_after_standard, experiment_prior_bags) or None; the hypotheses
@@ -291,7 +322,8 @@ def experiment_from_values(values: dict, load: bool = True):
     prior = []
     if values["experiment_after_standard"]:
         prior = list(standard_commands(problem.duration, params.servo.rate, slew).values())
-    prior += prior_commands(bags, params.servo.rate, what="experiment_prior_bags")
+    prior += prior_commands(bags, params.servo.rate, what="experiment_prior_bags",
+                            hypotheses=hyps, warn=warn)
     hyps, _ = prepare_hypotheses(hyps, noise, problem, prior, bool(report))
     return params, hyps, noise, problem, slew, prior or None
 
@@ -336,7 +368,7 @@ class OptimizerNode(FlexlinkNode):
     answered "busy".
     """
 
-    def __init__(self, **kwargs):
+    def __init__(self, *, warm_up: bool = True, **kwargs):
         kwargs.setdefault("namespace", NAMESPACE)
         super().__init__("optimizer", **kwargs)
         for name, (default, desc) in PARAMETERS.items():
@@ -368,9 +400,36 @@ class OptimizerNode(FlexlinkNode):
             problem_from_values(self._values)
         except FlexlinkError as exc:  # keep running: requests answer with the reason
             self.get_logger().error(f"the configured problem is invalid: {exc}")
+        # The first simulation after an install compiles the kernel (a minute or more on a
+        # loaded machine): done now, beside discovery, not inside the first request.
+        self.kernel_ready = threading.Event()
+        self._kernel_started = time.monotonic()
+        if warm_up:
+            threading.Thread(target=self._warm_kernel, name="kernel-warm-up",
+                             daemon=True).start()
+        else:
+            self.kernel_ready.set()
         self.get_logger().info(
             f"ready: {self.get_fully_qualified_name()}/optimize and /design_experiment "
             f"(std_srvs/Trigger) publish on {self._publisher.topic_name}")
+
+    def _warm_kernel(self) -> None:
+        log = self.get_logger()
+        try:
+            params = load_params(self._values["params_file"] or str(default_params_path()))
+            covered, seconds, compiled = warm_kernel(params)
+        except Exception as exc:  # noqa: BLE001 - a request reports its own error later
+            log.warning(f"simulation kernel not loaded ahead of the first request: {exc}")
+            return
+        finally:
+            self.kernel_ready.set()
+        if not covered:
+            log.info(f"{KERNEL_READY}: not used for this model (the reference simulation runs)")
+        elif compiled:
+            log.info(f"{KERNEL_READY}: compiled {compiled} function(s) in {seconds:.1f} s "
+                     "(first use after an install; later starts load numba's cache)")
+        else:
+            log.info(f"{KERNEL_READY}: loaded from numba's cache in {seconds:.1f} s")
 
     # -- parameters -----------------------------------------------------------------------
     def _on_set_parameters(self, parameters) -> SetParametersResult:
@@ -409,6 +468,11 @@ class OptimizerNode(FlexlinkNode):
             return response
         try:
             self._busy_since = time.monotonic()
+            if not self.kernel_ready.is_set():   # the design waits for it: say why
+                self.get_logger().info(
+                    "the simulation kernel is still loading (started "
+                    f"{time.monotonic() - self._kernel_started:.0f} s ago; it compiles on the "
+                    "first use after an install): the answer follows once it is ready")
             with self._values_lock:
                 values = dict(self._values)
             work(values, response)
@@ -421,6 +485,10 @@ class OptimizerNode(FlexlinkNode):
         """success=False with a one-line reason: a FlexlinkError is the request's fault (warned,
         written to result_file), anything else an internal error (logged as one)."""
         response.success = False
+        if not self.context.ok() or type(exc).__name__ == "InvalidHandle":
+            # Ctrl-C during a solve: the node's handles are gone, nobody waits for the answer
+            response.message = f"{service}: the node is shutting down"
+            return
         if isinstance(exc, FlexlinkError):
             response.message = str(exc)
             self.get_logger().warning(f"{service} failed: {exc}")
@@ -447,7 +515,8 @@ class OptimizerNode(FlexlinkNode):
         from ..experiment import design_experiment
         log = self.get_logger()
         try:
-            params, hyps, noise, problem, slew, prior = experiment_from_values(values)
+            params, hyps, noise, problem, slew, prior = experiment_from_values(
+                values, warn=log.warning)
             start, source = self._start(values)
             result = design_experiment(hyps, noise, problem, slew=slew, prior=prior)
             design = result.as_dict()
