@@ -26,6 +26,9 @@ from flexlink_ros.simulation import min_jerk
 pytestmark = pytest.mark.ros
 
 SIM = ["--ros-args", "-p", "use_sim_time:=true"]
+#: What the recorder logs when its idle wait ends with no lockstep graph in sight.
+GAVE_UP = "recording /flexlink/joint_states anyway"
+READY_WAIT_S = 30.0   # for the recorder's start-up and 2 s idle wait under both cores' load
 BURN = "import time\nend = time.monotonic() + {s}\nwhile time.monotonic() < end: pass\n"
 
 
@@ -62,8 +65,14 @@ def test_late_player_under_load_is_recorded_from_t0(spawn, tmp_path, late):
                          str(default_params_path()), "--ros-args", "-r", "__ns:=/flexlink",
                          "-p", "use_sim_time:=true"))
         if late == "recorder_first_alone":
-            # the recorder sees no graph at all for longer than its idle wait, then the graph
-            time.sleep(2.6)
+            # the recorder sees no graph at all for longer than its idle wait, then the graph:
+            # waited for, not assumed from a fixed sleep (a 2.6 s sleep left 0.6-0.9 s between
+            # the end of its idle wait and the plant's start; a recorder slower to start than
+            # that sees the graph first and just waits for it: the other parameter's case)
+            deadline = time.monotonic() + READY_WAIT_S
+            while GAVE_UP not in Path(rec.stderr_path).read_text():
+                assert rec.poll() is None and time.monotonic() < deadline, spawn.output(rec)
+                time.sleep(0.05)
         plant = spawn(node("plant", *SIM, "-p", f"duration:={duration}",
                            "-p", "wait_for_observers:=1"))
         servo = spawn(node("servo", *SIM))
@@ -91,7 +100,7 @@ def test_late_player_under_load_is_recorded_from_t0(spawn, tmp_path, late):
         # it had given up waiting and subscribed joint_states with no graph in sight; when the
         # graph appeared it withdrew that subscription unless every loop publisher was matched
         # already (discovery is often that quick): either way the bag must be whole from t = 0
-        assert "recording /flexlink/joint_states anyway" in log, log
+        assert GAVE_UP in log, log
     recording = read_recording(bag)
     n = int(round(duration * 50)) + 1
     assert len(recording) == n, spawn.output(rec)
