@@ -424,12 +424,16 @@ class OptimizerNode(FlexlinkNode):
         finally:
             self.kernel_ready.set()
         if not covered:
-            log.info(f"{KERNEL_READY}: not used for this model (the reference simulation runs)")
+            line = f"{KERNEL_READY}: not used for this model (the reference simulation runs)"
         elif compiled:
-            log.info(f"{KERNEL_READY}: compiled {compiled} function(s) in {seconds:.1f} s "
-                     "(first use after an install; later starts load numba's cache)")
+            line = (f"{KERNEL_READY}: compiled {compiled} function(s) in {seconds:.1f} s "
+                    "(first use after an install; later starts load numba's cache)")
         else:
-            log.info(f"{KERNEL_READY}: loaded from numba's cache in {seconds:.1f} s")
+            line = f"{KERNEL_READY}: loaded from numba's cache in {seconds:.1f} s"
+        try:
+            log.info(line)
+        except Exception:  # noqa: BLE001 - the node was shut down meanwhile
+            pass
 
     # -- parameters -----------------------------------------------------------------------
     def _on_set_parameters(self, parameters) -> SetParametersResult:
