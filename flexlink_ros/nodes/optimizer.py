@@ -176,9 +176,11 @@ SETPOINT_WAIT_S = 1.0   # how long a request waits for the servo's last_setpoint
 KERNEL_READY = "simulation kernel ready"
 
 
-def warm_kernel(params) -> tuple[bool, float, int]:
+def warm_kernel(params, batch: bool = False) -> tuple[bool, float, int]:
     """Compile, or load from numba's on-disk cache, the simulation kernel that the playback of
-    every design runs (:func:`flexlink_ros.simulation.simulate` on ``params``).
+    every design runs (:func:`flexlink_ros.simulation.simulate` on ``params``), and with
+    ``batch`` its batch entry too (:func:`~flexlink_ros.simulation.batch.simulate_batch`: the
+    sampled models of a robust design).
 
     The first call after an install (or after the kernel's sources changed) compiles: about a
     minute on an idle core, more on a loaded machine; later processes load the cache in about a
@@ -190,6 +192,10 @@ def warm_kernel(params) -> tuple[bool, float, int]:
     if not kernel.covers(params):   # numba missing, FLEXLINK_KERNEL=0, or effects it lacks
         return False, time.monotonic() - start, 0
     simulate(params, np.zeros(3))    # two servo ticks: every kernel function the loop calls
+    if batch:
+        from ..simulation.batch import simulate_batch
+        cd = params.actuator.coulomb
+        simulate_batch(params, np.zeros(3), values={"actuator.coulomb": np.array([cd, cd])})
     compiled = 0
     try:
         from ..simulation import _kernel_jit as kj
@@ -417,7 +423,11 @@ class OptimizerNode(FlexlinkNode):
         log = self.get_logger()
         try:
             params = load_params(self._values["params_file"] or str(default_params_path()))
-            covered, seconds, compiled = warm_kernel(params)
+            try:   # a robust design plays many models at once: its batch entry too
+                robust = problem_from_values(self._values)[1].robust
+            except FlexlinkError:
+                robust = False
+            covered, seconds, compiled = warm_kernel(params, batch=robust)
         except Exception as exc:  # noqa: BLE001 - a request reports its own error later
             log.warning(f"simulation kernel not loaded ahead of the first request: {exc}")
             return
