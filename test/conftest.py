@@ -229,6 +229,9 @@ def ros_env(ros_domain_id: int) -> dict[str, str]:
     env['ROS_DOMAIN_ID'] = str(ros_domain_id)
     env['ROS_AUTOMATIC_DISCOVERY_RANGE'] = 'LOCALHOST'
     env['PYTHONUNBUFFERED'] = '1'
+    # Node processes import the installed package, as the -P test process does: one numba
+    # kernel cache for both, not a second one compiled from the source tree.
+    env['PYTHONSAFEPATH'] = '1'
     env['PATH'] = os.pathsep.join([str(SCRIPTS_DIR), env.get('PATH', os.defpath)])
     return env
 
