@@ -58,11 +58,11 @@ FINE = {"frequency_errors": np.round(np.arange(-0.2, 0.2 + 1e-9, 0.0125), 10),
         "tip_mass_errors": np.round(np.arange(-0.2, 0.2 + 1e-9, 0.1), 10)}
 
 
-def judge(params, theta_c, paper_peak: float) -> dict:
+def judge(params, theta_c, paper_peak: float, tf: float = TF) -> dict:
     """The command on the 153-plant grid and on the finer off-grid set (stick-slip plant)."""
-    g = robustness_grid(params, theta_c, TARGET, TF).worst()
-    f = robustness_grid(params, theta_c, TARGET, TF, **FINE).worst()
-    peak = float(np.max(np.abs(simulate_batch(plant_params(params), theta_c, TF + 4.0).tau)))
+    g = robustness_grid(params, theta_c, TARGET, tf).worst()
+    f = robustness_grid(params, theta_c, TARGET, tf, **FINE).worst()
+    peak = float(np.max(np.abs(simulate_batch(plant_params(params), theta_c, tf + 4.0).tau)))
     return {"grid_tip_mm": 1000 * g["grid_tip_m"],
             "grid_error_deg": math.degrees(g["grid_error_rad"]),
             "line_tip_mm": 1000 * g["frequency_line_tip_m"],
@@ -98,10 +98,10 @@ def stop_deflection(params) -> dict:
             / (nominal.J * nominal.Kqq)}
 
 
-def final_error_over_band(params, theta_c) -> list[list[float]]:
+def final_error_over_band(params, theta_c, tf: float = TF) -> list[list[float]]:
     """[min, max] over the frequency line of final error / stiction band cd / Kp, for Coulomb
     -30, 0, +30 % (nominal tip mass): where in its band each hub came to rest."""
-    g = robustness_grid(params, theta_c, TARGET, TF, tip_mass_errors=(0.0,))
+    g = robustness_grid(params, theta_c, TARGET, tf, tip_mass_errors=(0.0,))
     out = []
     for i, c in enumerate(GRID_COULOMB):
         band = params.actuator.coulomb * (1 + c) / params.servo.kp
@@ -116,24 +116,34 @@ def main(argv=None) -> int:
     ap.add_argument("--iterations", type=int, default=40,
                     help="trust-region steps per search (default 40; 20 per continuation "
                          "stage)")
+    ap.add_argument("--tf", type=float, default=TF,
+                    help="move time, s (default 2; the torque bound stays 1.3x the 2 s paper "
+                         "design's peak)")
+    ap.add_argument("--only-both", action="store_true",
+                    help="only the robust design and the 'both' search (no single targets, "
+                         "no continuations)")
     ap.add_argument("--quick", action="store_true",
                     help="3 steps per search and 2 continuation stages (a check of the script)")
     args = ap.parse_args(argv)
     params = testbed_params()
     plant = plant_params(params)
+    t0 = time.perf_counter()
+    optimize(params, SlewProblem(), play=False)
+    paper_s = time.perf_counter() - t0    # the baseline of the time ratios, same run
     paper_peak = optimize(params, SlewProblem()).playback.peak_torque_nm
     bound = 1.3 * paper_peak
     plants, nominal = grid_plants(plant, GRID_FREQUENCY, GRID_COULOMB, GRID_TIP_MASS)
     iters = 3 if args.quick else args.iterations
     stage_iters = 3 if args.quick else max(1, args.iterations // 2)
     t_start = time.perf_counter()
-    design = optimize(params, SlewProblem(**FULL), play=False)
+    tf = args.tf
+    design = optimize(params, SlewProblem(tf=tf, **FULL), play=False)
     rows = [{"label": "robust design (start)", "search": "none", "start": "",
              "theta_c": design.theta_c, "score_history": [], "iterations": 0,
              "wall_s": 0.0}]
 
     def search(label, start_label, theta_c0, tip_scale, error_scale, n_iter):
-        mm = PlantMinimax(plant, plants, nominal, TF, TARGET, bound, tip_scale=tip_scale,
+        mm = PlantMinimax(plant, plants, nominal, tf, TARGET, bound, tip_scale=tip_scale,
                           error_scale=error_scale)
         t0 = time.perf_counter()
         r = mm.solve(theta_c0, iterations=n_iter)
@@ -142,26 +152,32 @@ def main(argv=None) -> int:
                "theta_c": r.theta_c, "score_history": r.score_history,
                "iterations": r.iterations, "message": r.message,
                "wall_s": time.perf_counter() - t0}
+        row["time_over_paper_design"] = row["wall_s"] / paper_s
         rows.append(row)
         print(f"  {label}: {r.score_history[0]:.3f} -> {r.score:.3f} ({r.iterations} steps, "
-              f"{row['wall_s']:.0f} s)", file=sys.stderr, flush=True)
+              f"{row['wall_s']:.0f} s, {row['time_over_paper_design']:.0f}x the paper design)",
+              file=sys.stderr, flush=True)
         return r.theta_c
 
-    tip_only = search("residual only", "robust design", design.theta_c, TIP, math.inf, iters)
-    err_only = search("final error only", "robust design", design.theta_c, math.inf, ERR,
-                      iters)
-    search("both", "robust design", design.theta_c, TIP, ERR, iters)
-    x = tip_only
-    for e in ((0.8, 0.1) if args.quick else (0.8, 0.5, 0.3, 0.2, 0.15, 0.1)):
-        x = search(f"both, error scale {e:g} deg", "previous (from residual only)", x, TIP,
-                   math.radians(e), stage_iters)
-    x = err_only
-    for t in ((15.0, 1.5) if args.quick else (15.0, 10.0, 6.0, 4.0, 3.0, 2.0, 1.5)):
-        x = search(f"both, tip scale {t:g} mm", "previous (from final error only)", x,
-                   t * 1e-3, ERR, stage_iters)
+    if args.only_both:
+        search("both", "robust design", design.theta_c, TIP, ERR, iters)
+    else:
+        tip_only = search("residual only", "robust design", design.theta_c, TIP, math.inf,
+                          iters)
+        err_only = search("final error only", "robust design", design.theta_c, math.inf, ERR,
+                          iters)
+        search("both", "robust design", design.theta_c, TIP, ERR, iters)
+        x = tip_only
+        for e in ((0.8, 0.1) if args.quick else (0.8, 0.5, 0.3, 0.2, 0.15, 0.1)):
+            x = search(f"both, error scale {e:g} deg", "previous (from residual only)", x, TIP,
+                       math.radians(e), stage_iters)
+        x = err_only
+        for t in ((15.0, 1.5) if args.quick else (15.0, 10.0, 6.0, 4.0, 3.0, 2.0, 1.5)):
+            x = search(f"both, tip scale {t:g} mm", "previous (from final error only)", x,
+                       t * 1e-3, ERR, stage_iters)
     for row in rows:
-        row.update(judge(params, row["theta_c"], paper_peak))
-        row["final_error_over_band"] = final_error_over_band(params, row["theta_c"])
+        row.update(judge(params, row["theta_c"], paper_peak, tf))
+        row["final_error_over_band"] = final_error_over_band(params, row["theta_c"], tf)
     wall = time.perf_counter() - t_start
     deflection = stop_deflection(params)
 
@@ -179,11 +195,15 @@ def main(argv=None) -> int:
     print(f"\nlink deflection frozen in by a stop under friction alone, phi(L) Mtq cd / (J Kqq): "
           f"{deflection['min_mm']:.2f} .. {deflection['max_mm']:.2f} mm over the 153 plants "
           f"(nominal {deflection['nominal_mm']:.2f} mm)")
-    print(f"\npaper design's peak torque {paper_peak:.4f} N m; {platform.machine()}, "
+    print(f"\nsearch time / the 2 s paper design's ({paper_s:.3f} s in this run): "
+          + ", ".join(f"{r['time_over_paper_design']:.0f}" for r in rows[1:]))
+    print(f"\nmove time {tf:g} s; paper design's (2 s) peak torque {paper_peak:.4f} N m; "
+          f"{platform.machine()}, "
           f"{platform.python_version()}, {wall:.0f} s wall")
     if args.json:
         write_json(args.json, {"paper_peak_torque_nm": paper_peak, "rows": rows,
-                               "stop_deflection_mm": deflection, "wall_s": wall,
+                               "paper_design_s": paper_s, "stop_deflection_mm": deflection,
+                               "wall_s": wall,
                                "machine": platform.machine()})
     return 0
 
