@@ -110,6 +110,23 @@ def final_error_over_band(params, theta_c, tf: float = TF) -> list[list[float]]:
     return out
 
 
+def hub_motion(params, theta_c, tf: float = TF) -> dict:
+    """On the nominal link, cd -30/0/+30 %: the hub rate at tf (deg/s), the last tick at which
+    the hub moves (s) and the number of hub reversals before tf (the mechanisms the forward-
+    sliding certificate leaves out)."""
+    res = simulate_batch(params, theta_c, tf + 4.0, values={
+        "actuator.coulomb": params.actuator.coulomb * (1 + np.array(GRID_COULOMB))})
+    n = int(round(tf * params.servo.rate))
+    out = {"rate_at_tf_deg_s": np.degrees(res.theta_dot[:, n]).tolist(), "last_moving_s": [],
+           "reversals_before_tf": []}
+    for w in res.theta_dot:
+        moving = np.flatnonzero(np.abs(w) > 1e-9)
+        out["last_moving_s"].append(float(res.t[moving[-1]]) if moving.size else 0.0)
+        sg = np.sign(w[:n][np.abs(w[:n]) > 1e-9])
+        out["reversals_before_tf"].append(int(np.sum(sg[1:] != sg[:-1])))
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", metavar="FILE", help="also write every number and command as JSON")
@@ -178,6 +195,7 @@ def main(argv=None) -> int:
     for row in rows:
         row.update(judge(params, row["theta_c"], paper_peak, tf))
         row["final_error_over_band"] = final_error_over_band(params, row["theta_c"], tf)
+        row["hub_motion"] = hub_motion(params, row["theta_c"], tf)
     wall = time.perf_counter() - t_start
     deflection = stop_deflection(params)
 
@@ -192,6 +210,13 @@ def main(argv=None) -> int:
     for r in rows:
         print(f"  {r['label']}: " + ", ".join(f"[{a:+.2f}, {b:+.2f}]"
                                               for a, b in r["final_error_over_band"]))
+    print("\nhub on the nominal link, cd -30/0/+30 %: rate at tf deg/s; last moving s; "
+          "reversals before tf:")
+    for r in rows:
+        m = r["hub_motion"]
+        print(f"  {r['label']}: " + ", ".join(f"{v:+.2f}" for v in m["rate_at_tf_deg_s"])
+              + "; " + ", ".join(f"{v:.2f}" for v in m["last_moving_s"]) + "; "
+              + ", ".join(str(v) for v in m["reversals_before_tf"]))
     print(f"\nlink deflection frozen in by a stop under friction alone, phi(L) Mtq cd / (J Kqq): "
           f"{deflection['min_mm']:.2f} .. {deflection['max_mm']:.2f} mm over the 153 plants "
           f"(nominal {deflection['nominal_mm']:.2f} mm)")
