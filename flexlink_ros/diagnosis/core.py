@@ -174,16 +174,18 @@ def _cogging_screen(problem: Problem, stage: Stage) -> list[tuple[int, float, fl
         model = C.apply_values(p, {"effects.backlash.mesh_frequency": 0.0})
     proj = _Projector(stage.fit.jacobian)
     r_cur = proj(problem.stacked(stage.fit.residuals))
+    h_cur = problem.stacked(stage.fit.residuals, "held")
     theta0 = stage.fit.theta0
     try:
-        r_model = r_cur if model is p else proj(problem.stacked(
-            problem.evaluate(model, theta0=theta0).residuals))
+        ev0 = None if model is p else problem.evaluate(model, theta0=theta0)
     except Exception:  # noqa: BLE001 - a model the kernel cannot run
         return []
+    r_model = r_cur if ev0 is None else proj(problem.stacked(ev0.residuals))
+    h_model = h_cur if ev0 is None else problem.stacked(ev0.residuals, "held")
     a = _cogging.PROBE_AMPLITUDE
 
     def pair_effect(n):
-        cols = []
+        cols, held = [], []
         for ph in (0.0, 0.5 * math.pi):
             try:
                 ev = problem.evaluate(C.apply_values(model, {
@@ -192,16 +194,19 @@ def _cogging_screen(problem: Problem, stage: Stage) -> list[tuple[int, float, fl
             except Exception:  # noqa: BLE001
                 return None
             cols.append(r_model - proj(problem.stacked(ev.residuals)))
-        return np.column_stack(cols)
+            held.append(h_model - problem.stacked(ev.residuals, "held"))
+        return np.column_stack(cols), np.column_stack(held)
 
-    return cogging_orders(r_cur, pair_effect, _stacked_rest_groups(problem), a)
+    return cogging_orders((r_cur, h_cur), pair_effect,
+                          (_stacked_rest_groups(problem, "train"),
+                           _stacked_rest_groups(problem, "held")), a)
 
 
-def _stacked_rest_groups(problem: Problem) -> list[np.ndarray]:
-    """The hub's rest runs (data.rest_runs) as index arrays into problem.stacked's training vector."""
+def _stacked_rest_groups(problem: Problem, which: str = "train") -> list[np.ndarray]:
+    """The hub's rest runs (data.rest_runs) as index arrays into problem.stacked(.., which)."""
     out, offset = [], 0
     for i, s in problem.series:
-        m = problem.train[i]
+        m = problem.train[i] if which == "train" else problem.held[i]
         if s == "theta":
             rec = problem.recordings[i]
             lab = rest_runs(rec.theta, problem.sigma["theta"], rec.rate)[m]

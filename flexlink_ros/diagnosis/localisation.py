@@ -355,10 +355,12 @@ COGGING_MAX_ORDER = 72
 COGGING_ORDER_CONFIDENCE = 0.95
 
 
-def cogging_orders(residual: np.ndarray, pair_effect: Callable[[int], np.ndarray | None],
-                   rest_groups: Sequence[np.ndarray], probe_amplitude: float,
-                   max_order: int = COGGING_MAX_ORDER, top: int = 6, alpha: float = 1e-3,
-                   level: float = COGGING_ORDER_CONFIDENCE) -> list[tuple[int, float, float]]:
+def cogging_orders(residual: tuple[np.ndarray, np.ndarray],
+                   pair_effect: Callable[[int], tuple[np.ndarray, np.ndarray] | None],
+                   rest_groups: tuple[Sequence[np.ndarray], Sequence[np.ndarray]],
+                   probe_amplitude: float, max_order: int = COGGING_MAX_ORDER, top: int = 6,
+                   alpha: float = 1e-3, level: float = COGGING_ORDER_CONFIDENCE
+                   ) -> list[tuple[int, float, float]]:
     """Screen position-periodic motor torques: which cycles_per_rev the data resolve.
 
     For each order n the first-order effect of the torque pair -a sin(n theta_m) and
@@ -371,15 +373,22 @@ def cogging_orders(residual: np.ndarray, pair_effect: Callable[[int], np.ndarray
     run's mean is removed from the residual and from both effects alike (one free offset per
     run): the order is read from the hub while it moves and from the tip.
 
+    A cogging torque is the same in every sample: the amplitude and phase fitted on the
+    training samples must also explain the held-out ones. An order whose training fit makes
+    the held-out residual (rest offsets removed alike) worse is structure of the training
+    samples alone and is not handed on.
+
     Parameters
     ----------
-    residual : (N,) array
-        Stacked normalised training residual of the current model.
-    pair_effect : callable(n) -> (N, 2) array or None
-        The residual change of the phase-0 and phase-pi/2 probes of order n (exact simulation
-        of the model with the probe, same stacking and projection); None: not simulable.
-    rest_groups : sequence of index arrays into residual
-        The hub samples of each rest run (data.rest_runs).
+    residual : (r_train, r_held)
+        Stacked normalised training residual of the current model (base parameters projected
+        out) and its held-out counterpart.
+    pair_effect : callable(n) -> ((N, 2) array, (N_held, 2) array) or None
+        The residual change of the phase-0 and phase-pi/2 probes of order n on the training
+        and held-out samples (exact simulation of the model with the probe, same stacking);
+        None: not simulable.
+    rest_groups : (train groups, held groups)
+        Index arrays into r_train and r_held: the hub samples of each rest run.
     probe_amplitude : float
         a, N m.
 
@@ -389,48 +398,48 @@ def cogging_orders(residual: np.ndarray, pair_effect: Callable[[int], np.ndarray
         Empty unless the best order is significant (F(2, N - 2) test at alpha, Bonferroni
         over the orders tried). Otherwise the likelihood-ratio confidence set of the order at
         ``level``: every order whose chi^2 is within the chi^2_2 quantile (5.99 at 95 %) of
-        the best one's (the orders these recordings cannot tell apart), best first, at most
-        ``top``. The torque is -A sin(n theta_m + phase).
+        the best one's (the orders these recordings cannot tell apart) and whose training fit
+        improves the held-out residual, best first, at most ``top``. The torque is
+        -A sin(n theta_m + phase).
     """
-    r = np.array(residual, float, copy=True)
-    groups = [np.asarray(g, int) for g in rest_groups if len(g) >= 2]
-
-    def without_rest(x):
+    def without_rest(x, groups):
+        x = np.array(x, float, copy=True)
         for g in groups:
-            x[g] -= x[g].mean(axis=0)
+            if len(g) >= 2:
+                x[g] -= x[g].mean(axis=0)
         return x
 
-    r = without_rest(r)
+    r = without_rest(residual[0], rest_groups[0])
+    rh = without_rest(residual[1], rest_groups[1])
     n_tot = r.size
     if n_tot < 50:
         return []
-    rss0 = float(r @ r)
+    rss0, rssh0 = float(r @ r), float(rh @ rh)
     scored = []
     for n in range(1, max_order + 1):
-        D = pair_effect(n)
-        if D is None:
+        pair = pair_effect(n)
+        if pair is None:
             continue
-        D = without_rest(np.array(D, float, copy=True))
-        if not np.all(np.isfinite(D)) or np.linalg.norm(D) == 0:
+        D, Dh = without_rest(pair[0], rest_groups[0]), without_rest(pair[1], rest_groups[1])
+        if not (np.all(np.isfinite(D)) and np.all(np.isfinite(Dh))) or np.linalg.norm(D) == 0:
             continue
         coef, *_ = np.linalg.lstsq(D, r, rcond=None)
-        e = r - D @ coef
-        gain = rss0 - float(e @ e)
+        e, eh = r - D @ coef, rh - Dh @ coef
         A = probe_amplitude * float(math.hypot(*coef))
         # -A sin(n th + ph) = A cos(ph) (-sin n th) + A sin(ph) (-cos n th)
         ph = float(math.atan2(coef[1], coef[0]))
-        scored.append((gain, float(e @ e), n, A, ph))
+        scored.append((rss0 - float(e @ e), float(e @ e), rssh0 - float(eh @ eh), n, A, ph))
     if not scored:
         return []
     scored.sort(key=lambda x: -x[0])
-    gain, rss, n, A, ph = scored[0]
-    F = (gain / 2) / max(rss / (n_tot - 2), 1e-300)
-    if float(stats.f.sf(F, 2, n_tot - 2)) >= alpha / len(scored):
-        return []
-    # chi^2 units: the residual is in noise units; the set uses the fitted noise variance
+    gain, rss = scored[0][:2]
     scale = max(rss / (n_tot - 2), 1e-300)
+    if float(stats.f.sf((gain / 2) / scale, 2, n_tot - 2)) >= alpha / len(scored):
+        return []
+    # the residual is in noise units; the set's width uses the fitted noise variance
     width = float(stats.chi2.ppf(level, 2)) * scale
-    return [(n, A, ph) for gain_n, _, n, A, ph in scored[:top] if gain_n >= gain - width]
+    return [(n, A, ph) for g, _, held, n, A, ph in scored
+            if g >= gain - width and (held > 0.0 or rh.size == 0)][:top]
 
 
 #: damping ratios the resonator screening tries (a light mode's basin in frequency is narrow)
