@@ -16,10 +16,11 @@ and prints one JSON object:
   order): delta BIC with the rest offsets charged to the effect (``plain``) and with one free
   offset per rest run of the hub (``rest_free``, :func:`rest_runs`), and the chi^2 the pair
   removes from the residual with the rest offsets removed (``moving_chi2``: the statistic of
-  the order screen, localisation.cogging_orders, on the model itself);
+  the order screen, localisation.cogging_orders, on the model itself) and what the pair's
+  training fit (rest offsets charged) removes from the held-out residual (``heldout_chi2``);
 * ``linear``: the orders the order screen hands on (its confidence set, best first);
 * ``true_order_refit``: the full refit of the true order started at the true values.
-Only cases with cogging in the hardware. ``--accept EFFECT`` first runs diagnose()'s selection
+Cases without cogging print the orders alone. ``--accept EFFECT`` first runs diagnose()'s selection
 with that candidate alone (n_null 0) and screens on top of the model it accepts (the combined
 case: the compliant backlash, whose Python plant makes each order's pair cost seconds, hence
 ``--orders``).
@@ -75,8 +76,6 @@ def _case(label: str, seed: int) -> dict:
         raise SystemExit(f"error: no case {label!r} in seed {seed}")
     case = dict(found[0])
     case["label_seed"] = int(hashlib.sha1(case["label"].encode()).hexdigest()[:6], 16)
-    if not case["hardware"].get("hardware.cogging_amplitude"):
-        raise SystemExit(f"error: case {label!r} has no cogging")
     return case
 
 
@@ -96,8 +95,9 @@ def main(argv=None) -> int:
     case = _case(args.label, args.seed)
     hw = case["hardware"]
     recs = suite.make_recordings(case)
+    has_cogging = bool(hw.get("hardware.cogging_amplitude"))
     quiet_cog = dict(case, hardware={**hw, "hardware.cogging_amplitude": 0.0})
-    recs0 = suite.make_recordings(quiet_cog)
+    recs0 = suite.make_recordings(quiet_cog) if has_cogging else []
     nominal = suite._params(testbed_params(), case["nominal"])
 
     recs = check_inputs(nominal, recs)
@@ -122,7 +122,7 @@ def main(argv=None) -> int:
         problem, base = d.problem, d.current
 
     signature = []
-    for i, (r1, r0) in enumerate(zip(recs, recs0)):
+    for i, (r1, r0) in enumerate(zip(recs, recs0) if has_cogging else ()):
         for s in signals:
             dz = (getattr(r1, s) - getattr(r0, s)) / sigma[s]
             m = train[i]
@@ -133,6 +133,7 @@ def main(argv=None) -> int:
     linear = [{"order": n, "amplitude": a} for n, a, _ in ctx.cogging_orders]
     proj = K._Projector(base.fit.jacobian)
     r_cur = proj(problem.stacked(base.fit.residuals))
+    h_cur = problem.stacked(base.fit.residuals, "held")
     ll_cur = K._screen_loglik(problem, r_cur)
     pen = 2 * math.log(max(K._n(problem, "train"), 1))
     groups = stacked_rest_groups(problem)
@@ -141,14 +142,15 @@ def main(argv=None) -> int:
     rr = without_rest_offsets(r_cur, groups)
     orders = []
     for n in order_list:
-        cols = []
+        cols, held = [], []
         for ph in (0.0, 0.5 * math.pi):
             probe = {"effects.cogging.cycles_per_rev": n, "effects.cogging.amplitude": 5e-4,
                      "effects.cogging.phase": ph}
             ev = problem.evaluate(K._candidate_start(base, cand, ctx, probe),
                                   theta0=base.fit.theta0)
             cols.append(r_cur - proj(problem.stacked(ev.residuals)))
-        D = np.column_stack(cols)
+            held.append(h_cur - problem.stacked(ev.residuals, "held"))
+        D, Dh = np.column_stack(cols), np.column_stack(held)
         row = {"order": n}
         for name, DD in (("plain", D), ("rest_free", without_rest_offsets(D, groups))):
             beta, *_ = np.linalg.lstsq(DD, r_cur, rcond=None)
@@ -158,8 +160,16 @@ def main(argv=None) -> int:
         beta, *_ = np.linalg.lstsq(DD, rr, rcond=None)
         e = rr - DD @ beta
         row["moving_chi2"] = float(rr @ rr - e @ e)
+        beta, *_ = np.linalg.lstsq(D, r_cur, rcond=None)   # the training fit, on held-out
+        eh = h_cur - Dh @ beta
+        row["heldout_chi2"] = float(h_cur @ h_cur - eh @ eh)
         orders.append(row)
 
+    if not has_cogging:
+        print(json.dumps({"case": case["label"], "sigma": sigma, "linear": linear,
+                          "best_rest_free": sorted(orders, key=lambda r: -r["moving_chi2"])[:5],
+                          "orders": orders}, default=float))
+        return 0
     n_true = int(hw["hardware.cogging_cycles"])
     truth = {"effects.cogging.cycles_per_rev": n_true,
              "effects.cogging.amplitude": hw["hardware.cogging_amplitude"],
