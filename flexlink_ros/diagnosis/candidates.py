@@ -72,7 +72,7 @@ class Context:
     residual_peaks: list[float]     # rad/s, spectral peaks of the residual (strongest first)
     lattice: Lattice | None
     cogging_orders: list[tuple[int, float, float]] = field(default_factory=list)
-    # (cycles_per_rev, amplitude N m, phase rad) from the regressor screening, best first
+    # (cycles_per_rev, amplitude N m, phase rad): the order screen's set, best first
     rate_is_difference: bool = False  # every rate reading is the angle's backward difference
     mode_resonances: list[tuple[float, float, float]] = field(default_factory=list)
     # (frequency rad/s, tip response coefficient c g, damping ratio) of the resonator

@@ -361,7 +361,7 @@ class Localisation:
     regime: str                  # the regime most windows share
     whiteness: list[dict]        # per series: mean square, Ljung-Box, "structured"
     correlations: dict[str, float]   # residual vs sign(theta_dot), theta_dot^2, tau, ...
-    cogging_orders: list = field(default_factory=list)    # the linear order screen's best
+    cogging_orders: list = field(default_factory=list)    # the order screen's set, best first
     mode_resonances: list = field(default_factory=list)   # the tip resonator screening's best
 
 
@@ -506,9 +506,9 @@ class Diagnosis:
         Windows over all samples (0.3 s, chi^2 quantile with Bonferroni over every window
         position), their shared regime, per-series whiteness on all samples, the residual's
         correlations with the regressors, and, for the model reached so far, the cogging order
-        screen and the tip resonator screening the next round starts from. No simulation;
-        the report's ``mismatch`` is this localisation of the nominal refitted on all samples
-        (step 4).
+        screen and the tip resonator screening the next round starts from. No simulation but the
+        order screen's probe pairs; the report's ``mismatch`` is this localisation of the nominal
+        refitted on all samples (step 4).
         """
         stage = None
         if fit is None:
