@@ -446,6 +446,9 @@ class Diagnosis:
         self.final_fit: FitResult | None = None
         self.nominal_full: FitResult | None = None
         self.report: DiagnosisReport | None = None
+        # the last stage's candidate context (its order screen simulates 144 probe pairs):
+        # locate() and the round that follows it share one
+        self._context: tuple[Stage, C.Context] | None = None
 
     # 1. ------------------------------------------------------------------------------------
     def refit_nominal(self) -> Stage:
@@ -523,9 +526,15 @@ class Diagnosis:
         loc = Localisation(windows=windows, regime=shared_regime(windows), whiteness=white,
                            correlations=regressor_correlations(recs, fit.residuals, everything))
         if stage is not None:
-            ctx = _context(self.problem, stage, self.lattice)
+            ctx = self._context_of(stage)
             loc.cogging_orders, loc.mode_resonances = ctx.cogging_orders, ctx.mode_resonances
         return loc
+
+    def _context_of(self, stage: Stage) -> C.Context:
+        """The candidates' context of a stage, computed once per stage."""
+        if self._context is None or self._context[0] is not stage:
+            self._context = (stage, _context(self.problem, stage, self.lattice))
+        return self._context[1]
 
     # 3. ------------------------------------------------------------------------------------
     def decide_measurements(self) -> Stage:
@@ -583,7 +592,7 @@ class Diagnosis:
             self.selection_done = True
             return None
         current = self.current
-        ctx = _context(problem, current, self.lattice)
+        ctx = self._context_of(current)
         proj = _Projector(current.fit.jacobian)
         r_cur = proj(problem.stacked(current.fit.residuals))
         ll_cur = _screen_loglik(problem, r_cur)
