@@ -220,16 +220,18 @@ def _cogging_screen(problem: Problem, stage: Stage) -> list[tuple[int, float, fl
         model = C.apply_values(p, {"effects.backlash.mesh_frequency": 0.0})
     proj = _Projector(stage.fit.jacobian)
     r_cur = proj(problem.stacked(stage.fit.residuals))
+    h_cur = problem.stacked(stage.fit.residuals, "held")
     theta0 = stage.fit.theta0
     try:
-        r_model = r_cur if model is p else proj(problem.stacked(
-            problem.evaluate(model, theta0=theta0).residuals))
+        ev0 = None if model is p else problem.evaluate(model, theta0=theta0)
     except Exception:  # noqa: BLE001 - a model the kernel cannot run
         return []
+    r_model = r_cur if ev0 is None else proj(problem.stacked(ev0.residuals))
+    h_model = h_cur if ev0 is None else problem.stacked(ev0.residuals, "held")
     a = _cogging.PROBE_AMPLITUDE
 
     def pair_effect(n):
-        cols = []
+        cols, held = [], []
         for ph in (0.0, 0.5 * math.pi):
             try:
                 ev = problem.evaluate(C.apply_values(model, {
@@ -238,16 +240,19 @@ def _cogging_screen(problem: Problem, stage: Stage) -> list[tuple[int, float, fl
             except Exception:  # noqa: BLE001
                 return None
             cols.append(r_model - proj(problem.stacked(ev.residuals)))
-        return np.column_stack(cols)
+            held.append(h_model - problem.stacked(ev.residuals, "held"))
+        return np.column_stack(cols), np.column_stack(held)
 
-    return cogging_orders(r_cur, pair_effect, _stacked_rest_groups(problem), a)
+    return cogging_orders((r_cur, h_cur), pair_effect,
+                          (_stacked_rest_groups(problem, "train"),
+                           _stacked_rest_groups(problem, "held")), a)
 
 
-def _stacked_rest_groups(problem: Problem) -> list[np.ndarray]:
-    """The hub's rest runs (data.rest_runs) as index arrays into problem.stacked's training vector."""
+def _stacked_rest_groups(problem: Problem, which: str = "train") -> list[np.ndarray]:
+    """The hub's rest runs (data.rest_runs) as index arrays into problem.stacked(.., which)."""
     out, offset = [], 0
     for i, s in problem.series:
-        m = problem.train[i]
+        m = problem.train[i] if which == "train" else problem.held[i]
         if s == "theta":
             rec = problem.recordings[i]
             lab = rest_runs(rec.theta, problem.sigma["theta"], rec.rate)[m]
@@ -402,7 +407,7 @@ class Localisation:
     regime: str                  # the regime most windows share
     whiteness: list[dict]        # per series: mean square, Ljung-Box, "structured"
     correlations: dict[str, float]   # residual vs sign(theta_dot), theta_dot^2, tau, ...
-    cogging_orders: list = field(default_factory=list)    # the linear order screen's best
+    cogging_orders: list = field(default_factory=list)    # the order screen's set, best first
     mode_resonances: list = field(default_factory=list)   # the tip resonator screening's best
 
 
@@ -487,6 +492,9 @@ class Diagnosis:
         self.final_fit: FitResult | None = None
         self.nominal_full: FitResult | None = None
         self.report: DiagnosisReport | None = None
+        # the last stage's candidate context (its order screen simulates 144 probe pairs):
+        # locate() and the round that follows it share one
+        self._context: tuple[Stage, C.Context] | None = None
 
     # 1. ------------------------------------------------------------------------------------
     def refit_nominal(self) -> Stage:
@@ -547,9 +555,9 @@ class Diagnosis:
         Windows over all samples (0.3 s, chi^2 quantile with Bonferroni over every window
         position), their shared regime, per-series whiteness on all samples, the residual's
         correlations with the regressors, and, for the model reached so far, the cogging order
-        screen and the tip resonator screening the next round starts from. No simulation;
-        the report's ``mismatch`` is this localisation of the nominal refitted on all samples
-        (step 4).
+        screen and the tip resonator screening the next round starts from. No simulation but the
+        order screen's probe pairs; the report's ``mismatch`` is this localisation of the nominal
+        refitted on all samples (step 4).
         """
         stage = None
         if fit is None:
@@ -564,9 +572,15 @@ class Diagnosis:
         loc = Localisation(windows=windows, regime=shared_regime(windows), whiteness=white,
                            correlations=regressor_correlations(recs, fit.residuals, everything))
         if stage is not None:
-            ctx = _context(self.problem, stage, self.lattice)
+            ctx = self._context_of(stage)
             loc.cogging_orders, loc.mode_resonances = ctx.cogging_orders, ctx.mode_resonances
         return loc
+
+    def _context_of(self, stage: Stage) -> C.Context:
+        """The candidates' context of a stage, computed once per stage."""
+        if self._context is None or self._context[0] is not stage:
+            self._context = (stage, _context(self.problem, stage, self.lattice))
+        return self._context[1]
 
     # 3. ------------------------------------------------------------------------------------
     def decide_measurements(self) -> Stage:
@@ -626,7 +640,7 @@ class Diagnosis:
             self.selection_done = True
             return None
         current = self.current
-        ctx = _context(problem, current, self.lattice)
+        ctx = self._context_of(current)
         proj = _Projector(current.fit.jacobian)
         r_cur = proj(problem.stacked(current.fit.residuals))
         ll_cur = _screen_loglik(problem, r_cur)
