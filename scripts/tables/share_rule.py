@@ -104,8 +104,7 @@ def main(argv=None) -> int:
     ap.add_argument("--seeds", default="1,2,3", help="comma-separated seeds (15 cases each)")
     ap.add_argument("--only", default="", help="run only cases whose label contains this")
     ap.add_argument("--rows", metavar="FILE", help="append each case's row here (JSON lines)")
-    ap.add_argument("--from-rows", metavar="FILE",
-                    help="print the table of saved rows, run nothing")
+    ap.add_argument("--from-rows", metavar="FILE", help="print the table of saved rows, run nothing")
     args = ap.parse_args(argv)
     if args.from_rows:
         try:
