@@ -10,8 +10,7 @@ method"), each storing its stage:
        :meth:`~Diagnosis.select`: forward selection over the candidate library (screen every
        applicable candidate cheaply, calibrate the round's threshold on the null, refit the
        most promising ones, accept the best one that pays for itself on BIC, held-out
-       likelihood and explained share (where the held-out data are not quieter than the
-       round's null: :func:`heldout_against_null`); repeat on top of it);
+       likelihood and explained share; repeat on top of it);
     4. :meth:`~Diagnosis.final_model`: the selected model refitted on all samples;
     5. :meth:`~Diagnosis.verdict`: no_mismatch / missing_physics / unexplained against what the
        selected model itself leaves with noise in the loop; the :class:`DiagnosisReport`.
@@ -108,9 +107,7 @@ def _explained_share(problem: Problem, new: Stage, old: Stage) -> float:
 
     With the noise levels estimated from the data, a right model leaves (r / sigma)^2 = 1 on
     average: the excess ms - 1 is what is left to explain. A candidate that only nibbles at it
-    (a wrong effect fitting a little of a structured error) is not the missing physics. The
-    reference 1 holds only where the noise levels describe the data; whether they do is the
-    round's check, :func:`heldout_against_null`.
+    (a wrong effect fitting a little of a structured error) is not the missing physics.
     """
     n = _n(problem, "held")
     if n == 0:
@@ -625,9 +622,7 @@ class Diagnosis:
         minimum of -bic_threshold and the null's (the best screened delta BIC of n_null
         replicas of the current model, a Gumbel law); the best screened below half of it are
         refitted, and the best refit that beats the threshold, improves the held-out
-        likelihood by min_heldout and explains min_share of the held-out excess is accepted
-        (the share only where the round's null shows an excess to take a share of:
-        :func:`heldout_against_null`).
+        likelihood by min_heldout and explains min_share of the held-out excess is accepted.
         Returns None when the selection is over (max_effects rounds, or a round accepted
         nothing).
         """

@@ -47,8 +47,7 @@ class DiagnosisSettings:
         MIN_HELDOUT, "held-out improvement (relative RMSE equivalent) a candidate must exceed")
     min_share: float = _opt(
         MIN_SHARE, "share of the held-out residual's excess over the noise a candidate must "
-        "explain (not applied in a round whose held-out data are below its null: "
-        "core.heldout_against_null)")
+        "explain")
     screen_top: int = _opt(3, "candidates refitted in full per round (the best screened)")
     max_iter: int = _opt(8, "Jacobians of the nominal refit (half of them in the final fit)")
     candidate_iter: int = _opt(5, "Jacobians of each candidate refit")
