@@ -45,7 +45,7 @@ from .data import (DiagnosisError, check_inputs, encoder_lattice, fold_masks, no
 from .fitting import Budget, FitResult, FreeParam, Problem, fit_quality, jacobian_columns
 from .localisation import (Window, cogging_orders, locate, mode_resonances,
                            regressor_correlations, shared_regime, spectral_peaks, whiteness)
-from .null import (ProbeEffect, loop_noise, prediction_p, replicate, screening_null,
+from .null import (ProbeEffect, loop_noise, replicate, screening_null,
                    structure_test, whitening_filters)
 from .report import CandidateResult, DiagnosisReport
 from .settings import BIC_THRESHOLD, MIN_HELDOUT, MIN_SHARE, DiagnosisSettings
@@ -115,49 +115,6 @@ def _explained_share(problem: Problem, new: Stage, old: Stage) -> float:
     ms_old = sum(r for r, _ in problem.rss(old.fit.residuals, "held").values()) / n
     ratio = math.exp(-2.0 * (new.loglik_held - old.loglik_held) / n)
     return ms_old * (1.0 - ratio) / max(ms_old - 1.0, 0.05)
-
-
-def _pooled_heldout(problem: Problem, residuals: list[dict]) -> dict[str, float]:
-    """Held-out mean square of the normalised residual (noise^2): pooled ('all') and per signal."""
-    rows = problem.rss(residuals, "held")
-    out = {}
-    for sig in ("all",) + tuple(problem.signals):
-        rss = sum(r for (_, s), (r, _) in rows.items() if sig in ("all", s))
-        cnt = sum(n for (_, s), (_, n) in rows.items() if sig in ("all", s))
-        out[sig] = rss / cnt if cnt else float("nan")
-    return out
-
-
-def heldout_against_null(problem: Problem, residuals: list[dict], null, alpha: float) -> dict:
-    """Does the explained-share rule have a reference on these data? (its null check)
-
-    The share (:func:`_explained_share`) divides what a candidate removes by the held-out
-    excess over the noise level, ms - 1; that excess is only measured when the noise levels
-    describe what the model leaves. The round's null replicas (the current model with the
-    estimated noise in the loop) say what it would leave on the held-out samples. When the
-    data's pooled held-out mean square is below the replicas' lower prediction bound
-    (null.prediction_p, lower tail, at ``alpha``), the model's own noise in the loop is
-    demonstrably louder than the data: the noise levels the share is counted in are too large
-    for them (e.g. a lightly damped mode near the Nyquist rate taken for sensor noise) and the
-    held-out data show no excess to take a share of, so the share rule does not apply
-    (``share_applies`` False) and the round's null-calibrated threshold and the held-out
-    likelihood decide alone.
-
-    Returns
-    -------
-    dict with 'heldout_mean_square' and 'null_heldout_mean_square_median' (per signal and
-    'all', noise^2), 'heldout_below_null_p' (pooled) and 'share_applies'.
-    """
-    data = _pooled_heldout(problem, residuals)
-    reps = [_pooled_heldout(problem, r) for r in null.residuals]
-    if not reps or not math.isfinite(data["all"]):
-        return {"heldout_mean_square": data, "null_heldout_mean_square_median": None,
-                "heldout_below_null_p": None, "share_applies": True}
-    p = prediction_p(data["all"], [r["all"] for r in reps], tail="lower")
-    return {"heldout_mean_square": data,
-            "null_heldout_mean_square_median": {k: float(np.median([r[k] for r in reps]))
-                                                for k in data},
-            "heldout_below_null_p": p, "share_applies": not p < alpha}
 
 
 def _heldout_improvement(problem: Problem, new: Stage, old: Stage) -> float:
@@ -669,7 +626,6 @@ class Diagnosis:
         # would reach over every candidate and probe (replicas of the current model)
         threshold = -s.bic_threshold
         null_row = None
-        share_applies = True      # without a null, the share rule always applies
         if s.n_null >= 3 and todo:
             budget.say(f"round {rnd}: null of the screening ({s.n_null} replicas)")
             noise = loop_noise(problem, current.params)
@@ -687,8 +643,6 @@ class Diagnosis:
                         "null_best_by": {w: sel["which"].count(w)
                                          for w in sorted(set(sel["which"]))},
                         "data_best_screened_delta_bic": todo[0][0] if todo else None}
-            null_row.update(heldout_against_null(problem, current.fit.residuals, ns, s.alpha))
-            share_applies = null_row["share_applies"]
             self.null_rounds.append(null_row)
         # a refit rarely turns a screened gain below half the threshold into a real one
         refit = [t for t in todo if t[0] < 0.5 * threshold][:s.screen_top if rnd == 1
@@ -712,8 +666,7 @@ class Diagnosis:
             row.parameters = cand.report(st.params)
             scored.append((d, ho, cand, st, row, share))
         ok = [x for x in scored if x[0] < threshold and
-              (not math.isfinite(x[1]) or (x[1] > s.min_heldout and
-                                           (not share_applies or x[5] >= s.min_share)))]
+              (not math.isfinite(x[1]) or (x[1] > s.min_heldout and x[5] >= s.min_share))]
         out = SelectionRound(round=rnd, effects=list(current.effects), screened=screened,
                              threshold=threshold, null=null_row,
                              refitted=[x[4] for x in scored], accepted=None, stage=current)

@@ -222,22 +222,19 @@ def _series(problem: Problem, residuals: Sequence[dict], masks) -> dict[tuple, d
     return out
 
 
-def prediction_p(value: float, sample: Sequence[float], tail: str = "upper") -> float:
+def prediction_p(value: float, sample: Sequence[float]) -> float:
     """One-sided p-value of ``value`` against a sample, by a Student-t prediction bound on logs.
 
     log(stat) of the replicas is treated as normal with unknown mean and variance; the next
-    draw then follows mean + sd sqrt(1 + 1/n) t(n - 1). ``tail`` 'upper': the probability of a
-    draw at least as large as ``value``; 'lower': at least as small.
+    draw then follows mean + sd sqrt(1 + 1/n) t(n - 1).
     """
-    if tail not in ("upper", "lower"):
-        raise ValueError(f"tail must be 'upper' or 'lower' (got {tail!r})")
     x = np.log(np.maximum(np.asarray(sample, float), 1e-300))
     n = x.size
     if n < 3:
         return 1.0
     sd = float(np.std(x, ddof=1))
     t = (math.log(max(value, 1e-300)) - float(np.mean(x))) / max(sd * math.sqrt(1 + 1 / n), 1e-12)
-    return float(stats.t.sf(t, n - 1) if tail == "upper" else stats.t.cdf(t, n - 1))
+    return float(stats.t.sf(t, n - 1))
 
 
 @dataclass
