@@ -68,3 +68,11 @@ def test_identify_refuses_a_bound_on_a_fixed_parameter_before_reading_bags(tmp_p
                  "--bound", "actuator.inertia=0.01:0.1"]) == 2
     err = _one_line_error(capsys)
     assert "--bound" in err and "actuator.inertia" in err and "not free" in err, err
+
+
+@pytest.mark.parametrize("name", ["servo.rate", "model.substeps", "sensor.noise_tip"])
+def test_diagnose_free_refuses_settings_of_the_experiment_before_reading(tmp_path, capsys, name):
+    rc = main(["diagnose", "--model", MODEL, str(tmp_path / "no_such_bag"), "--free", name])
+    err = _one_line_error(capsys)
+    assert rc == 2
+    assert f"--free {name}: cannot be estimated" in err and "no_such_bag" not in err

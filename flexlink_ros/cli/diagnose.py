@@ -142,6 +142,7 @@ def check_free(nominal, names) -> None:
     listed once. DiagnosisError naming the option and the value."""
     import math
     from ..diagnosis.candidates import current_value
+    from ..identification.grey_box import _NOT_FREE as NOT_FREE
     from ..diagnosis.data import DiagnosisError
 
     if names is None:
@@ -154,6 +155,9 @@ def check_free(nominal, names) -> None:
         raise DiagnosisError(f"--free {','.join(names)}: {', '.join(twice)} listed twice")
     numeric = set(field_names())
     for name in names:
+        if name in numeric and name.startswith(NOT_FREE):   # the fitting layer's rule, as identify applies it
+            raise DiagnosisError(f"--free {name}: cannot be estimated (sensor, model and "
+                                 "servo-rate settings are fixed properties of the experiment)")
         ok = name in numeric or (name.startswith("effects.") and name.endswith(".excess"))
         try:
             ok = ok and math.isfinite(current_value(nominal, name))

@@ -421,15 +421,20 @@ class OptimizerNode(FlexlinkNode):
 
     def _warm_kernel(self) -> None:
         log = self.get_logger()
+        with self._values_lock:      # a parameter callback may be writing them
+            values = dict(self._values)
         try:
-            params = load_params(self._values["params_file"] or str(default_params_path()))
+            params = load_params(values["params_file"] or str(default_params_path()))
             try:   # a robust design plays many models at once: its batch entry too
-                robust = problem_from_values(self._values)[1].robust
+                robust = problem_from_values(values)[1].robust
             except FlexlinkError:
                 robust = False
             covered, seconds, compiled = warm_kernel(params, batch=robust)
         except Exception as exc:  # noqa: BLE001 - a request reports its own error later
-            log.warning(f"simulation kernel not loaded ahead of the first request: {exc}")
+            try:
+                log.warning(f"{KERNEL_READY}: not loaded ahead of the first request ({exc})")
+            except Exception:  # noqa: BLE001 - the node was shut down meanwhile
+                pass
             return
         finally:
             self.kernel_ready.set()
@@ -487,6 +492,7 @@ class OptimizerNode(FlexlinkNode):
                     "the simulation kernel is still loading (started "
                     f"{time.monotonic() - self._kernel_started:.0f} s ago; it compiles on the "
                     "first use after an install): the answer follows once it is ready")
+                self.kernel_ready.wait()
             with self._values_lock:
                 values = dict(self._values)
             work(values, response)

@@ -43,23 +43,10 @@ import concealed_hardware_suite as suite  # noqa: E402
 from flexlink_ros.diagnosis import candidates as C  # noqa: E402
 from flexlink_ros.diagnosis import core as K  # noqa: E402
 from flexlink_ros.diagnosis.data import (check_inputs, encoder_lattice, fold_masks,  # noqa: E402
-                                         noise_levels, rest_runs, signals_of)
+                                         noise_levels, signals_of)
 from flexlink_ros.diagnosis.fitting import Budget, Problem  # noqa: E402
 from flexlink_ros.model.flexible import FlexibleLinkModel  # noqa: E402
 from flexlink_ros.params import testbed_params  # noqa: E402
-
-
-def stacked_rest_groups(problem: Problem) -> list[np.ndarray]:
-    """Rest runs as index arrays into problem.stacked's training vector (hub angle only)."""
-    out, offset = [], 0
-    for i, s in problem.series:
-        m = problem.train[i]
-        if s == "theta":
-            rec = problem.recordings[i]
-            lab = rest_runs(rec.theta, problem.sigma["theta"], rec.rate)[m]
-            out += [offset + np.flatnonzero(lab == r) for r in np.unique(lab[lab >= 0])]
-        offset += int(np.count_nonzero(m))
-    return out
 
 
 def without_rest_offsets(X: np.ndarray, groups) -> np.ndarray:
@@ -136,7 +123,7 @@ def main(argv=None) -> int:
     h_cur = problem.stacked(base.fit.residuals, "held")
     ll_cur = K._screen_loglik(problem, r_cur)
     pen = 2 * math.log(max(K._n(problem, "train"), 1))
-    groups = stacked_rest_groups(problem)
+    groups = K._stacked_rest_groups(problem)  # the order screen's own rest runs
     cand = next(c for c in C.library() if c.name == "cogging")
     ctx.cogging_orders = [(1, 5e-4, 0.0)]
     rr = without_rest_offsets(r_cur, groups)
