@@ -42,6 +42,8 @@ venv: $(VENV)/.deps-stamp
 	rm -rf build/lib build/bdist.*
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation --force-reinstall .
 	$(PY) -P scripts/stamp_kernel_cache.py
+	@# compile the simulation kernel once here (a minute, then cached): no test or node pays for it
+	$(PY) -P -c "from flexlink_ros.nodes.optimizer import warm_kernel; from flexlink_ros.params import testbed_params; warm_kernel(testbed_params(), True)"
 
 $(VENV)/.deps-stamp: Makefile
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)
