@@ -387,3 +387,15 @@ def ros_context(ros_domain_id: int):
         yield rclpy.get_default_context()
     finally:
         rclpy.try_shutdown()
+
+
+def load_benchmark(name: str):
+    """The module benchmarks/<name>.py (benchmarks are scripts, not a package), registered
+    under its name so that its dataclasses and worker functions pickle."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location(
+        name, Path(__file__).resolve().parent.parent / "benchmarks" / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod

@@ -2,21 +2,16 @@
 from __future__ import annotations
 
 import importlib.util
-import sys
 from pathlib import Path
 
 import pytest
+from conftest import load_benchmark
 
 ROOT = Path(__file__).resolve().parent.parent
 
 
 def _suite():
-    spec = importlib.util.spec_from_file_location(
-        "concealed_hardware_suite", ROOT / "benchmarks" / "concealed_hardware_suite.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("concealed_hardware_suite")
 
 
 def test_cases_cover_the_brief():

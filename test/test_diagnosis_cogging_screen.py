@@ -7,13 +7,12 @@ plant whose probes the screen simulates), the cases of benchmarks/concealed_hard
 from __future__ import annotations
 
 import hashlib
-import importlib.util
 import math
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
+from conftest import load_benchmark
 
 from flexlink_ros.diagnosis.localisation import cogging_orders
 
@@ -129,12 +128,7 @@ def test_an_order_that_the_heldout_samples_contradict_is_not_handed_on():
 # -- on the hardware-grade plant ----------------------------------------------------------------
 
 def _suite():
-    spec = importlib.util.spec_from_file_location(
-        "concealed_hardware_suite", ROOT / "benchmarks" / "concealed_hardware_suite.py")
-    mod = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = mod
-    spec.loader.exec_module(mod)
-    return mod
+    return load_benchmark("concealed_hardware_suite")
 
 
 def _case(label: str, seed: int):
