@@ -29,14 +29,20 @@ def client(ros_context):
     c.destroy()
 
 
-def test_design_experiment_service(spawn, client, tmp_path):
-    result_file = tmp_path / "experiment.json"
+def start_optimizer(spawn, client, result_file, settings):
+    """The optimizer node with the given experiment settings, once its services answer."""
     argv = [sys.executable, "-m", "flexlink_ros.nodes.optimizer", "--ros-args",
             "-p", f"result_file:={result_file}"]
-    for p in SMALL:
+    for p in settings:
         argv += ["-p", p]
     proc = spawn(argv)
     client.wait()
+    return proc
+
+
+def test_design_experiment_service(spawn, client, tmp_path):
+    result_file = tmp_path / "experiment.json"
+    proc = start_optimizer(spawn, client, result_file, SMALL)
 
     # bad parameters: refused with the reason, nothing changes
     (r,) = client.set(experiment_criterion="bogus")

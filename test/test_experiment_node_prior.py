@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import math
-import sys
 
 import numpy as np
 import pytest
@@ -15,6 +14,7 @@ pytest.importorskip("rclpy", reason="the ROS wheels are not installed")
 from flexlink_ros.contract import DESIGN_EXPERIMENT, NAMESPACE, TRAJECTORY  # noqa: E402
 
 from ros_service_client import ServiceClient  # noqa: E402
+from test_experiment_node import start_optimizer  # noqa: E402
 
 pytestmark = pytest.mark.ros
 
@@ -54,12 +54,7 @@ def _describe(client, names):
 def test_detection_and_prior_bags_through_the_service(spawn, client, tmp_path):
     bag, cmd = _bag(tmp_path / "prior_bag")
     result_file = tmp_path / "experiment.json"
-    argv = [sys.executable, "-m", "flexlink_ros.nodes.optimizer", "--ros-args",
-            "-p", f"result_file:={result_file}"]
-    for p in SMALL:
-        argv += ["-p", p]
-    proc = spawn(argv)
-    client.wait()
+    proc = start_optimizer(spawn, client, result_file, SMALL)
 
     (crit, after, bags) = _describe(client, ["experiment_criterion",
                                              "experiment_after_standard",
